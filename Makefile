@@ -1,0 +1,48 @@
+# RoomRecon for Blender: set-up, demo, tests and the extension package.
+# `make demo` and `make test` build everything they need on a fresh machine.
+
+PYTHON_SYSTEM ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+BLENDER_EXT := $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py
+SYSTEM_LIBS_STAMP := $(VENV)/.system-libs
+
+.PHONY: venv system-libs demo test extension clean
+
+venv: $(STAMP) $(SYSTEM_LIBS_STAMP)
+
+$(STAMP): requirements.txt
+	$(PYTHON_SYSTEM) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -r requirements.txt
+	touch $(STAMP)
+
+# open3d needs libusb-1.0 from the system. Install it as root, otherwise say what is missing.
+$(SYSTEM_LIBS_STAMP): $(STAMP)
+	@if ldconfig -p | grep -q 'libusb-1.0.so.0'; then \
+		echo "libusb-1.0 is present"; \
+	elif [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null; then \
+		echo "Installing libusb-1.0-0 for open3d"; \
+		(apt-get install -y -qq libusb-1.0-0 >/dev/null 2>&1 || \
+		 (apt-get update -qq >/dev/null && apt-get install -y -qq libusb-1.0-0 >/dev/null)) || \
+		{ echo "ERROR: could not install libusb-1.0-0 with apt-get; install it by hand (open3d needs it)."; exit 1; }; \
+	else \
+		echo "ERROR: open3d needs the system library libusb-1.0."; \
+		echo "       Install it as root: apt-get install libusb-1.0-0  (Debian/Ubuntu)"; \
+		exit 1; \
+	fi
+	touch $(SYSTEM_LIBS_STAMP)
+
+demo: venv
+	$(PY) batch/demo.py --out out/demo
+
+test: venv
+	$(PY) -m pytest -q tests
+
+extension: venv
+	mkdir -p dist
+	$(PY) $(BLENDER_EXT) build --source-dir . --output-dir dist
+
+clean:
+	rm -rf dist out .pytest_cache
