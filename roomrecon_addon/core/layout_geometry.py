@@ -1,0 +1,34 @@
+"""Derived 2-D geometry of a layout: the room outline and the convex hull of open rooms."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .layout import Layout
+
+
+def convex_hull(points: np.ndarray) -> np.ndarray:
+    """Clockwise convex hull (seen from +Z) of 2-D points, by Andrew's monotone chain."""
+    unique = np.unique(np.asarray(points, dtype=float), axis=0)
+    if len(unique) < 3:
+        return unique
+
+    def half(sequence) -> list:
+        chain: list = []
+        for p in sequence:
+            while len(chain) >= 2 and np.cross(chain[-1] - chain[-2], p - chain[-2]) >= 0:
+                chain.pop()
+            chain.append(p)
+        return chain
+
+    upper = half(unique)
+    lower = half(unique[::-1])
+    return np.array(upper[:-1] + lower[:-1])
+
+
+def floor_outline(layout: Layout) -> np.ndarray:
+    """The clockwise 2-D outline of floor and ceiling: the wall loop, or the hull if open."""
+    if layout.closed:
+        return layout.corners()
+    ends = np.array([p for w in layout.walls for p in (w.start, w.end)])
+    return convex_hull(ends)
