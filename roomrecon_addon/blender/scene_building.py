@@ -1,0 +1,102 @@
+"""Build Blender objects from the core data model: layout planes, cameras, the scan mesh."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import bpy
+import numpy as np
+
+from ..core import conventions
+from ..core.camera_model import blender_camera_settings
+from ..core.errors import ScanFormatError
+from ..core.layout import Layout, Wall
+from ..core.layout_geometry import floor_outline
+from ..core.scan import Frame
+
+COLLECTION_NAME = "RoomRecon"
+
+
+def new_collection(scene: bpy.types.Scene, name: str,
+                   parent: bpy.types.Collection | None = None) -> bpy.types.Collection:
+    """A new collection linked under `parent` (default: the scene's master collection)."""
+    collection = bpy.data.collections.new(name)
+    (parent or scene.collection).children.link(collection)
+    return collection
+
+
+def _mesh_object(name: str, vertices: np.ndarray, faces: list[list[int]],
+                 collection: bpy.types.Collection) -> bpy.types.Object:
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata([tuple(v) for v in vertices], [], faces)
+    mesh.validate()
+    obj = bpy.data.objects.new(name, mesh)
+    collection.objects.link(obj)
+    return obj
+
+
+def wall_object(wall: Wall, index: int, collection: bpy.types.Collection) -> bpy.types.Object:
+    """A wall as one quad facing into the room, its openings as wireframe children."""
+    obj = _mesh_object(f"Wall_{index:02d}", wall.corners_3d(), [[0, 1, 2, 3]], collection)
+    obj["rr_plane"] = "wall"
+    obj["rr_wall_index"] = index
+    for number, opening in enumerate(wall.openings):
+        corners = _opening_corners(wall, opening.u0, opening.u1, opening.z0, opening.z1)
+        child = _mesh_object(f"{obj.name}.{opening.kind}.{number}", corners, [[0, 1, 2, 3]],
+                             collection)
+        child.parent = obj
+        child.display_type = "WIRE"
+        child["rr_opening"] = opening.kind
+    return obj
+
+
+def _opening_corners(wall: Wall, u0: float, u1: float, z0: float, z1: float) -> np.ndarray:
+    a, b = wall.start + wall.direction * u0, wall.start + wall.direction * u1
+    return np.array([[*a, z0], [*b, z0], [*b, z1], [*a, z1]])
+
+
+def layout_objects(layout: Layout, collection: bpy.types.Collection) -> list[bpy.types.Object]:
+    """One object per plane: Wall_00..., Floor (facing up) and Ceiling (facing down)."""
+    objects = [wall_object(w, i, collection) for i, w in enumerate(layout.walls)]
+    outline = floor_outline(layout)
+    count = len(outline)
+    floor = _mesh_object("Floor", np.c_[outline, np.full(count, layout.floor_height)],
+                         [list(range(count))[::-1]], collection)
+    ceiling = _mesh_object("Ceiling", np.c_[outline, np.full(count, layout.ceiling_height)],
+                           [list(range(count))], collection)
+    floor["rr_plane"], ceiling["rr_plane"] = "floor", "ceiling"
+    return objects + [floor, ceiling]
+
+
+def camera_object(frame: Frame, collection: bpy.types.Collection) -> bpy.types.Object:
+    """A Blender camera with the frame's pose and intrinsics."""
+    settings = blender_camera_settings(frame.intrinsics)
+    data = bpy.data.cameras.new(frame.name)
+    data.lens = settings.lens
+    data.sensor_fit = settings.sensor_fit
+    data.sensor_width, data.sensor_height = settings.sensor_width, settings.sensor_height
+    data.shift_x, data.shift_y = settings.shift_x, settings.shift_y
+    data.display_size = 0.1
+    obj = bpy.data.objects.new(f"Cam_{frame.name}", data)
+    obj.matrix_world = conventions.opencv_to_opengl_camera(frame.camera_to_world).T.tolist()
+    obj["rr_image"] = str(frame.image_path)
+    collection.objects.link(obj)
+    return obj
+
+
+def import_mesh_file(path: Path, collection: bpy.types.Collection) -> list[bpy.types.Object]:
+    """Import a PLY or OBJ mesh with Blender's importer and move it into `collection`."""
+    importers: dict[str, Callable] = {".ply": bpy.ops.wm.ply_import, ".obj": bpy.ops.wm.obj_import}
+    importer = importers.get(path.suffix.lower())
+    if importer is None:
+        raise ScanFormatError(path, "unsupported mesh type (use .ply or .obj)")
+    before = set(bpy.data.objects)
+    importer(filepath=str(path))
+    created = [o for o in bpy.data.objects if o not in before]
+    for obj in created:
+        for owner in list(obj.users_collection):
+            owner.objects.unlink(obj)
+        collection.objects.link(obj)
+        obj["rr_plane"] = "scan_mesh"
+    return created

@@ -1,0 +1,68 @@
+"""roomrecon.import_scan: pick a scan folder or layout file and show it in the scene."""
+
+from __future__ import annotations
+
+import bpy
+from bpy_extras.io_utils import ImportHelper
+
+from ..blender.scan_import import import_scan
+from ..core.errors import RoomReconError
+from ..core.settings import ImportSettings
+from ..panels.properties import ImportSettingsProperties
+
+
+class ROOMRECON_OT_import_scan(ImportSettingsProperties, bpy.types.Operator, ImportHelper):
+    """Import a scan (RoomRecon, ARKit, nerfstudio, ScanNet, 7-Scenes) or a RoomPlan layout"""
+
+    bl_idname = "roomrecon.import_scan"
+    bl_label = "Import Scan"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filter_glob: bpy.props.StringProperty(default="*.json;*.usdz", options={"HIDDEN"})
+    filter_folder: bpy.props.BoolProperty(default=True, options={"HIDDEN"})
+
+    def execute(self, context):
+        settings = self.import_settings()
+        window_manager = context.window_manager
+        window_manager.progress_begin(0, 100)
+        try:
+            result = import_scan(context.scene, self.filepath, settings,
+                                 lambda fraction, text: self._progress(context, fraction, text))
+        except (RoomReconError, OSError) as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        finally:
+            window_manager.progress_end()
+            if context.workspace is not None:
+                context.workspace.status_text_set(None)
+        self._store(context.scene.roomrecon, result.scan, settings)
+        for warning in result.scan.warnings:
+            self.report({"WARNING"}, warning)
+        self.report({"INFO"}, context.scene.roomrecon.import_status)
+        return {"FINISHED"}
+
+    @staticmethod
+    def _progress(context, fraction: float, text: str) -> None:
+        context.window_manager.progress_update(int(fraction * 100))
+        if context.workspace is not None:
+            context.workspace.status_text_set(f"RoomRecon: {text}")
+
+    def _store(self, props, scan, settings: ImportSettings) -> None:
+        """Remember the scan and its figures on the scene for the panel and later steps."""
+        props.scan_path = str(scan.root if scan.frames else self.filepath)
+        props.scan_format = scan.format
+        props.set_import_settings(settings)
+        props.frame_count = len(scan.frames)
+        layout = scan.layout
+        props.wall_count = len(layout.walls) if layout else 0
+        props.closed = bool(layout and layout.closed)
+        if layout is not None:
+            props.floor_height, props.ceiling_height = layout.floor_height, layout.ceiling_height
+        props.import_status = (f"{scan.format}: {len(scan.frames)} frames, "
+                               f"{props.wall_count} walls"
+                               + (" (closed)" if props.closed else " (open)" if layout else ""))
+
+
+classes = (ROOMRECON_OT_import_scan,)
+
+register, unregister = bpy.utils.register_classes_factory(classes)

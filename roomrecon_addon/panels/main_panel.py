@@ -1,0 +1,50 @@
+"""The RoomRecon N-panel: one sub-panel per pipeline step, in pipeline order."""
+
+from __future__ import annotations
+
+import bpy
+
+
+class RoomReconSidebar:
+    """Where every RoomRecon panel lives: the 3D Viewport's sidebar, tab RoomRecon."""
+
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "RoomRecon"
+
+
+class ROOMRECON_PT_main(RoomReconSidebar, bpy.types.Panel):
+    """The sidebar tab that holds every step."""
+
+    bl_label = "RoomRecon"
+    bl_idname = "ROOMRECON_PT_main"
+
+    def draw(self, context):
+        props = context.scene.roomrecon
+        self.layout.label(text=props.scan_path or "No scan imported", icon="FILE_FOLDER")
+
+
+class ROOMRECON_PT_import(RoomReconSidebar, bpy.types.Panel):
+    """Import: the scan, its format and what it holds."""
+
+    bl_label = "Import"
+    bl_idname = "ROOMRECON_PT_import"
+    bl_parent_id = "ROOMRECON_PT_main"
+
+    def draw(self, context):
+        props = context.scene.roomrecon
+        layout = self.layout
+        layout.operator("roomrecon.import_scan", icon="IMPORT")
+        if not props.scan_format:
+            return
+        column = layout.column(align=True)
+        column.label(text=props.import_status)
+        if props.wall_count:
+            row = column.row(align=True)
+            row.prop(props, "floor_height", emboss=False)
+            row.prop(props, "ceiling_height", emboss=False)
+
+
+classes = (ROOMRECON_PT_main, ROOMRECON_PT_import)
+
+register, unregister = bpy.utils.register_classes_factory(classes)
