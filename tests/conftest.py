@@ -1,0 +1,50 @@
+"""Shared fixtures: the real captures in ../shared/realdata, and a clean Blender session."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+REALDATA = REPO.parent / "shared" / "realdata"
+
+
+def realdata_path(*parts: str) -> Path:
+    """A path inside ../shared/realdata, skipping the test when the captures are absent."""
+    path = REALDATA.joinpath(*parts)
+    if not path.exists():
+        pytest.skip(f"real capture {path} is absent (../shared/realdata is not beside the repo)")
+    return path
+
+
+@pytest.fixture
+def roomscanalpha() -> Path:
+    """The real iPhone LiDAR scan (ARKit keyframes)."""
+    return realdata_path("roomscanalpha")
+
+
+@pytest.fixture
+def libroom() -> Path:
+    """The real RoomPlan CapturedRoom export (Room.json + Room.usdz)."""
+    return realdata_path("roomplan", "libroom")
+
+
+@pytest.fixture
+def clean_blender():
+    """bpy with an empty factory scene."""
+    bpy = pytest.importorskip("bpy")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    return bpy
+
+
+def pytest_configure(config):
+    """Keep Hypothesis's files (example database, caches) out of the repository."""
+    import tempfile
+
+    from hypothesis import settings
+    from hypothesis.configuration import set_hypothesis_home_dir
+
+    set_hypothesis_home_dir(tempfile.mkdtemp(prefix="roomrecon-hypothesis-"))
+    settings.register_profile("roomrecon", database=None, deadline=None)
+    settings.load_profile("roomrecon")

@@ -1,0 +1,76 @@
+"""batch/run.py: exit codes, one-line errors, and the report."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from conftest import REPO, realdata_path
+
+pytest.importorskip("bpy")
+
+
+def run_batch(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(REPO / "batch" / "run.py"), *args],
+                          capture_output=True, text=True, cwd=REPO, timeout=300)
+
+
+def test_real_scan_runs_and_writes_the_report(tmp_path):
+    out = tmp_path / "real"
+    result = run_batch("--scan", str(realdata_path("roomscanalpha")), "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    assert "[1/1] import" in result.stdout
+    report = json.loads((out / "report.json").read_text())
+    scan = report["scan"]
+    assert (scan["format"], scan["frames"], scan["walls"], scan["closed"]) == \
+        ("arkit-keyframes", 60, 6, True)
+    assert scan["floor_height"] == pytest.approx(-1.33, abs=0.03)
+    assert scan["ceiling_height"] == pytest.approx(1.67, abs=0.02)
+    assert report["timings_ms"]["import"] > 0
+
+
+def test_blender_style_arguments_after_a_double_dash(tmp_path):
+    result = run_batch("--background-ish", "--", "--scan",
+                       str(realdata_path("roomplan", "libroom", "Room.usdz")),
+                       "--out", str(tmp_path))
+    assert result.returncode == 0, result.stderr
+    assert json.loads((tmp_path / "report.json").read_text())["scan"]["walls"] == 7
+
+
+def test_help_describes_the_options():
+    result = run_batch("--help")
+    assert result.returncode == 0 and "--scan" in result.stdout and "--out" in result.stdout
+
+
+def test_bad_input_exits_non_zero_with_one_line_naming_the_file(tmp_path):
+    scan = tmp_path / "scan"
+    scan.mkdir()
+    (scan / "scan.json").write_text('{"format": "roomrecon-scan", "frames": [{}]}')
+    result = run_batch("--scan", str(scan), "--out", str(tmp_path / "out"))
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "scan.json" in lines[0]
+    assert not (tmp_path / "out" / "report.json").exists()
+
+
+def test_output_inside_the_scan_folder_is_refused(tmp_path):
+    folder = realdata_path("roomplan", "libroom")
+    result = run_batch("--scan", str(folder), "--out", str(folder / "out"))
+    assert result.returncode == 2 and "outside the scan folder" in result.stderr
+
+
+def test_config_file_settings_reach_the_report(tmp_path):
+    config = tmp_path / "settings.json"
+    config.write_text(json.dumps({"import": {"create_cameras": True}}))
+    result = run_batch("--scan", str(realdata_path("roomplan", "libroom")), "--out",
+                       str(tmp_path / "out"), "--config", str(config))
+    assert result.returncode == 0, result.stderr
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["settings"]["import"]["create_cameras"] is True
+    config.write_text(json.dumps({"import": {"no_such_setting": 1}}))
+    result = run_batch("--scan", str(realdata_path("roomplan", "libroom")), "--out",
+                       str(tmp_path / "out2"), "--config", str(config))
+    assert result.returncode == 2 and "unknown setting import.no_such_setting" in result.stderr
