@@ -1,0 +1,198 @@
+"""How a phone captures the room: frame timing, motion blur, pose drift and LiDAR depth.
+
+The images are rendered from the true poses; scan.json gets the true poses plus an
+accumulated drift, as visual-inertial tracking reports them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ..scan import Intrinsics
+from .geometry import RoomGeometry
+from .trajectory import Walk
+
+
+#: Below this image motion (px) during the exposure a frame counts as sharp.
+MIN_BLUR_PX = 0.5
+
+
+@dataclass
+class CaptureSettings:
+    """The simulated phone and the walk. Defaults: a 640x480 scan of 120 keyframes."""
+
+    frames: int = 120
+    width: int = 640
+    height: int = 480
+    horizontal_fov_deg: float = 64.0
+    depth_width: int = 256
+    depth_height: int = 192
+    duration_s: float = 60.0
+    exposure_s: float = 0.03
+    drift_translation_m: float = 0.02
+    drift_rotation_deg: float = 0.5
+    depth_noise_m: float = 0.004
+    depth_noise_per_m2: float = 0.002
+    depth_max_m: float = 5.0
+    depth_hole_fraction: float = 0.02
+    intrinsics_jitter: float = 0.001
+
+
+@dataclass
+class RecaptureSettings:
+    """Photos taken at a capture plan's positions: sharp, portrait, slightly misplaced."""
+
+    width: int = 1440
+    height: int = 1920
+    placement_m: float = 0.05
+    placement_deg: float = 2.0
+    pose_error_m: float = 0.01
+    pose_error_deg: float = 0.2
+
+
+@dataclass
+class SimulatedFrame:
+    """One keyframe: when, where it really was, what the tracker said, and its blur."""
+
+    name: str
+    timestamp: float
+    intrinsics: Intrinsics
+    true_pose: np.ndarray
+    reported_pose: np.ndarray
+    blur_px: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+    @property
+    def blur_length_px(self) -> float:
+        return float(np.linalg.norm(self.blur_px))
+
+
+def base_intrinsics(width: int, height: int, horizontal_fov_deg: float) -> Intrinsics:
+    """A centred pinhole camera with square pixels and the given horizontal field of view."""
+    fx = width / 2 / np.tan(np.radians(horizontal_fov_deg) / 2)
+    return Intrinsics(fx, fx, width / 2 - 0.5, height / 2 - 0.5, width, height)
+
+
+def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rodrigues rotation matrix."""
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+
+
+def perturb_pose(pose: np.ndarray, translation: np.ndarray, rotation_vector: np.ndarray) -> np.ndarray:
+    """Move a camera's centre by `translation` and turn it about its centre (world axes)."""
+    angle = np.linalg.norm(rotation_vector)
+    turned = pose.copy()
+    if angle > 0:
+        turned[:3, :3] = rotation_about(rotation_vector, angle) @ pose[:3, :3]
+    turned[:3, 3] = pose[:3, 3] + translation
+    return turned
+
+
+def accumulated_drift(count: int, rng: np.random.Generator, translation_m: float,
+                      rotation_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """Random-walk drift per frame, starting at zero and reaching exactly the given maxima."""
+    def walk(scale: float) -> np.ndarray:
+        steps = rng.normal(size=(count, 3))
+        steps[0] = 0.0
+        path = np.cumsum(steps, axis=0)
+        peak = np.linalg.norm(path, axis=1).max()
+        return path * (scale / peak) if peak > 0 else path
+
+    return walk(translation_m), walk(np.radians(rotation_deg))
+
+
+def sample_frames(walk: Walk, geometry: RoomGeometry, settings: CaptureSettings,
+                  rng: np.random.Generator) -> list[SimulatedFrame]:
+    """Keyframes at even times along the walk, with blur from the motion during exposure."""
+    times = np.linspace(0.0, walk.times[-1], settings.frames)
+    base = base_intrinsics(settings.width, settings.height, settings.horizontal_fov_deg)
+    drift_t, drift_r = accumulated_drift(settings.frames, rng, settings.drift_translation_m,
+                                         settings.drift_rotation_deg)
+    frames = []
+    for index, time in enumerate(times):
+        scale = 1.0 + settings.intrinsics_jitter * rng.uniform(-1, 1)
+        k = Intrinsics(base.fx * scale, base.fy * scale, base.cx, base.cy, base.width, base.height)
+        pose = walk.pose(time)
+        frames.append(SimulatedFrame(
+            f"frame_{index:04d}", float(time), k, pose,
+            perturb_pose(pose, drift_t[index], drift_r[index]),
+            blur_vector(walk, geometry, k, time, settings.exposure_s)))
+    return frames
+
+
+def project(k: Intrinsics, pose: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Pixel coordinates (N, 2) of world points seen by an OpenCV camera."""
+    camera = (points - pose[:3, 3]) @ pose[:3, :3]
+    return np.column_stack([k.fx * camera[:, 0] / camera[:, 2] + k.cx,
+                            k.fy * camera[:, 1] / camera[:, 2] + k.cy])
+
+
+def pixel_rays(k: Intrinsics, pose: np.ndarray, columns, rows) -> tuple[np.ndarray, np.ndarray]:
+    """World ray origins and unit directions through pixel centres; also the z per unit t."""
+    camera = np.stack([(np.asarray(columns, float) - k.cx) / k.fx,
+                       (np.asarray(rows, float) - k.cy) / k.fy,
+                       np.ones(np.shape(columns))], axis=-1).reshape(-1, 3)
+    lengths = np.linalg.norm(camera, axis=1)
+    directions = (camera / lengths[:, None]) @ pose[:3, :3].T
+    return np.broadcast_to(pose[:3, 3], directions.shape), directions, 1.0 / lengths
+
+
+def blur_vector(walk: Walk, geometry: RoomGeometry, k: Intrinsics, time: float,
+                exposure: float) -> np.ndarray:
+    """Image motion (px) of the scene point at the image centre during the exposure."""
+    pose = walk.pose(time)
+    origins, directions, _ = pixel_rays(k, pose, [k.cx], [k.cy])
+    t, _ = geometry.cast(origins, directions)
+    if not np.isfinite(t[0]):
+        return np.zeros(2)
+    point = origins + directions * t[0]
+    before = project(k, walk.pose(max(0.0, time - exposure / 2)), point)[0]
+    after = project(k, walk.pose(min(walk.times[-1], time + exposure / 2)), point)[0]
+    return after - before
+
+
+def motion_kernel(blur_px: np.ndarray) -> np.ndarray:
+    """A normalised linear motion-blur kernel along `blur_px`, splatted bilinearly."""
+    length = float(np.linalg.norm(blur_px))
+    radius = int(np.ceil(length / 2)) + 1
+    kernel = np.zeros((2 * radius + 1, 2 * radius + 1), np.float64)
+    for s in np.linspace(-0.5, 0.5, max(2, int(np.ceil(length * 8)))):
+        x, y = radius + s * blur_px[0], radius + s * blur_px[1]
+        x0, y0 = int(np.floor(x)), int(np.floor(y))
+        fx, fy = x - x0, y - y0
+        kernel[y0, x0] += (1 - fx) * (1 - fy)
+        kernel[y0, x0 + 1] += fx * (1 - fy)
+        kernel[y0 + 1, x0] += (1 - fx) * fy
+        kernel[y0 + 1, x0 + 1] += fx * fy
+    return (kernel / kernel.sum()).astype(np.float32)
+
+
+def motion_blur(image: np.ndarray, blur_px: np.ndarray) -> np.ndarray:
+    """Average the image along the blur vector; sub-pixel motion leaves it untouched."""
+    if float(np.linalg.norm(blur_px)) < MIN_BLUR_PX:
+        return image
+    blurred = cv2.filter2D(image.astype(np.float32), -1, motion_kernel(blur_px),
+                           borderType=cv2.BORDER_REFLECT)
+    return np.clip(np.round(blurred), 0, 255).astype(image.dtype)
+
+
+def lidar_depth(geometry: RoomGeometry, k: Intrinsics, pose: np.ndarray, settings: CaptureSettings,
+                rng: np.random.Generator) -> np.ndarray:
+    """A phone-like depth map: exact depth plus range-dependent noise, holes and a range cut."""
+    depth_k = k.scaled_to(settings.depth_width, settings.depth_height)
+    rows, columns = np.mgrid[0:settings.depth_height, 0:settings.depth_width]
+    origins, directions, z_per_t = pixel_rays(depth_k, pose, columns, rows)
+    t, ids = geometry.cast(origins, directions)
+    depth = (t * z_per_t).reshape(rows.shape)
+    noise = settings.depth_noise_m + settings.depth_noise_per_m2 * depth ** 2
+    depth = depth + rng.normal(size=depth.shape) * np.where(np.isfinite(depth), noise, 0)
+    holes = rng.random(depth.shape) < settings.depth_hole_fraction
+    blobs = cv2.dilate((rng.random(depth.shape) < settings.depth_hole_fraction / 20)
+                       .astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    invalid = ~np.isfinite(depth) | (depth > settings.depth_max_m) | holes | blobs
+    depth[invalid] = 0.0
+    return depth.astype(np.float32)
