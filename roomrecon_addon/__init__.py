@@ -8,7 +8,8 @@ from __future__ import annotations
 import importlib
 
 # Registration order: properties first (operators and panels read them), panels last.
-_MODULES = ("panels.properties", "operators.import_scan", "panels.main_panel")
+_MODULES = ("panels.properties", "operators.import_scan", "operators.generate_sample_room",
+            "panels.main_panel")
 
 
 def _modules():

@@ -34,7 +34,9 @@ class ROOMRECON_PT_import(RoomReconSidebar, bpy.types.Panel):
     def draw(self, context):
         props = context.scene.roomrecon
         layout = self.layout
-        layout.operator("roomrecon.import_scan", icon="IMPORT")
+        row = layout.row(align=True)
+        row.operator("roomrecon.import_scan", icon="IMPORT")
+        row.operator("roomrecon.generate_sample_room", text="Sample Room", icon="HOME")
         if not props.scan_format:
             return
         column = layout.column(align=True)
