@@ -1,0 +1,109 @@
+"""Texture-quality metrics of the paper's section 4: PSNR, SSIM, Crete blur, ST-LPIPS.
+
+Images are float arrays in 0..1, (H, W, 3) or (H, W). Every metric takes an optional mask
+(True = compare this pixel). Lower blur is sharper. ST-LPIPS needs torch and the
+stlpips-pytorch weights; without them it is reported as "unavailable".
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+UNAVAILABLE = "unavailable"
+#: skimage's default SSIM window.
+SSIM_WINDOW = 7
+
+
+def _as_float(image: np.ndarray) -> np.ndarray:
+    image = np.asarray(image)
+    return image.astype(np.float64) / 255.0 if image.dtype == np.uint8 else image.astype(np.float64)
+
+
+def _grey(image: np.ndarray) -> np.ndarray:
+    image = _as_float(image)
+    return image if image.ndim == 2 else image[..., :3] @ np.array([0.2125, 0.7154, 0.0721])
+
+
+def psnr(prediction: np.ndarray, truth: np.ndarray, mask: np.ndarray | None = None) -> float:
+    """Peak signal-to-noise ratio in dB over the masked pixels (inf when identical)."""
+    prediction, truth = _as_float(prediction), _as_float(truth)
+    error = prediction - truth if mask is None else (prediction - truth)[np.asarray(mask, bool)]
+    mse = float(np.mean(error ** 2)) if error.size else float("nan")
+    return float("inf") if mse == 0 else float(10 * np.log10(1.0 / mse))
+
+
+def ssim(prediction: np.ndarray, truth: np.ndarray, mask: np.ndarray | None = None) -> float:
+    """Structural similarity (skimage, 7x7 windows), averaged over the masked pixels.
+
+    Like skimage, the 3-pixel border where a window does not fit is left out.
+    """
+    from skimage.metrics import structural_similarity
+
+    prediction, truth = _as_float(prediction), _as_float(truth)
+    channel_axis = None if prediction.ndim == 2 else 2
+    value, per_pixel = structural_similarity(truth, prediction, data_range=1.0,
+                                             channel_axis=channel_axis, full=True)
+    if mask is None:
+        return float(value)
+    if per_pixel.ndim == 3:
+        per_pixel = per_pixel.mean(axis=2)
+    pad = (SSIM_WINDOW - 1) // 2
+    inner = np.zeros(per_pixel.shape, bool)
+    inner[pad:-pad, pad:-pad] = True
+    selected = per_pixel[np.asarray(mask, bool) & inner]
+    return float(selected.mean()) if selected.size else float("nan")
+
+
+def blur(image: np.ndarray, mask: np.ndarray | None = None) -> float:
+    """Crete et al.'s blur (skimage.measure.blur_effect) of the grey image, 0 sharp .. 1 blurry.
+
+    With a mask, the metric runs on the mask's bounding box with the other pixels set to the
+    masked mean, so that they add no edges of their own.
+    """
+    from skimage.measure import blur_effect
+
+    grey = _grey(image)
+    if mask is not None:
+        mask = np.asarray(mask, bool)
+        if not mask.any():
+            return float("nan")
+        rows, columns = np.nonzero(mask)
+        window = (slice(rows.min(), rows.max() + 1), slice(columns.min(), columns.max() + 1))
+        grey, mask = grey[window].copy(), mask[window]
+        grey[~mask] = grey[mask].mean()
+    return float(blur_effect(grey))
+
+
+def st_lpips(prediction: np.ndarray, truth: np.ndarray, mask: np.ndarray | None = None):
+    """Shift-tolerant LPIPS (AlexNet), or "unavailable" when torch/stlpips are not installed."""
+    try:
+        import torch
+        from stlpips_pytorch import stlpips
+    except ImportError:
+        return UNAVAILABLE
+    model = _stlpips_model(stlpips)
+
+    def tensor(image):
+        image = _as_float(image)[..., :3]
+        if mask is not None:
+            image = image * np.asarray(mask, bool)[..., None]
+        return torch.from_numpy(image.transpose(2, 0, 1)[None].astype(np.float32) * 2 - 1)
+
+    with torch.no_grad():
+        return float(model(tensor(prediction), tensor(truth)).item())
+
+
+_MODEL = {}
+
+
+def _stlpips_model(stlpips):
+    if "alex" not in _MODEL:
+        _MODEL["alex"] = stlpips.LPIPS(net="alex", variant="shift_tolerant", verbose=False).eval()
+    return _MODEL["alex"]
+
+
+def image_metrics(prediction: np.ndarray, truth: np.ndarray,
+                  mask: np.ndarray | None = None) -> dict:
+    """All four metrics of a predicted image against its ground truth."""
+    return {"psnr": psnr(prediction, truth, mask), "ssim": ssim(prediction, truth, mask),
+            "blur": blur(prediction, mask), "st_lpips": st_lpips(prediction, truth, mask)}
