@@ -34,8 +34,12 @@ $(SYSTEM_LIBS_STAMP): $(STAMP)
 	fi
 	touch $(SYSTEM_LIBS_STAMP)
 
+SAMPLE_SCAN := .cache/sample-room
+
+# The sample room is simulated once (deterministic by seed) and cached in .cache/.
 demo: venv
-	$(PY) batch/demo.py --out out/demo
+	@test -f $(SAMPLE_SCAN)/scan.json || $(PY) batch/simulate.py generate --room sample --seed 0 --out $(SAMPLE_SCAN) --overwrite
+	$(PY) batch/run.py --scan $(SAMPLE_SCAN) --out out/demo
 
 test: venv
 	$(PY) -m pytest -q tests

@@ -18,15 +18,13 @@ import time
 import traceback
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # Blender's -P does not add it
+from cli_common import script_arguments  # noqa: E402
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     """Parse the arguments after Blender's own (those after `--`), or all of them."""
-    if "--" in argv:
-        argv = argv[argv.index("--") + 1:]
+    argv = script_arguments(argv)
     parser = argparse.ArgumentParser(
         prog="batch/run.py", description="Run the RoomRecon pipeline on a scan, headless.")
     parser.add_argument("--scan", required=True, type=Path,

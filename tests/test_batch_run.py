@@ -32,10 +32,16 @@ def test_real_scan_runs_and_writes_the_report(tmp_path):
     assert report["timings_ms"]["import"] > 0
 
 
-def test_blender_style_arguments_after_a_double_dash(tmp_path):
-    result = run_batch("--background-ish", "--", "--scan",
-                       str(realdata_path("roomplan", "libroom", "Room.usdz")),
-                       "--out", str(tmp_path))
+def test_runs_the_way_blender_runs_it(tmp_path):
+    """`blender -b -P batch/run.py -- ...`: argv holds Blender's own arguments, and the
+    script's folder is not on sys.path."""
+    scan = realdata_path("roomplan", "libroom", "Room.usdz")
+    code = ("import runpy, sys; "
+            f"sys.argv = ['blender', '-b', '-P', 'batch/run.py', '--', '--scan', {str(scan)!r}, "
+            f"'--out', {str(tmp_path)!r}]; "
+            "runpy.run_path('batch/run.py', run_name='__main__')")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            cwd=REPO, timeout=300)
     assert result.returncode == 0, result.stderr
     assert json.loads((tmp_path / "report.json").read_text())["scan"]["walls"] == 7
 

@@ -116,5 +116,7 @@ def test_panel_draws_the_import_section(addon):
     ROOMRECON_PT_import.draw(panel, bpy.context)
     calls = panel.layout.calls
     assert ("operator", ("roomrecon.import_scan",), {"icon": "IMPORT"}) in calls
+    assert any(name == "operator" and args == ("roomrecon.generate_sample_room",)
+               for name, args, _ in calls)
     assert any(name == "label" and "7 walls (closed)" in kwargs.get("text", "")
                for name, _, kwargs in calls)

@@ -1,0 +1,88 @@
+"""The capture simulator's command line: simulated scans with exact ground truth.
+
+    python batch/simulate.py generate --room sample --out DIR [--seed N] [--frames N]
+    python batch/simulate.py recapture --scan DIR --plan capture_plan.json [--out DIR]
+    blender -b -P batch/simulate.py -- generate --room lshape --out DIR
+
+--room takes a built-in room (sample, lshape, open) or a room JSON file (see
+roomrecon_addon/core/simulation/room.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # Blender's -P does not add it
+from cli_common import script_arguments  # noqa: E402
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    """Parse the arguments after Blender's own (those after `--`), or all of them."""
+    argv = script_arguments(argv)
+    parser = argparse.ArgumentParser(prog="batch/simulate.py", description=__doc__.split("\n")[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+    generate = commands.add_parser("generate", help="simulate a handheld scan of a room")
+    generate.add_argument("--room", default="sample", help="built-in room name or room JSON")
+    generate.add_argument("--out", required=True, type=Path, help="scan folder to write")
+    generate.add_argument("--seed", type=int, default=0)
+    generate.add_argument("--frames", type=int, help="keyframes (default 120)")
+    generate.add_argument("--width", type=int, help="frame width in pixels (default 640)")
+    generate.add_argument("--height", type=int, help="frame height in pixels (default 480)")
+    generate.add_argument("--pixels-per-metre", type=float, default=500.0,
+                          help="ground-truth plane image resolution")
+    generate.add_argument("--overwrite", action="store_true", help="replace an existing scan")
+    recapture = commands.add_parser("recapture", help="render photos at a capture plan")
+    recapture.add_argument("--scan", required=True, type=Path, help="a simulated scan folder")
+    recapture.add_argument("--plan", required=True, type=Path, help="capture_plan.json")
+    recapture.add_argument("--out", type=Path, help="default: SCAN_recaptured beside the scan")
+    recapture.add_argument("--seed", type=int, default=0)
+    recapture.add_argument("--overwrite", action="store_true")
+    return parser.parse_args(argv)
+
+
+def progress_printer():
+    """A progress callback that prints a line whenever the step's text changes kind."""
+    start, last = time.perf_counter(), [None]
+
+    def report(fraction: float, text: str) -> None:
+        kind = text.split(" ")[0]
+        if kind != last[0] or fraction >= 1.0:
+            print(f"[{fraction * 100:5.1f}%] {time.perf_counter() - start:6.1f} s  {text}",
+                  flush=True)
+            last[0] = kind
+
+    return report
+
+
+def main(argv: list[str]) -> int:
+    """Entry point; returns the process exit code."""
+    args = parse_args(argv)
+    import bpy
+
+    from roomrecon_addon.blender.simulated_scan import generate_scan, recapture
+    from roomrecon_addon.core.errors import RoomReconError
+    from roomrecon_addon.core.simulation.capture import CaptureSettings
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    try:
+        if args.command == "generate":
+            overrides = {key: value for key, value in (("frames", args.frames),
+                                                      ("width", args.width),
+                                                      ("height", args.height)) if value}
+            out = generate_scan(args.room, args.out, args.seed, CaptureSettings(**overrides),
+                                args.pixels_per_metre, args.overwrite, progress_printer())
+        else:
+            out = recapture(args.scan, args.plan, args.out, args.seed, overwrite=args.overwrite,
+                            progress=progress_printer())
+    except (RoomReconError, OSError) as error:
+        print(f"error: {error}", file=sys.stderr, flush=True)
+        return 2
+    print(f"written: {out}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
