@@ -32,3 +32,13 @@ def floor_outline(layout: Layout) -> np.ndarray:
         return layout.corners()
     ends = np.array([p for w in layout.walls for p in (w.start, w.end)])
     return convex_hull(ends)
+
+
+def point_in_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """Even-odd test of (N, 2) points against a polygon (M, 2)."""
+    x, y = points[:, 0:1], points[:, 1:2]
+    ax, ay = polygon[:, 0], polygon[:, 1]
+    bx, by = np.roll(ax, -1), np.roll(ay, -1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        crosses = ((ay > y) != (by > y)) & (x < (bx - ax) * (y - ay) / (by - ay) + ax)
+    return np.count_nonzero(crosses, axis=1) % 2 == 1

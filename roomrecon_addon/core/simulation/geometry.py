@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..layout_geometry import floor_outline
+from ..layout_geometry import floor_outline, point_in_polygon
 from .room import Room
 
 NO_HIT = -1
@@ -110,16 +110,6 @@ def hit_box(box: Box, origins, directions) -> np.ndarray:
     t_far = np.nanmin(np.maximum(t1, t2), axis=1)
     hit = t_far >= np.maximum(t_near, 1e-9)
     return np.where(hit, np.maximum(t_near, 0.0), np.inf)
-
-
-def point_in_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
-    """Even-odd test of (N, 2) points against a polygon (M, 2)."""
-    x, y = points[:, 0:1], points[:, 1:2]
-    ax, ay = polygon[:, 0], polygon[:, 1]
-    bx, by = np.roll(ax, -1), np.roll(ay, -1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        crosses = ((ay > y) != (by > y)) & (x < (bx - ax) * (y - ay) / (by - ay) + ax)
-    return np.count_nonzero(crosses, axis=1) % 2 == 1
 
 
 def furniture_boxes(room: Room) -> list[Box]:
