@@ -47,6 +47,34 @@ class ROOMRECON_PT_import(RoomReconSidebar, bpy.types.Panel):
             row.prop(props, "ceiling_height", emboss=False)
 
 
-classes = (ROOMRECON_PT_main, ROOMRECON_PT_import)
+class ROOMRECON_PT_mesh_processing(RoomReconSidebar, bpy.types.Panel):
+    """Mesh Processing: fusion, filtering and remeshing settings, and the run button."""
+
+    bl_label = "Mesh Processing"
+    bl_idname = "ROOMRECON_PT_mesh_processing"
+    bl_parent_id = "ROOMRECON_PT_main"
+
+    def draw(self, context):
+        props = context.scene.roomrecon
+        layout = self.layout
+        settings = props.mesh
+        column = layout.column(align=True)
+        column.label(text="Fusion (when the scan has no mesh)")
+        for name in ("voxel_size", "truncation_voxels", "depth_max", "simplify_ratio"):
+            column.prop(settings, name)
+        column = layout.column(align=True)
+        column.label(text="Filtering")
+        for name in ("filter_distance", "normal_band", "normal_angle_deg", "loop_filter"):
+            column.prop(settings, name)
+        column = layout.column(align=True)
+        column.label(text="Remeshing")
+        for name in ("wall_points_per_metre", "floor_grid", "separate_objects"):
+            column.prop(settings, name)
+        layout.operator("roomrecon.process_mesh", icon="MOD_REMESH")
+        if props.mesh_status:
+            layout.label(text=props.mesh_status)
+
+
+classes = (ROOMRECON_PT_main, ROOMRECON_PT_import, ROOMRECON_PT_mesh_processing)
 
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -2,9 +2,43 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import bpy
 
-from ..core.settings import ImportSettings
+from ..core.settings import ImportSettings, MeshSettings
+
+
+def _blender_property(field: dataclasses.Field):
+    """A bpy property mirroring one settings field: its type, default and help."""
+    label = field.name.replace("_deg", "").replace("_", " ").title()
+    help_text = field.metadata.get("help", "")
+    if field.type in (bool, "bool"):
+        return bpy.props.BoolProperty(name=label, default=field.default, description=help_text)
+    if field.type in (int, "int"):
+        return bpy.props.IntProperty(name=label, default=field.default, description=help_text)
+    return bpy.props.FloatProperty(name=label, default=field.default, description=help_text,
+                                   precision=3)
+
+
+def settings_group(settings_type: type, name: str) -> type:
+    """A PropertyGroup with one property per field of a core settings dataclass."""
+    fields = dataclasses.fields(settings_type)
+
+    def to_settings(self):
+        return settings_type(**{f.name: getattr(self, f.name) for f in fields})
+
+    def from_settings(self, settings) -> None:
+        for f in fields:
+            setattr(self, f.name, getattr(settings, f.name))
+
+    return type(name, (bpy.types.PropertyGroup,), {
+        "__annotations__": {f.name: _blender_property(f) for f in fields},
+        "__doc__": settings_type.__doc__, "to_settings": to_settings,
+        "from_settings": from_settings})
+
+
+RoomReconMeshSettings = settings_group(MeshSettings, "RoomReconMeshSettings")
 
 
 class ImportSettingsProperties:
@@ -39,9 +73,11 @@ class RoomReconSceneProperties(ImportSettingsProperties, bpy.types.PropertyGroup
     floor_height: bpy.props.FloatProperty(name="Floor", unit="LENGTH")
     ceiling_height: bpy.props.FloatProperty(name="Ceiling", unit="LENGTH")
     import_status: bpy.props.StringProperty(name="Status")
+    mesh: bpy.props.PointerProperty(type=RoomReconMeshSettings)
+    mesh_status: bpy.props.StringProperty(name="Mesh Status")
 
 
-classes = (RoomReconSceneProperties,)
+classes = (RoomReconMeshSettings, RoomReconSceneProperties)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
 
 
