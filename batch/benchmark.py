@@ -2,6 +2,7 @@
 
     python batch/benchmark.py planes --scan DIR --pred DIR [--json FILE] [--include-hidden]
     python batch/benchmark.py simulate [--runs 3] [--room sample]
+    python batch/benchmark.py mesh [--runs 5] [--fusion-frames 300]
 
 Speed figures are medians of several runs, printed beside their targets.
 """
@@ -17,9 +18,17 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # Blender's -P does not add it
-from cli_common import script_arguments  # noqa: E402
+from cli_common import REPO, script_arguments  # noqa: E402
 
 SIMULATE_TARGET_S = 90.0
+MESH_PROCESSING_TARGET_S = 0.25
+FUSION_TARGET_S = 10.0
+#: Paper, supplementary table (iPhone 12 Pro, ms): layout parsing, loop check, form
+#: floor/ceiling, mesh processing.
+PAPER_MESH_MS = {"layout_parsing": 3.701, "loop_check": 0.036, "form_floor_ceiling": 2.081,
+                 "mesh_processing": 229.234}
+MESH_COLUMNS = ("layout_parsing", "loop_check", "form_floor_ceiling", "mesh_processing")
+SAMPLE_CACHE = REPO / ".cache"
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -32,6 +41,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     planes.add_argument("--json", type=Path, help="also write the results here")
     planes.add_argument("--include-hidden", action="store_true",
                         help="also score pixels that furniture hides")
+    mesh = commands.add_parser("mesh", help="time the mesh processing steps and TSDF fusion")
+    mesh.add_argument("--runs", type=int, default=5)
+    mesh.add_argument("--fusion-frames", type=int, default=300)
     simulate = commands.add_parser("simulate", help="time the generation of a simulated scan")
     simulate.add_argument("--room", default="sample")
     simulate.add_argument("--runs", type=int, default=3)
@@ -91,12 +103,85 @@ def run_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cached_sample_scan(name: str, frames: int, width: int = 640, height: int = 480) -> Path:
+    """A simulated sample-room scan under .cache/, generated the first time it is needed."""
+    from roomrecon_addon.blender.simulated_scan import generate_scan
+    from roomrecon_addon.core.simulation.capture import CaptureSettings
+
+    folder = SAMPLE_CACHE / name
+    if not (folder / "scan.json").is_file():
+        print(f"simulating {folder} ({frames} frames) ...", flush=True)
+        generate_scan("sample", folder, 0, CaptureSettings(frames=frames, width=width,
+                                                           height=height), overwrite=True)
+    return folder
+
+
+def _median_mesh_timings(layout, original, settings, runs: int) -> dict:
+    from roomrecon_addon.blender.mesh_processing import mathutils_cdt
+    from roomrecon_addon.core.mesh_processing import process_mesh
+    from roomrecon_addon.core.timing import StepClock
+
+    samples = []
+    for _ in range(runs):
+        clock = StepClock()
+        process_mesh(layout, original, settings, mathutils_cdt, clock)
+        samples.append(clock.timings_ms)
+    return {column: statistics.median(s[column] for s in samples) for column in MESH_COLUMNS}
+
+
+def _print_mesh_row(label: str, faces: int, timings: dict) -> None:
+    print(f"{label:<28} {faces:>8} " + " ".join(f"{timings[c]:>12.3f}" for c in MESH_COLUMNS))
+
+
+def run_mesh(args: argparse.Namespace) -> int:
+    """The paper's mesh columns for the sample room and the real scan, the 100k-face target,
+    and TSDF fusion of 300 frames."""
+    from roomrecon_addon.core.formats import load_scan
+    from roomrecon_addon.core.fusion import fused_mesh, simplify
+    from roomrecon_addon.core.settings import MeshSettings
+
+    settings = MeshSettings().processing()
+    scans = {"sample room (simulated)": cached_sample_scan("sample-room", 120)}
+    real = REPO.parent / "shared" / "realdata" / "roomscanalpha"
+    if real.is_dir():
+        scans["real scan (roomscanalpha)"] = real
+    print(f"{'scan':<28} {'faces':>8} " + " ".join(f"{c:>12}" for c in MESH_COLUMNS) + "  [ms]")
+    _print_mesh_row("paper (iPhone 12 Pro)", 0, PAPER_MESH_MS)
+    originals = {}
+    for label, folder in scans.items():
+        scan = load_scan(folder)
+        originals[label] = (scan, fused_mesh(scan.frames, settings.fusion))
+        _print_mesh_row(label, originals[label][1].face_count,
+                        _median_mesh_timings(scan.layout, originals[label][1], settings, args.runs))
+    scan, original = originals["real scan (roomscanalpha)" if real.is_dir()
+                               else "sample room (simulated)"]
+    hundred_k = simplify(original, 100_000 / original.face_count)
+    timings = _median_mesh_timings(scan.layout, hundred_k, settings, args.runs)
+    total_s = (timings["form_floor_ceiling"] + timings["mesh_processing"]) / 1000
+    print(f"mesh processing of {hundred_k.face_count} faces (filter + remesh + combine): "
+          f"median {total_s:.3f} s of {args.runs}; target <= {MESH_PROCESSING_TARGET_S} s "
+          f"({'meets' if total_s <= MESH_PROCESSING_TARGET_S else 'MISSES'}); paper 0.23 s")
+    fusion_scan = load_scan(cached_sample_scan(f"sample-room-{args.fusion_frames}",
+                                               args.fusion_frames, 160, 120))
+    durations = []
+    for _ in range(max(1, args.runs // 2)):
+        start = time.perf_counter()
+        fused_mesh(fusion_scan.frames, settings.fusion)
+        durations.append(time.perf_counter() - start)
+    fusion_s = statistics.median(durations)
+    print(f"TSDF fusion + QEM of {len(fusion_scan.frames)} frames at 256x192: median "
+          f"{fusion_s:.2f} s of {len(durations)}; target <= {FUSION_TARGET_S:.0f} s "
+          f"({'meets' if fusion_s <= FUSION_TARGET_S else 'MISSES'})")
+    return 0
+
+
 def main(argv: list[str]) -> int:
     args = parse_args(argv)
     from roomrecon_addon.core.errors import RoomReconError
 
     try:
-        return {"planes": run_planes, "simulate": run_simulate}[args.command](args)
+        return {"planes": run_planes, "simulate": run_simulate,
+                "mesh": run_mesh}[args.command](args)
     except RoomReconError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -14,7 +14,6 @@ import json
 import os
 import sys
 import tempfile
-import time
 import traceback
 from pathlib import Path
 
@@ -44,23 +43,18 @@ def write_json_atomically(path: Path, document: dict) -> None:
     os.replace(temporary, path)
 
 
-class StepTimer:
-    """Print one progress line per step and collect its duration in milliseconds."""
+#: The pipeline's steps in order, named as in the paper's timing table.
+STEPS = ["import", "capture", "layout_parsing", "loop_check", "form_floor_ceiling",
+         "mesh_processing"]
 
-    def __init__(self, steps: list[str]):
-        self.steps = steps
-        self.timings_ms: dict[str, float] = {}
 
-    def run(self, name: str, function, *args):
-        """Run one step, print its progress line, and return its result."""
-        number = self.steps.index(name) + 1
-        print(f"[{number}/{len(self.steps)}] {name} ...", flush=True)
-        start = time.perf_counter()
-        result = function(*args)
-        self.timings_ms[name] = round((time.perf_counter() - start) * 1000.0, 3)
-        print(f"[{number}/{len(self.steps)}] {name} done in {self.timings_ms[name]:.0f} ms",
-              flush=True)
-        return result
+def progress_line(name: str, milliseconds: float | None) -> None:
+    """Print one line when a step starts and one when it ends."""
+    number = f"[{STEPS.index(name) + 1}/{len(STEPS)}]" if name in STEPS else "[-]"
+    if milliseconds is None:
+        print(f"{number} {name} ...", flush=True)
+    else:
+        print(f"{number} {name} done in {milliseconds:.0f} ms", flush=True)
 
 
 def scan_summary(scan) -> dict:
@@ -75,22 +69,46 @@ def scan_summary(scan) -> dict:
             "warnings": list(scan.warnings)}
 
 
+def mesh_summary(result, layout) -> dict:
+    """The report's "mesh" section, with how well M_original agrees with each plane."""
+    from roomrecon_addon.core.plane_agreement import plane_agreement
+
+    return {"original_faces": result.original.face_count, "filtering": result.filter_counts,
+            "plane_agreement": plane_agreement(result.original, layout),
+            "layout_faces": result.layout_mesh.face_count,
+            "combined_faces": result.combined.face_count, "closed": result.loop.closed,
+            "mbb": {"center": result.mbb.center.tolist(), "width": result.mbb.width,
+                    "height": result.mbb.height, "align": result.mbb.align.tolist()},
+            "warnings": result.warnings}
+
+
 def run(args: argparse.Namespace) -> dict:
     """Run every step on a fresh scene and return the report."""
     import bpy
 
+    from roomrecon_addon.blender.mesh_processing import run_mesh_processing
     from roomrecon_addon.blender.scan_import import import_scan
     from roomrecon_addon.core.settings import load_settings
+    from roomrecon_addon.core.timing import StepClock
 
     if args.out.resolve() == args.scan.resolve() or args.scan.resolve() in args.out.resolve().parents:
         raise ValueError(f"{args.out}: the output folder must lie outside the scan folder")
     settings = load_settings(args.config)
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    timer = StepTimer(["import"])
-    result = timer.run("import", import_scan, bpy.context.scene, args.scan, settings.import_)
-    timer.timings_ms["total"] = round(sum(timer.timings_ms.values()), 3)
-    return {"scan": scan_summary(result.scan), "settings": settings.to_document(),
-            "timings_ms": timer.timings_ms}
+    clock = StepClock(progress_line)
+    with clock.step("import"):
+        scan = import_scan(bpy.context.scene, args.scan, settings.import_).scan
+    report = {"scan": scan_summary(scan), "settings": settings.to_document()}
+    if scan.layout is not None and (scan.frames or scan.mesh_path):
+        result = run_mesh_processing(bpy.context.scene, scan, settings.mesh.processing(), clock,
+                                     settings.mesh.separate_objects)
+        report["mesh"] = mesh_summary(result, scan.layout)
+    else:
+        print("mesh processing skipped: the scan has no depth frames or mesh", flush=True)
+    report["counts"] = {"frames": len(scan.frames),
+                        "faces": report.get("mesh", {}).get("combined_faces", 0)}
+    report["timings_ms"] = dict(clock.timings_ms, total=round(sum(clock.timings_ms.values()), 3))
+    return report
 
 
 def main(argv: list[str]) -> int:

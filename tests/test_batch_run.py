@@ -22,7 +22,9 @@ def test_real_scan_runs_and_writes_the_report(tmp_path):
     out = tmp_path / "real"
     result = run_batch("--scan", str(realdata_path("roomscanalpha")), "--out", str(out))
     assert result.returncode == 0, result.stderr
-    assert "[1/1] import" in result.stdout
+    for number, step in enumerate(["import", "capture", "layout_parsing", "loop_check",
+                                   "form_floor_ceiling", "mesh_processing"], start=1):
+        assert f"[{number}/6] {step} done in" in result.stdout
     report = json.loads((out / "report.json").read_text())
     scan = report["scan"]
     assert (scan["format"], scan["frames"], scan["walls"], scan["closed"]) == \
@@ -30,6 +32,12 @@ def test_real_scan_runs_and_writes_the_report(tmp_path):
     assert scan["floor_height"] == pytest.approx(-1.33, abs=0.03)
     assert scan["ceiling_height"] == pytest.approx(1.67, abs=0.02)
     assert report["timings_ms"]["import"] > 0
+    assert set(report["timings_ms"]) == {"import", "capture", "layout_parsing", "loop_check",
+                                         "form_floor_ceiling", "mesh_processing", "total"}
+    mesh = report["mesh"]
+    assert mesh["closed"] and mesh["original_faces"] > 100_000
+    assert 0 < mesh["filtering"]["kept"] < mesh["original_faces"]
+    assert report["counts"]["faces"] == mesh["combined_faces"]
 
 
 def test_runs_the_way_blender_runs_it(tmp_path):

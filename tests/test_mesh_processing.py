@@ -1,0 +1,252 @@
+"""Mesh processing (paper section 3.4): loop check, MBB, filtering, remeshing, M_combined."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import realdata_path
+from roomrecon_addon.core.errors import LayoutError, RoomReconError
+from roomrecon_addon.core.layout import layout_from_corners
+from roomrecon_addon.core.loop_check import check_loop
+from roomrecon_addon.core.mbb import minimum_bounding_box
+from roomrecon_addon.core.mesh_filtering import (REMOVED_DISTANCE, REMOVED_NORMAL, REMOVED_OUTSIDE,
+                                                 FilterSettings, filter_mesh)
+from roomrecon_addon.core.mesh_processing import MeshProcessingSettings, check_original, process_mesh
+from roomrecon_addon.core.simulation.room import load_room
+from roomrecon_addon.core.timing import StepClock
+from roomrecon_addon.core.triangle_mesh import (TriangleMesh, boundary_edge_count,
+                                                euler_characteristic)
+
+bpy = pytest.importorskip("bpy")
+from roomrecon_addon.blender.mesh_processing import mathutils_cdt  # noqa: E402
+
+ROOM = layout_from_corners([[0, 0], [0, 4], [5, 4], [5, 0]], 0.0, 2.6)
+
+
+def square(centre, normal, size=0.02) -> TriangleMesh:
+    """Two triangles of a small square facing `normal`."""
+    normal = np.asarray(normal, float) / np.linalg.norm(normal)
+    a = np.cross(normal, [0, 0, 1.0] if abs(normal[2]) < 0.9 else [1.0, 0, 0])
+    a /= np.linalg.norm(a)
+    b = np.cross(normal, a)
+    c = np.asarray(centre, float)
+    vertices = np.array([c - a * size - b * size, c + a * size - b * size,
+                         c + a * size + b * size, c - a * size + b * size])
+    return TriangleMesh(vertices, np.array([[0, 1, 2], [0, 2, 3]]))
+
+
+def squares(specs) -> TriangleMesh:
+    from roomrecon_addon.core.triangle_mesh import concatenate
+
+    return concatenate([square(c, n) for c, n in specs])
+
+
+def test_loop_check_tells_closed_from_open_and_rejects_crossings():
+    assert check_loop(ROOM).closed
+    opened = layout_from_corners([[0, 3], [0, 0], [4, 0], [4, 3]], 0, 2.5, closed=False)
+    loop = check_loop(opened)
+    assert not loop.closed and len(loop.outline) == 4
+    bowtie = layout_from_corners([[0, 0], [2, 2], [2, 0], [0, 2]], 0, 2.5)
+    with pytest.raises(LayoutError, match="crosses itself"):
+        check_loop(bowtie)
+
+
+def test_minimum_bounding_box_of_a_rotated_rectangle():
+    angle = np.radians(30)
+    axis = np.array([np.cos(angle), np.sin(angle)])
+    across = np.array([-axis[1], axis[0]])
+    corners = np.array([[0, 0], axis * 6, axis * 6 + across * 2.5, across * 2.5]) + [1, 2]
+    box = minimum_bounding_box(np.vstack([corners, corners.mean(axis=0)]))
+    assert (box.width, box.height) == pytest.approx((6.0, 2.5))
+    np.testing.assert_allclose(box.align, axis, atol=1e-12)
+    np.testing.assert_allclose(box.center, corners.mean(axis=0), atol=1e-12)
+
+
+def test_each_filter_removes_what_it_should():
+    mesh = squares([
+        ([0.02, 2.0, 1.3], [1, 0, 0]),    # on wall 0: distance
+        ([0.07, 2.0, 1.3], [1, 0, 0]),    # 7 cm from wall 0, parallel: normal
+        ([0.07, 2.0, 1.3], [0, 1, 0]),    # 7 cm from wall 0, perpendicular: kept
+        ([2.5, 2.0, 0.5], [0, 0, 1]),     # 50 cm above the floor: kept
+        ([2.5, 2.0, 0.01], [0, 0, 1]),    # on the floor: distance
+        ([-0.5, 2.0, 1.3], [1, 0, 0]),    # behind wall 0: outside the loop
+        ([2.5, 2.0, 2.8], [0, 0, -1]),    # above the ceiling: outside
+        ([2.5, 3.93, 1.0], [0, -1, 0]),   # 7 cm from wall 1, parallel: normal
+    ])
+    reasons = filter_mesh(mesh, ROOM, check_loop(ROOM)).reasons.reshape(-1, 2)[:, 0]
+    assert reasons.tolist() == [REMOVED_DISTANCE, REMOVED_NORMAL, 0, 0, REMOVED_DISTANCE,
+                                REMOVED_OUTSIDE, REMOVED_OUTSIDE, REMOVED_NORMAL]
+    loose = FilterSettings(distance=0.01, normal_band=0.02, loop_based=False)
+    relaxed = filter_mesh(mesh, ROOM, check_loop(ROOM), loose).reasons.reshape(-1, 2)[:, 0]
+    assert relaxed[1] == 0 and relaxed[5] == 0
+
+
+def process(layout, original=None) -> tuple:
+    original = original or squares([([2.5, 2.0, 0.5], [0, 0, 1])])
+    clock = StepClock()
+    result = process_mesh(layout, original, MeshProcessingSettings(), mathutils_cdt, clock)
+    return result, clock
+
+
+@pytest.mark.parametrize("name", ["sample", "lshape"])
+def test_closed_rooms_remesh_into_one_closed_labelled_surface(name):
+    layout = load_room(name).layout()
+    result, clock = process(layout)
+    remeshed = result.layout_mesh
+    assert boundary_edge_count(remeshed) == 0
+    assert euler_characteristic(remeshed) == 2
+    count = len(layout.walls)
+    assert set(np.unique(remeshed.labels)) == set(range(count + 2))
+    assert set(np.unique(result.combined.labels)) == set(range(-1, count + 2))
+    assert set(clock.timings_ms) == {"layout_parsing", "loop_check", "form_floor_ceiling",
+                                     "mesh_processing"}
+
+
+def test_remeshed_planes_face_into_the_room_on_a_five_per_metre_grid():
+    result, _ = process(ROOM)
+    mesh = result.layout_mesh
+    normals, centroids = mesh.face_normals(), mesh.face_centroids()
+    for index, wall in enumerate(ROOM.walls):
+        faces = mesh.labels == index
+        assert (normals[faces] @ wall.normal > 0.999).all()
+        used = np.unique(mesh.faces[faces])
+        columns = int(np.ceil(wall.length * 5)) + 1
+        assert len(used) == columns * (int(np.ceil(2.6 * 5)) + 1)
+    assert (normals[mesh.labels == 4][:, 2] > 0.999).all()
+    assert (normals[mesh.labels == 5][:, 2] < -0.999).all()
+    assert np.allclose(centroids[mesh.labels == 5][:, 2], 2.6)
+
+
+def test_an_open_room_uses_its_hull_and_stays_open_on_the_missing_side():
+    layout = load_room("open").layout()
+    result, _ = process(layout)
+    assert not result.loop.closed
+    assert boundary_edge_count(result.layout_mesh) > 0
+    floor = result.layout_mesh.labels == len(layout.walls)
+    area = result.layout_mesh.face_areas()[floor].sum()
+    assert area == pytest.approx(5 * 4, rel=1e-6)
+
+
+def test_the_real_scan_layout_with_its_11_cm_wall_remeshes_watertight(roomscanalpha):
+    from roomrecon_addon.core.formats import load_scan
+
+    layout = load_scan(roomscanalpha).layout
+    result, _ = process(layout)
+    assert boundary_edge_count(result.layout_mesh) == 0
+    assert euler_characteristic(result.layout_mesh) == 2
+    short = int(np.argmin([w.length for w in layout.walls]))
+    assert (result.layout_mesh.labels == short).sum() >= 2
+
+
+@pytest.mark.parametrize("mesh, problem", [
+    (TriangleMesh(np.zeros((0, 3)), np.zeros((0, 3), int)), "empty"),
+    (square([2500, 2000, 1300], [1, 0, 0], size=500), "millimetres"),
+    (square([30, 30, 1], [1, 0, 0], size=2), "encloses only"),
+])
+def test_bad_meshes_get_a_clear_error(mesh, problem):
+    with pytest.raises(RoomReconError, match=problem):
+        check_original(mesh, ROOM, "mesh.ply")
+
+
+@pytest.fixture(scope="module")
+def simulated_sample(tmp_path_factory) -> Path:
+    """The built-in sample room, simulated with fewer and smaller frames than the demo."""
+    from roomrecon_addon.blender.simulated_scan import generate_scan
+    from roomrecon_addon.core.simulation.capture import CaptureSettings
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    return generate_scan("sample", tmp_path_factory.mktemp("mesh") / "sample", seed=0,
+                         capture=CaptureSettings(frames=60, width=320, height=240),
+                         pixels_per_metre=100)
+
+
+def _box_distance(box, points):
+    local = (points - box.center) @ box.rotation
+    q = np.abs(local) - box.half
+    return np.abs(np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0))
+
+
+def test_filtering_the_fused_sample_room_removes_planes_and_keeps_furniture(simulated_sample):
+    """Against the simulator's truth: >= 99 % of faces on the true planes removed, >= 95 % of
+    furniture faces farther than 10 cm from every plane kept."""
+    from roomrecon_addon.core.formats import load_scan
+    from roomrecon_addon.core.fusion import fused_mesh
+    from roomrecon_addon.core.mesh_filtering import plane_distances
+    from roomrecon_addon.core.simulation.geometry import room_geometry
+    from roomrecon_addon.core.simulation.room import room_from_document
+
+    scan = load_scan(simulated_sample)
+    original = fused_mesh(scan.frames)
+    room = room_from_document(json.loads((simulated_sample / "gt" / "room.json").read_text()))
+    truth = room.layout()
+    centroids = original.face_centroids()
+    everywhere = np.ones(len(centroids), bool)
+    to_planes = np.abs(plane_distances(truth, everywhere, centroids, 0.0)[0]).min(axis=1)
+    to_furniture = np.min([_box_distance(b, centroids) for b in room_geometry(room).boxes], axis=0)
+    on_planes = (to_planes < 0.03) & (to_furniture > 0.10)
+    furniture = (to_furniture < 0.03) & (to_planes > 0.10)
+    assert on_planes.sum() > 10000 and furniture.sum() > 1000
+    keep = filter_mesh(original, scan.layout, check_loop(scan.layout)).keep
+    assert (~keep[on_planes]).mean() >= 0.99
+    assert keep[furniture].mean() >= 0.95
+
+
+def test_fused_sample_room_agrees_with_its_layout(simulated_sample):
+    from roomrecon_addon.core.formats import load_scan
+    from roomrecon_addon.core.fusion import fused_mesh
+    from roomrecon_addon.core.plane_agreement import plane_agreement
+
+    scan = load_scan(simulated_sample)
+    report = plane_agreement(fused_mesh(scan.frames), scan.layout)
+    for name, row in report.items():
+        assert row["faces"] > 1000 and row["median_m"] < 0.02, (name, row)
+
+
+def test_fusing_the_real_scan_gives_a_floor_on_the_layout_floor(roomscanalpha):
+    from roomrecon_addon.core.formats import load_scan
+    from roomrecon_addon.core.fusion import fuse_depth
+    from roomrecon_addon.core.plane_agreement import plane_agreement
+
+    scan = load_scan(roomscanalpha)
+    fused = fuse_depth(scan.frames)
+    assert 250_000 < fused.face_count < 400_000
+    report = plane_agreement(fused, scan.layout)
+    assert report["floor"]["median_m"] < 0.02
+    assert report["floor"]["faces"] > 10000
+
+
+@pytest.fixture
+def addon(clean_blender):
+    import roomrecon_addon
+
+    roomrecon_addon.register()
+    yield clean_blender
+    roomrecon_addon.unregister()
+
+
+def test_process_mesh_operator_builds_m_combined_with_semantics(addon, simulated_sample):
+    assert bpy.ops.roomrecon.import_scan(filepath=str(simulated_sample)) == {"FINISHED"}
+    bpy.context.scene.roomrecon.mesh.separate_objects = True
+    assert bpy.ops.roomrecon.process_mesh() == {"FINISHED"}
+    combined = bpy.data.objects["M_combined"]
+    labels = np.empty(len(combined.data.polygons), dtype=np.int32)
+    combined.data.attributes["rr_semantic"].data.foreach_get("value", labels)
+    assert set(np.unique(labels)) == {-1, 0, 1, 2, 3, 4, 5}
+    assert [m.name for m in combined.data.materials] == ["RR wall", "RR floor", "RR ceiling",
+                                                         "RR object"]
+    for name in ("Wall_00_mesh", "Floor_mesh", "Ceiling_mesh", "Objects"):
+        assert name in bpy.data.objects
+    assert bpy.data.objects["M_original"].hide_viewport
+    assert "kept" in bpy.context.scene.roomrecon.mesh_status
+
+
+def test_process_mesh_on_a_layout_only_scan_fails_cleanly(addon):
+    bpy.ops.roomrecon.import_scan(filepath=str(realdata_path("roomplan", "libroom", "Room.json")))
+    before = sorted(o.name for o in bpy.data.objects)
+    with pytest.raises(RuntimeError, match="needs depth maps"):
+        bpy.ops.roomrecon.process_mesh()
+    assert sorted(o.name for o in bpy.data.objects) == before
