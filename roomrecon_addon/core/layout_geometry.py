@@ -42,3 +42,12 @@ def point_in_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         crosses = ((ay > y) != (by > y)) & (x < (bx - ax) * (y - ay) / (by - ay) + ax)
     return np.count_nonzero(crosses, axis=1) % 2 == 1
+
+
+def distance_to_outline(points: np.ndarray, outline: np.ndarray) -> np.ndarray:
+    """Distance from each 2-D point to the nearest edge of a closed outline."""
+    a, b = outline, np.roll(outline, -1, axis=0)
+    ab = b - a
+    t = np.clip(((points[:, None] - a) * ab).sum(-1) / (ab * ab).sum(-1), 0, 1)
+    nearest = a + t[..., None] * ab
+    return np.linalg.norm(points[:, None] - nearest, axis=2).min(axis=1)

@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 
 from .layout import Layout
-from .layout_geometry import point_in_polygon
+from .layout_geometry import distance_to_outline, point_in_polygon
 from .loop_check import LoopCheck
 from .mbb import MinimumBoundingBox
 from .triangle_mesh import TriangleMesh, concatenate, weld
@@ -95,17 +95,9 @@ def floor_triangulation(layout: Layout, loop: LoopCheck, mbb: MinimumBoundingBox
                      for a in steps for b in steps])
     spacing = min(mbb.width, mbb.height) / max(1, settings.floor_grid - 1)
     inside = point_in_polygon(grid, loop.outline) & (
-        _distance_to_outline(grid, loop.outline) > EDGE_CLEARANCE * spacing)
+        distance_to_outline(grid, loop.outline) > EDGE_CLEARANCE * spacing)
     points = np.vstack([boundary, grid[inside]])
     return triangulate(points, _loop_edges(len(boundary)))
-
-
-def _distance_to_outline(points: np.ndarray, outline: np.ndarray) -> np.ndarray:
-    a, b = outline, np.roll(outline, -1, axis=0)
-    ab = b - a
-    t = np.clip(((points[:, None] - a) * ab).sum(-1) / (ab * ab).sum(-1), 0, 1)
-    nearest = a + t[..., None] * ab
-    return np.linalg.norm(points[:, None] - nearest, axis=2).min(axis=1)
 
 
 def horizontal_meshes(layout: Layout, loop: LoopCheck, mbb: MinimumBoundingBox,

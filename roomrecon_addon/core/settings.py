@@ -63,13 +63,56 @@ class MeshSettings:
 
 
 @dataclass
+class AcquisitionSettings:
+    """Texture image acquisition: C_sampled, the capture plan and C_recaptured (section 3.5)."""
+
+    sample_window: int = setting(4, "C_sampled keeps the sharpest frame of this many")
+    sample_min_translation_m: float = setting(0.3, "...and any other that moved this far (m)")
+    sample_min_rotation_deg: float = setting(20.0, "...or turned this much (degrees)")
+    margin: float = setting(0.1, "Extra distance so that a photo covers its sub-plane with room")
+    max_distance: float = setting(5.0, "Farthest allowed camera distance to a sub-plane (m)")
+    min_subplane_m: float = setting(0.3, "Sub-planes are not split below this size (m)")
+    wall_clearance_m: float = setting(0.2, "A camera position keeps this far from the walls (m)")
+    eye_height_m: float = setting(1.5, "Standing camera height above the floor (m)")
+    full_floor_ceiling: bool = setting(False, "Cover floor and ceiling fully, not by one "
+                                              "sample photo each")
+    max_blocked: float = setting(0.1, "Share of blocked sight lines that makes a position "
+                                      "infeasible")
+    max_offset_m: float = setting(1.0, "A photo belongs to a sub-plane within this distance "
+                                       "of its planned position (m)")
+    max_angle_deg: float = setting(30.0, "...and this angle of its planned view (degrees)")
+
+    def plan(self):
+        """The core PlanSettings."""
+        from .capture_plan import PlanSettings
+
+        return PlanSettings(self.margin, self.max_distance, self.min_subplane_m,
+                            self.wall_clearance_m, self.eye_height_m, self.full_floor_ceiling,
+                            self.max_blocked)
+
+    def sampling(self):
+        """The core SamplingSettings for C_sampled."""
+        from .frame_sampling import SamplingSettings
+
+        return SamplingSettings(self.sample_window, self.sample_min_translation_m,
+                                self.sample_min_rotation_deg)
+
+    def assignment(self):
+        """The core AssignmentSettings for C_recaptured."""
+        from .recapture import AssignmentSettings
+
+        return AssignmentSettings(self.max_offset_m, self.max_angle_deg)
+
+
+@dataclass
 class Settings:
     """Every step's settings."""
 
     import_: ImportSettings = field(default_factory=ImportSettings)
     mesh: MeshSettings = field(default_factory=MeshSettings)
+    capture: AcquisitionSettings = field(default_factory=AcquisitionSettings)
 
-    SECTIONS = {"import": "import_", "mesh": "mesh"}
+    SECTIONS = {"import": "import_", "mesh": "mesh", "capture": "capture"}
 
     def to_document(self) -> dict:
         """The settings as a JSON-ready dict keyed by section name."""
