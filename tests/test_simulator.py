@@ -97,7 +97,11 @@ def test_scan_is_a_roomrecon_scan_with_the_exact_layout(scan):
 
 
 def test_ground_truth_planes_reproject_onto_the_sharp_frames(scan):
-    """On pixels that see an unshadowed plane, in frames without blur, GT = render."""
+    """On pixels that see an unshadowed plane, in frames without motion blur, the GT planes
+    seen through the true pose and the camera's known video softening equal the render."""
+    from roomrecon_addon.core.simulation.capture import soften
+
+    sigma = json.loads((scan / "gt" / "frames.json").read_text())["capture"]["video_softening_px"]
     room = small_room()
     geometry, frames = room_geometry(room), layout_plane_frames(room.layout())
     images = ground_truth_images(scan, frames)
@@ -111,8 +115,11 @@ def test_ground_truth_planes_reproject_onto_the_sharp_frames(scan):
                                            np.array(truth[index]["true_camera_to_world"]))
         rendered = cv2.imread(str(frame.image_path)).astype(np.float32)
         compared = (plane_ids >= 0) & (view[..., 3] == 0)
-        assert compared.mean() > 0.5
-        assert psnr(view[..., :3] / 255, rendered / 255, compared) >= 30.0, frame.name
+        # Pixels within the PSF's reach of furniture or shadow mix in what GT lacks.
+        compared = cv2.erode(compared.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+        assert compared.mean() > 0.4
+        seen = soften(view[..., :3], sigma)
+        assert psnr(seen / 255, rendered / 255, compared) >= 30.0, frame.name
 
 
 def test_reported_poses_carry_the_configured_drift(scan):

@@ -25,8 +25,8 @@ from ..core.formats.roomrecon_scan import write_document
 from ..core.plane_frames import PIXELS_PER_METRE, layout_plane_frames
 from ..core.scan import DepthSource, Frame, Intrinsics
 from ..core.simulation.appearance import PlaneAppearance, plane_appearance
-from ..core.simulation.capture import (MIN_BLUR_PX, CaptureSettings, RecaptureSettings,
-                                       base_intrinsics,
+from ..core.simulation.capture import (CaptureSettings, RecaptureSettings,
+                                       base_intrinsics, soften,
                                        lidar_depth, motion_blur, perturb_pose, sample_frames)
 from ..core.simulation.geometry import RoomGeometry, room_geometry
 from ..core.simulation.room import Room, load_room, room_from_document
@@ -162,8 +162,8 @@ def _capture_frame(scene, geometry: RoomGeometry, frame, capture: CaptureSetting
     """Render, blur and write one keyframe and its depth; return it as the scan reports it."""
     image_path = folder / "images" / f"{frame.name}.png"
     simulation.render_view(scene, frame.intrinsics, frame.true_pose, image_path)
-    if frame.blur_length_px >= MIN_BLUR_PX:
-        cv2.imwrite(str(image_path), motion_blur(cv2.imread(str(image_path)), frame.blur_px))
+    image = soften(cv2.imread(str(image_path)), capture.video_softening_px)
+    cv2.imwrite(str(image_path), motion_blur(image, frame.blur_px))
     depth_path = folder / "depth" / f"{frame.name}.png"
     write_uint16_png(depth_path, lidar_depth(geometry, frame.intrinsics, frame.true_pose,
                                              capture, rng), 0.001)

@@ -39,6 +39,9 @@ class CaptureSettings:
     depth_max_m: float = 5.0
     depth_hole_fraction: float = 0.02
     intrinsics_jitter: float = 0.001
+    #: Video keyframes are softer than still photos (demosaicing, noise reduction and
+    #: compression in the phone's video pipeline): a Gaussian PSF of this sigma (px).
+    video_softening_px: float = 1.0
 
 
 @dataclass
@@ -169,6 +172,13 @@ def motion_kernel(blur_px: np.ndarray) -> np.ndarray:
         kernel[y0 + 1, x0] += (1 - fx) * fy
         kernel[y0 + 1, x0 + 1] += fx * fy
     return (kernel / kernel.sum()).astype(np.float32)
+
+
+def soften(image: np.ndarray, sigma_px: float) -> np.ndarray:
+    """The video pipeline's softening: a Gaussian PSF (nothing when sigma is 0)."""
+    if sigma_px <= 0:
+        return image
+    return cv2.GaussianBlur(image, (0, 0), sigma_px, borderType=cv2.BORDER_REFLECT)
 
 
 def motion_blur(image: np.ndarray, blur_px: np.ndarray) -> np.ndarray:
