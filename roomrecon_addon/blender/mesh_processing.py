@@ -18,8 +18,9 @@ from ..core.mesh_processing import (OBJECT_LABEL, MeshProcessingResult, MeshProc
                                     check_original, original_mesh, process_mesh)
 from ..core.scan import Scan
 from ..core.timing import StepClock
-from ..core.triangle_mesh import TriangleMesh
+from ..core.triangle_mesh import TriangleMesh, concatenate
 from .datablocks import remove_created_since, snapshot, undone_on_error
+from .scene_reading import object_triangles
 from .scene_building import COLLECTION_NAME, new_collection
 
 #: delaunay_2d_cdt's output type 1: the triangles inside the constraint edges.
@@ -49,26 +50,12 @@ def read_mesh_file(path: Path) -> TriangleMesh:
     try:
         with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
             importer(filepath=str(path))
-        parts = [_world_triangles(obj) for obj in scene.objects if obj.type == "MESH"]
+        parts = [object_triangles(obj) for obj in scene.objects if obj.type == "MESH"]
     finally:
         remove_created_since(before)
     if not parts:
         raise ScanFormatError(path, "holds no mesh")
-    offsets = np.cumsum([0] + [len(v) for v, _ in parts[:-1]])
-    return TriangleMesh(np.concatenate([v for v, _ in parts]),
-                        np.concatenate([f + o for (_, f), o in zip(parts, offsets)]))
-
-
-def _world_triangles(obj) -> tuple[np.ndarray, np.ndarray]:
-    mesh = obj.data
-    mesh.calc_loop_triangles()
-    vertices = np.empty(len(mesh.vertices) * 3)
-    mesh.vertices.foreach_get("co", vertices)
-    triangles = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int64)
-    mesh.loop_triangles.foreach_get("vertices", triangles)
-    matrix = np.array(obj.matrix_world)
-    world = vertices.reshape(-1, 3) @ matrix[:3, :3].T + matrix[:3, 3]
-    return world, triangles.reshape(-1, 3)
+    return concatenate(parts)
 
 
 def _semantic_materials() -> list[bpy.types.Material]:

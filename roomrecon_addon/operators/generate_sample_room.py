@@ -9,9 +9,9 @@ import bpy
 
 from ..blender.scan_import import import_scan
 from ..blender.simulated_scan import generate_scan
-from ..core.errors import RoomReconError
 from ..core.simulation.capture import CaptureSettings
 from ..core.simulation.room import BUILTIN_ROOMS
+from .progress import run_step
 
 
 def default_sample_folder(room: str, seed: int, frames: int) -> Path:
@@ -43,19 +43,16 @@ class ROOMRECON_OT_generate_sample_room(bpy.types.Operator):
     def execute(self, context):
         folder = Path(bpy.path.abspath(self.folder)) if self.folder else \
             default_sample_folder(self.room, self.seed, self.frames)
-        window_manager = context.window_manager
-        window_manager.progress_begin(0, 100)
-        try:
+
+        def work(progress):
             if self.regenerate or not (folder / "scan.json").is_file():
                 generate_scan(self.room, folder, self.seed, CaptureSettings(frames=self.frames),
-                              self.pixels_per_metre, overwrite=True,
-                              progress=lambda f, text: window_manager.progress_update(int(f * 90)))
-            result = import_scan(context.scene, folder, context.scene.roomrecon.import_settings())
-        except (RoomReconError, OSError) as error:
-            self.report({"ERROR"}, str(error))
+                              self.pixels_per_metre, overwrite=True, progress=progress)
+            return import_scan(context.scene, folder, context.scene.roomrecon.import_settings())
+
+        result = run_step(self, context, work)
+        if result is None:
             return {"CANCELLED"}
-        finally:
-            window_manager.progress_end()
         context.scene.roomrecon.scan_path = str(folder)
         context.scene.roomrecon.scan_format = result.scan.format
         self.report({"INFO"}, f"Sample room {self.room}: {len(result.scan.frames)} frames in {folder}")

@@ -6,9 +6,9 @@ import bpy
 from bpy_extras.io_utils import ImportHelper
 
 from ..blender.scan_import import import_scan
-from ..core.errors import RoomReconError
 from ..core.settings import ImportSettings
 from ..panels.properties import ImportSettingsProperties
+from .progress import run_step
 
 
 class ROOMRECON_OT_import_scan(ImportSettingsProperties, bpy.types.Operator, ImportHelper):
@@ -23,29 +23,15 @@ class ROOMRECON_OT_import_scan(ImportSettingsProperties, bpy.types.Operator, Imp
 
     def execute(self, context):
         settings = self.import_settings()
-        window_manager = context.window_manager
-        window_manager.progress_begin(0, 100)
-        try:
-            result = import_scan(context.scene, self.filepath, settings,
-                                 lambda fraction, text: self._progress(context, fraction, text))
-        except (RoomReconError, OSError) as error:
-            self.report({"ERROR"}, str(error))
+        result = run_step(self, context, lambda progress: import_scan(
+            context.scene, self.filepath, settings, progress))
+        if result is None:
             return {"CANCELLED"}
-        finally:
-            window_manager.progress_end()
-            if context.workspace is not None:
-                context.workspace.status_text_set(None)
         self._store(context.scene.roomrecon, result.scan, settings)
         for warning in result.scan.warnings:
             self.report({"WARNING"}, warning)
         self.report({"INFO"}, context.scene.roomrecon.import_status)
         return {"FINISHED"}
-
-    @staticmethod
-    def _progress(context, fraction: float, text: str) -> None:
-        context.window_manager.progress_update(int(fraction * 100))
-        if context.workspace is not None:
-            context.workspace.status_text_set(f"RoomRecon: {text}")
 
     def _store(self, props, scan, settings: ImportSettings) -> None:
         """Remember the scan and its figures on the scene for the panel and later steps."""

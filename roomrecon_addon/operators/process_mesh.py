@@ -9,8 +9,8 @@ import bpy
 
 from ..blender.mesh_processing import run_mesh_processing
 from ..blender.scan_import import read_scan
-from ..core.errors import RoomReconError
 from ..core.timing import StepClock
+from .progress import run_step
 
 
 class ROOMRECON_OT_process_mesh(bpy.types.Operator):
@@ -27,19 +27,16 @@ class ROOMRECON_OT_process_mesh(bpy.types.Operator):
     def execute(self, context):
         props = context.scene.roomrecon
         settings = props.mesh.to_settings()
-        window_manager = context.window_manager
-        window_manager.progress_begin(0, 100)
         clock = StepClock()
-        try:
+
+        def work(progress):
             scan = read_scan(Path(props.scan_path), props.import_settings())
-            result = run_mesh_processing(
-                context.scene, scan, settings.processing(), clock, settings.separate_objects,
-                lambda fraction, text: window_manager.progress_update(int(fraction * 100)))
-        except (RoomReconError, OSError) as error:
-            self.report({"ERROR"}, str(error))
+            return run_mesh_processing(context.scene, scan, settings.processing(), clock,
+                                       settings.separate_objects, progress)
+
+        result = run_step(self, context, work)
+        if result is None:
             return {"CANCELLED"}
-        finally:
-            window_manager.progress_end()
         counts = result.filter_counts
         props.mesh_status = (f"{result.original.face_count} faces -> {counts['kept']} kept, "
                              f"layout {result.layout_mesh.face_count} faces "

@@ -75,6 +75,34 @@ class ROOMRECON_PT_mesh_processing(RoomReconSidebar, bpy.types.Panel):
             layout.label(text=props.mesh_status)
 
 
-classes = (ROOMRECON_PT_main, ROOMRECON_PT_import, ROOMRECON_PT_mesh_processing)
+class ROOMRECON_PT_capture_plan(RoomReconSidebar, bpy.types.Panel):
+    """Capture Plan: divide and conquer settings, the plan, its guides and the photos."""
+
+    bl_label = "Capture Plan"
+    bl_idname = "ROOMRECON_PT_capture_plan"
+    bl_parent_id = "ROOMRECON_PT_main"
+
+    def draw(self, context):
+        props = context.scene.roomrecon
+        layout = self.layout
+        column = layout.column(align=True)
+        for name in ("margin", "max_distance", "min_subplane_m", "wall_clearance_m",
+                     "eye_height_m", "full_floor_ceiling"):
+            column.prop(props.capture, name)
+        column = layout.column(align=True)
+        column.label(text="Sharp frames (C_sampled)")
+        for name in ("sample_window", "sample_min_translation_m", "sample_min_rotation_deg"):
+            column.prop(props.capture, name)
+        layout.operator("roomrecon.plan_capture", icon="VIEW_CAMERA")
+        row = layout.row(align=True)
+        row.operator("roomrecon.toggle_capture_guides", icon="HIDE_OFF")
+        row.operator("roomrecon.mark_captured", icon="CHECKMARK")
+        layout.operator("roomrecon.assign_photos", icon="IMAGE_DATA")
+        if props.capture_status:
+            layout.label(text=props.capture_status)
+
+
+classes = (ROOMRECON_PT_main, ROOMRECON_PT_import, ROOMRECON_PT_mesh_processing,
+           ROOMRECON_PT_capture_plan)
 
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -6,7 +6,7 @@ import dataclasses
 
 import bpy
 
-from ..core.settings import ImportSettings, MeshSettings
+from ..core.settings import AcquisitionSettings, ImportSettings, MeshSettings
 
 
 def _blender_property(field: dataclasses.Field):
@@ -39,6 +39,7 @@ def settings_group(settings_type: type, name: str) -> type:
 
 
 RoomReconMeshSettings = settings_group(MeshSettings, "RoomReconMeshSettings")
+RoomReconCaptureSettings = settings_group(AcquisitionSettings, "RoomReconCaptureSettings")
 
 
 class ImportSettingsProperties:
@@ -75,9 +76,13 @@ class RoomReconSceneProperties(ImportSettingsProperties, bpy.types.PropertyGroup
     import_status: bpy.props.StringProperty(name="Status")
     mesh: bpy.props.PointerProperty(type=RoomReconMeshSettings)
     mesh_status: bpy.props.StringProperty(name="Mesh Status")
+    capture: bpy.props.PointerProperty(type=RoomReconCaptureSettings)
+    capture_status: bpy.props.StringProperty(name="Capture Status")
+    recaptured_path: bpy.props.StringProperty(name="Photos", subtype="DIR_PATH",
+                                              description="Folder of photos taken along the plan")
 
 
-classes = (RoomReconMeshSettings, RoomReconSceneProperties)
+classes = (RoomReconMeshSettings, RoomReconCaptureSettings, RoomReconSceneProperties)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
 
 

@@ -1,0 +1,38 @@
+"""Read pipeline results back from the scene, for steps run one at a time in the UI."""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+from ..core.mesh_processing import OBJECT_LABEL
+from ..core.triangle_mesh import TriangleMesh
+
+
+def object_triangles(obj: bpy.types.Object) -> TriangleMesh:
+    """A mesh object's triangles in world coordinates, with its rr_semantic labels if any."""
+    mesh = obj.data
+    mesh.calc_loop_triangles()
+    vertices = np.empty(len(mesh.vertices) * 3)
+    mesh.vertices.foreach_get("co", vertices)
+    triangles = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int64)
+    mesh.loop_triangles.foreach_get("vertices", triangles)
+    matrix = np.array(obj.matrix_world)
+    world = vertices.reshape(-1, 3) @ matrix[:3, :3].T + matrix[:3, 3]
+    labels = None
+    if "rr_semantic" in mesh.attributes:
+        per_polygon = np.empty(len(mesh.polygons), dtype=np.int32)
+        mesh.attributes["rr_semantic"].data.foreach_get("value", per_polygon)
+        owners = np.empty(len(mesh.loop_triangles), dtype=np.int64)
+        mesh.loop_triangles.foreach_get("polygon_index", owners)
+        labels = per_polygon[owners]
+    return TriangleMesh(world, triangles.reshape(-1, 3), labels)
+
+
+def filtered_objects() -> TriangleMesh | None:
+    """M_filtered: the object faces of M_combined, if mesh processing has run."""
+    combined = bpy.data.objects.get("M_combined")
+    if combined is None:
+        return None
+    mesh = object_triangles(combined)
+    return mesh.subset(mesh.labels == OBJECT_LABEL) if mesh.labels is not None else None

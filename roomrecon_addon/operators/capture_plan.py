@@ -1,0 +1,116 @@
+"""Texture image acquisition operators: plan the capture, show or hide its guides, mark
+targets as captured, and assign a folder of photos taken along the plan."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import bpy
+
+from ..blender.capture_planning import (guides_collection, mark_captured, run_acquisition,
+                                        set_guides_visible)
+from ..blender.scan_import import read_scan
+from ..blender.scene_reading import filtered_objects
+from ..core.errors import RoomReconError
+from ..core.timing import StepClock
+from .progress import run_step
+
+
+def _acquire(operator, context, photos: Path | None) -> set:
+    """Plan (and assign photos) for the imported scan; report what came of it."""
+    props = context.scene.roomrecon
+
+    def work(progress):
+        scan = read_scan(Path(props.scan_path), props.import_settings())
+        if scan.layout is None:
+            raise RoomReconError(f"{props.scan_path}: the scan has no layout to plan against")
+        return run_acquisition(context.scene, scan, props.capture.to_settings(), StepClock(),
+                               filtered_objects(), photos, progress)
+
+    result = run_step(operator, context, work)
+    if result is None:
+        return {"CANCELLED"}
+    covered = sum(a.frame is not None for a in result.assignments)
+    flagged = sum(bool(s.flags) and s.flags != ["sample"] for s in result.plan.subplanes)
+    props.capture_status = (f"{len(result.plan.subplanes)} sub-planes, {covered} with a photo "
+                            f"({result.source}), {flagged} flagged; walk "
+                            f"{result.plan.walk_length_m:.1f} m")
+    operator.report({"INFO"}, props.capture_status)
+    return {"FINISHED"}
+
+
+class ROOMRECON_OT_plan_capture(bpy.types.Operator):
+    """Divide the walls into sub-planes and show where to stand for each photo"""
+
+    bl_idname = "roomrecon.plan_capture"
+    bl_label = "Plan Capture"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return bool(context.scene.roomrecon.scan_path)
+
+    def execute(self, context):
+        return _acquire(self, context, None)
+
+
+class ROOMRECON_OT_assign_photos(bpy.types.Operator):
+    """Assign photos taken along the plan (a scan folder of any format) to their sub-planes"""
+
+    bl_idname = "roomrecon.assign_photos"
+    bl_label = "Assign Photos"
+    bl_options = {"REGISTER", "UNDO"}
+
+    directory: bpy.props.StringProperty(subtype="DIR_PATH")
+
+    @classmethod
+    def poll(cls, context):
+        return bool(context.scene.roomrecon.scan_path)
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def execute(self, context):
+        context.scene.roomrecon.recaptured_path = self.directory
+        return _acquire(self, context, Path(bpy.path.abspath(self.directory)))
+
+
+class ROOMRECON_OT_toggle_capture_guides(bpy.types.Operator):
+    """Show or hide the capture plan's guides"""
+
+    bl_idname = "roomrecon.toggle_capture_guides"
+    bl_label = "Show/Hide Guides"
+
+    @classmethod
+    def poll(cls, context):
+        return guides_collection() is not None
+
+    def execute(self, context):
+        set_guides_visible(guides_collection().hide_viewport)
+        return {"FINISHED"}
+
+
+class ROOMRECON_OT_mark_captured(bpy.types.Operator):
+    """Mark the selected targets as captured (or not)"""
+
+    bl_idname = "roomrecon.mark_captured"
+    bl_label = "Mark Captured"
+    bl_options = {"REGISTER", "UNDO"}
+
+    captured: bpy.props.BoolProperty(name="Captured", default=True)
+
+    def execute(self, context):
+        targets = [o for o in context.selected_objects if "rr_subplane" in o
+                   and o.name.startswith("Target_")]
+        if not targets:
+            self.report({"ERROR"}, "Select one or more capture targets (Target_NN)")
+            return {"CANCELLED"}
+        for target in targets:
+            mark_captured(target, self.captured)
+        return {"FINISHED"}
+
+
+classes = (ROOMRECON_OT_plan_capture, ROOMRECON_OT_assign_photos,
+           ROOMRECON_OT_toggle_capture_guides, ROOMRECON_OT_mark_captured)
+register, unregister = bpy.utils.register_classes_factory(classes)

@@ -1,0 +1,31 @@
+"""Running a pipeline step from an operator: progress in the status bar, errors reported."""
+
+from __future__ import annotations
+
+from typing import Callable, TypeVar
+
+from ..core.errors import RoomReconError
+
+Result = TypeVar("Result")
+Progress = Callable[[float, str], None]
+
+
+def run_step(operator, context, work: Callable[[Progress], Result]) -> Result | None:
+    """Run `work(progress)`; on a RoomRecon or file error, report it and return None."""
+    window_manager = context.window_manager
+    window_manager.progress_begin(0, 100)
+
+    def progress(fraction: float, text: str) -> None:
+        window_manager.progress_update(int(fraction * 100))
+        if context.workspace is not None:
+            context.workspace.status_text_set(f"RoomRecon: {text}")
+
+    try:
+        return work(progress)
+    except (RoomReconError, OSError) as error:
+        operator.report({"ERROR"}, str(error))
+        return None
+    finally:
+        window_manager.progress_end()
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
