@@ -3,6 +3,7 @@
     python batch/benchmark.py planes --scan DIR --pred DIR [--json FILE] [--include-hidden]
     python batch/benchmark.py simulate [--runs 3] [--room sample]
     python batch/benchmark.py mesh [--runs 5] [--fusion-frames 300]
+    python batch/benchmark.py capture [--runs 50]
 
 Speed figures are medians of several runs, printed beside their targets.
 """
@@ -29,6 +30,8 @@ PAPER_MESH_MS = {"layout_parsing": 3.701, "loop_check": 0.036, "form_floor_ceili
                  "mesh_processing": 229.234}
 MESH_COLUMNS = ("layout_parsing", "loop_check", "form_floor_ceiling", "mesh_processing")
 SAMPLE_CACHE = REPO / ".cache"
+DIVIDE_TARGET_MS = 5.0
+PAPER_BLUR_S_PER_600_FRAMES = 4.85
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -44,6 +47,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     mesh = commands.add_parser("mesh", help="time the mesh processing steps and TSDF fusion")
     mesh.add_argument("--runs", type=int, default=5)
     mesh.add_argument("--fusion-frames", type=int, default=300)
+    capture = commands.add_parser("capture", help="blur sampling, the divide step, recapture")
+    capture.add_argument("--runs", type=int, default=50)
     simulate = commands.add_parser("simulate", help="time the generation of a simulated scan")
     simulate.add_argument("--room", default="sample")
     simulate.add_argument("--runs", type=int, default=3)
@@ -175,13 +180,65 @@ def run_mesh(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_capture(args: argparse.Namespace) -> int:
+    """Blur time per frame, the divide step per room, and recaptured against sampled blur."""
+    from roomrecon_addon.blender.simulated_scan import recapture
+    from roomrecon_addon.core.capture_plan import plan_capture, write_plan
+    from roomrecon_addon.core.formats import load_scan
+    from roomrecon_addon.core.frame_sampling import frame_blurriness, sample_sharp_frames
+    from roomrecon_addon.core.simulation.capture import base_intrinsics
+    from roomrecon_addon.core.simulation.room import load_room
+
+    sample = load_scan(cached_sample_scan("sample-room", 120))
+    real = REPO.parent / "shared" / "realdata" / "roomscanalpha"
+    scans = {"sample room": sample} | ({"real scan": load_scan(real)} if real.is_dir() else {})
+    print("blurriness (Crete, on a grey image 320 px across):")
+    for label, scan in scans.items():
+        durations = []
+        for frame in scan.frames:
+            start = time.perf_counter()
+            frame_blurriness(frame)
+            durations.append((time.perf_counter() - start) * 1000)
+        width, height = scan.frames[0].image_size
+        print(f"  {label} ({width}x{height}): median {statistics.median(durations):.1f} ms per "
+              f"frame; paper {PAPER_BLUR_S_PER_600_FRAMES / 600 * 1000:.1f} ms (iPhone, 600 frames)")
+    phone = base_intrinsics(640, 480, 64.0)
+    layouts = {name: (load_room(name).layout(), phone) for name in ("sample", "lshape", "open")}
+    if real.is_dir():
+        layouts["real scan"] = (scans["real scan"].layout, scans["real scan"].k_average())
+    print("divide step (plan_capture, no line of sight):")
+    for label, (layout, k) in layouts.items():
+        durations = []
+        for _ in range(args.runs):
+            start = time.perf_counter()
+            plan = plan_capture(layout, k)
+            durations.append((time.perf_counter() - start) * 1000)
+        median = statistics.median(durations)
+        print(f"  {label}: {len(plan.subplanes)} sub-planes, median {median:.2f} ms of "
+              f"{args.runs}; target < {DIVIDE_TARGET_MS:.0f} ms "
+              f"({'meets' if median < DIVIDE_TARGET_MS else 'MISSES'}); paper 0.23 ms")
+    blur = [frame_blurriness(f) for f in sample.frames]
+    sampled = sample_sharp_frames(sample.frames, blur)
+    plan = plan_capture(sample.layout, sample.k_average())
+    with tempfile.TemporaryDirectory() as folder:
+        write_plan(plan, Path(folder) / "capture_plan.json")
+        photos = load_scan(recapture(sample.root, Path(folder) / "capture_plan.json",
+                                     Path(folder) / "photos"))
+        photo_blur = [frame_blurriness(f) for f in photos.frames]
+    print(f"sample room blur: C_original {statistics.mean(blur):.3f} ({len(blur)} frames), "
+          f"C_sampled {statistics.mean(blur[i] for i in sampled):.3f} ({len(sampled)}), "
+          f"C_recaptured {statistics.mean(photo_blur):.3f} ({len(photo_blur)}); "
+          f"paper 0.41 / 0.37 / 0.25")
+    return 0
+
+
 def main(argv: list[str]) -> int:
     args = parse_args(argv)
     from roomrecon_addon.core.errors import RoomReconError
 
     try:
-        return {"planes": run_planes, "simulate": run_simulate,
-                "mesh": run_mesh}[args.command](args)
+        return {"planes": run_planes, "simulate": run_simulate, "mesh": run_mesh,
+                "capture": run_capture}[args.command](args)
     except RoomReconError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

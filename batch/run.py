@@ -30,6 +30,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         help="scan folder, or a RoomPlan .json/.usdz layout file")
     parser.add_argument("--out", required=True, type=Path, help="output folder")
     parser.add_argument("--config", type=Path, help="settings.json (any subset of the settings)")
+    parser.add_argument("--recaptured", type=Path,
+                        help="photos taken along the capture plan (a scan folder of any format)")
     parser.add_argument("--debug", action="store_true", help="print tracebacks of failures")
     return parser.parse_args(argv)
 
@@ -45,7 +47,7 @@ def write_json_atomically(path: Path, document: dict) -> None:
 
 #: The pipeline's steps in order, named as in the paper's timing table.
 STEPS = ["import", "capture", "layout_parsing", "loop_check", "form_floor_ceiling",
-         "mesh_processing"]
+         "mesh_processing", "blur", "capture_plan"]
 
 
 def progress_line(name: str, milliseconds: float | None) -> None:
@@ -82,11 +84,33 @@ def mesh_summary(result, layout) -> dict:
             "warnings": result.warnings}
 
 
+def capture_summary(result, frame_count: int, blur_ms: float) -> dict:
+    """The report's "capture" section: plan, C_sampled, C_recaptured and coverage."""
+    flags: dict[str, int] = {}
+    for subplane in result.plan.subplanes:
+        for flag in subplane.flags:
+            flags[flag] = flags.get(flag, 0) + 1
+
+    def mean(values) -> float | None:
+        return float(sum(values) / len(values)) if values else None
+
+    return {"subplanes": len(result.plan.subplanes), "flags": flags,
+            "walk_length_m": result.plan.walk_length_m, "source": result.source,
+            "sampled": len(result.sampled), "recaptured": len(result.recaptured),
+            "blur": {"original_mean": mean(result.blurriness),
+                     "sampled_mean": mean([result.blurriness[i] for i in result.sampled]),
+                     "recaptured_mean": mean(result.recaptured_blurriness)},
+            "blur_ms_per_frame": blur_ms / frame_count if frame_count else None,
+            "coverage": result.coverage}
+
+
 def run(args: argparse.Namespace) -> dict:
     """Run every step on a fresh scene and return the report."""
     import bpy
 
+    from roomrecon_addon.blender.capture_planning import run_acquisition
     from roomrecon_addon.blender.mesh_processing import run_mesh_processing
+    from roomrecon_addon.core.capture_plan import write_plan
     from roomrecon_addon.blender.scan_import import import_scan
     from roomrecon_addon.core.settings import load_settings
     from roomrecon_addon.core.timing import StepClock
@@ -94,18 +118,29 @@ def run(args: argparse.Namespace) -> dict:
     if args.out.resolve() == args.scan.resolve() or args.scan.resolve() in args.out.resolve().parents:
         raise ValueError(f"{args.out}: the output folder must lie outside the scan folder")
     settings = load_settings(args.config)
+    args.out.mkdir(parents=True, exist_ok=True)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     clock = StepClock(progress_line)
     with clock.step("import"):
         scan = import_scan(bpy.context.scene, args.scan, settings.import_).scan
     report = {"scan": scan_summary(scan), "settings": settings.to_document()}
-    if scan.layout is not None and (scan.frames or scan.mesh_path):
-        result = run_mesh_processing(bpy.context.scene, scan, settings.mesh.processing(), clock,
-                                     settings.mesh.separate_objects)
-        report["mesh"] = mesh_summary(result, scan.layout)
+    if scan.layout is None:
+        print("later steps skipped: the scan has no layout", flush=True)
+    elif scan.frames or scan.mesh_path:
+        mesh = run_mesh_processing(bpy.context.scene, scan, settings.mesh.processing(), clock,
+                                   settings.mesh.separate_objects)
+        report["mesh"] = mesh_summary(mesh, scan.layout)
+        acquisition = run_acquisition(bpy.context.scene, scan, settings.capture, clock,
+                                      mesh.filtered, args.recaptured)
+        write_plan(acquisition.plan, args.out / "capture_plan.json")
+        report["capture"] = capture_summary(acquisition, len(scan.frames),
+                                            clock.timings_ms["blur"])
+        report["outputs"] = {"capture_plan": str(args.out / "capture_plan.json")}
     else:
         print("mesh processing skipped: the scan has no depth frames or mesh", flush=True)
     report["counts"] = {"frames": len(scan.frames),
+                        "sampled": report.get("capture", {}).get("sampled", 0),
+                        "recaptured": report.get("capture", {}).get("recaptured", 0),
                         "faces": report.get("mesh", {}).get("combined_faces", 0)}
     report["timings_ms"] = dict(clock.timings_ms, total=round(sum(clock.timings_ms.values()), 3))
     return report

@@ -38,6 +38,16 @@ def clean_blender():
     return bpy
 
 
+@pytest.fixture
+def addon(clean_blender):
+    """The add-on registered in a clean Blender session, unregistered afterwards."""
+    import roomrecon_addon
+
+    roomrecon_addon.register()
+    yield clean_blender
+    roomrecon_addon.unregister()
+
+
 def pytest_configure(config):
     """Keep Hypothesis's files (example database, caches) out of the repository."""
     import tempfile

@@ -22,9 +22,10 @@ def test_real_scan_runs_and_writes_the_report(tmp_path):
     out = tmp_path / "real"
     result = run_batch("--scan", str(realdata_path("roomscanalpha")), "--out", str(out))
     assert result.returncode == 0, result.stderr
-    for number, step in enumerate(["import", "capture", "layout_parsing", "loop_check",
-                                   "form_floor_ceiling", "mesh_processing"], start=1):
-        assert f"[{number}/6] {step} done in" in result.stdout
+    steps = ["import", "capture", "layout_parsing", "loop_check", "form_floor_ceiling",
+             "mesh_processing", "blur", "capture_plan"]
+    for number, step in enumerate(steps, start=1):
+        assert f"[{number}/{len(steps)}] {step} done in" in result.stdout
     report = json.loads((out / "report.json").read_text())
     scan = report["scan"]
     assert (scan["format"], scan["frames"], scan["walls"], scan["closed"]) == \
@@ -32,12 +33,17 @@ def test_real_scan_runs_and_writes_the_report(tmp_path):
     assert scan["floor_height"] == pytest.approx(-1.33, abs=0.03)
     assert scan["ceiling_height"] == pytest.approx(1.67, abs=0.02)
     assert report["timings_ms"]["import"] > 0
-    assert set(report["timings_ms"]) == {"import", "capture", "layout_parsing", "loop_check",
-                                         "form_floor_ceiling", "mesh_processing", "total"}
+    assert set(report["timings_ms"]) == set(steps) | {"total"}
     mesh = report["mesh"]
     assert mesh["closed"] and mesh["original_faces"] > 100_000
     assert 0 < mesh["filtering"]["kept"] < mesh["original_faces"]
     assert report["counts"]["faces"] == mesh["combined_faces"]
+    capture = report["capture"]
+    assert capture["source"] == "scan frames" and capture["sampled"] > 0
+    assert {f"wall_{i:02d}" for i in range(6)} <= set(capture["coverage"])
+    assert all(p["covered"] == p["total"] for p in capture["coverage"].values())
+    plan = json.loads((out / "capture_plan.json").read_text())
+    assert len(plan["subplanes"]) == capture["subplanes"]
 
 
 def test_runs_the_way_blender_runs_it(tmp_path):

@@ -13,15 +13,6 @@ from conftest import realdata_path
 bpy = pytest.importorskip("bpy")
 
 
-@pytest.fixture
-def addon(clean_blender):
-    import roomrecon_addon
-
-    roomrecon_addon.register()
-    yield clean_blender
-    roomrecon_addon.unregister()
-
-
 def scene_state() -> dict:
     return {kind: sorted(b.name for b in getattr(bpy.data, kind))
             for kind in ("objects", "meshes", "collections", "cameras", "materials")}

@@ -219,15 +219,6 @@ def test_fusing_the_real_scan_gives_a_floor_on_the_layout_floor(roomscanalpha):
     assert report["floor"]["faces"] > 10000
 
 
-@pytest.fixture
-def addon(clean_blender):
-    import roomrecon_addon
-
-    roomrecon_addon.register()
-    yield clean_blender
-    roomrecon_addon.unregister()
-
-
 def test_process_mesh_operator_builds_m_combined_with_semantics(addon, simulated_sample):
     assert bpy.ops.roomrecon.import_scan(filepath=str(simulated_sample)) == {"FINISHED"}
     bpy.context.scene.roomrecon.mesh.separate_objects = True
