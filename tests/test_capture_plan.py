@@ -17,7 +17,7 @@ from roomrecon_addon.core.frame_sampling import sample_sharp_frames
 from roomrecon_addon.core.layout import layout_from_corners
 from roomrecon_addon.core.loop_check import check_loop
 from roomrecon_addon.core.plane_frames import layout_plane_frames
-from roomrecon_addon.core.scan import Frame, Intrinsics
+from roomrecon_addon.core.scan import Frame
 from roomrecon_addon.core.simulation.capture import base_intrinsics
 from roomrecon_addon.core.simulation.room import load_room
 

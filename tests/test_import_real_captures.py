@@ -184,3 +184,20 @@ def test_roomplan_import_never_writes_into_its_folder():
     before = {p: p.stat().st_mtime_ns for p in folder.rglob("*")}
     load_scan(folder / "libroom", ImportOptions())
     assert {p: p.stat().st_mtime_ns for p in folder.rglob("*")} == before
+
+
+def test_the_decimated_preview_mesh_reads_and_lies_in_the_layout(clean_blender, arkit_scan):
+    """The scan's 10k-face preview PLY: read with Blender's importer, in the layout's frame."""
+    from roomrecon_addon.blender.mesh_processing import read_mesh_file
+    from roomrecon_addon.core.mesh_processing import check_original
+
+    path = realdata_path("roomscanalpha", "mesh_preview_decimated.ply")
+    mesh = read_mesh_file(path, y_up=True)
+    # 9997 faces in the file, of which 5658 distinct (one of them degenerate).
+    assert 5600 <= mesh.face_count <= 5658 and len(mesh.vertices) == 5244
+    assert len(clean_blender.data.objects) == 0, "reading leaves the Blender file as it was"
+    heights = mesh.vertices[:, 2]
+    assert heights.min() == pytest.approx(arkit_scan.layout.floor_height, abs=0.1)
+    assert heights.max() == pytest.approx(arkit_scan.layout.ceiling_height, abs=0.3)
+    warnings = check_original(mesh, arkit_scan.layout, str(path))
+    assert all("outside the layout" in w for w in warnings)

@@ -59,14 +59,16 @@ def test_blur_is_cretes_metric_and_grows_with_blur():
     assert metrics.blur(gaussian(camera, 2)) > metrics.blur(camera) + 0.1
 
 
-def test_st_lpips_is_unavailable_without_torch(pair):
-    pytest.importorskip("numpy")
-    try:
-        import torch  # noqa: F401
-    except ImportError:
-        assert metrics.st_lpips(*pair) == metrics.UNAVAILABLE
+def test_st_lpips_is_unavailable_without_its_packages(pair):
+    import importlib.util
+
+    installed = all(importlib.util.find_spec(name) for name in ("torch", "torchvision",
+                                                                "stlpips_pytorch"))
+    value = metrics.st_lpips(*pair)
+    if installed:
+        assert 0 <= value < 1 and metrics.st_lpips(pair[1], pair[1]) == pytest.approx(0)
     else:
-        assert 0 <= metrics.st_lpips(*pair) < 1
+        assert value == metrics.UNAVAILABLE
 
 
 def _fake_scan(folder, rng):

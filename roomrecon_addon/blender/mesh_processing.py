@@ -6,7 +6,6 @@ Both the operator and batch/run.py call `run_mesh_processing`.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Callable
 
 import bpy
@@ -18,16 +17,12 @@ from ..core.mesh_processing import (OBJECT_LABEL, MeshProcessingResult, MeshProc
                                     check_original, original_mesh, process_mesh)
 from ..core.scan import Scan
 from ..core.timing import StepClock
-from ..core.triangle_mesh import TriangleMesh, concatenate
-from .datablocks import remove_created_since, snapshot, undone_on_error
-from .scene_reading import object_triangles
+from .datablocks import undone_on_error
+from .mesh_io import mesh_object, read_mesh_file
 from .scene_building import COLLECTION_NAME, new_collection
 
 #: delaunay_2d_cdt's output type 1: the triangles inside the constraint edges.
 CDT_INSIDE = 1
-SEMANTIC_CLASSES = (("wall", (0.55, 0.65, 0.8, 1.0)), ("floor", (0.55, 0.4, 0.25, 1.0)),
-                    ("ceiling", (0.92, 0.92, 0.9, 1.0)), ("object", (0.95, 0.55, 0.15, 1.0)))
-
 
 def mathutils_cdt(points: np.ndarray, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Constrained Delaunay triangulation of 2-D points inside the constraint edges."""
@@ -35,61 +30,6 @@ def mathutils_cdt(points: np.ndarray, edges: np.ndarray) -> tuple[np.ndarray, np
         [tuple(p) for p in np.asarray(points, float)], [tuple(e) for e in np.asarray(edges, int)],
         [], CDT_INSIDE, 1e-9)
     return np.array([tuple(v) for v in vertices]), np.array(faces, dtype=np.int64).reshape(-1, 3)
-
-
-def read_mesh_file(path: Path) -> TriangleMesh:
-    """A PLY or OBJ file's triangles in world coordinates, read with Blender's importer."""
-    importers = {".ply": bpy.ops.wm.ply_import, ".obj": bpy.ops.wm.obj_import}
-    importer = importers.get(path.suffix.lower())
-    if importer is None:
-        raise ScanFormatError(path, "unsupported mesh type (use .ply or .obj)")
-    if not path.is_file():
-        raise ScanFormatError(path, "mesh file is missing")
-    before = snapshot()
-    scene = bpy.data.scenes.new("RoomRecon mesh import")
-    try:
-        with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
-            importer(filepath=str(path))
-        parts = [object_triangles(obj) for obj in scene.objects if obj.type == "MESH"]
-    finally:
-        remove_created_since(before)
-    if not parts:
-        raise ScanFormatError(path, "holds no mesh")
-    return concatenate(parts)
-
-
-def _semantic_materials() -> list[bpy.types.Material]:
-    materials = []
-    for name, colour in SEMANTIC_CLASSES:
-        material = bpy.data.materials.get(f"RR {name}") or bpy.data.materials.new(f"RR {name}")
-        material.diffuse_color = colour
-        materials.append(material)
-    return materials
-
-
-def mesh_object(name: str, mesh: TriangleMesh, collection: bpy.types.Collection,
-                wall_count: int | None = None) -> bpy.types.Object:
-    """A Blender object from arrays; with labels, an `rr_semantic` face attribute and a
-    material per semantic class (needs `wall_count` to tell floor and ceiling apart)."""
-    data = bpy.data.meshes.new(name)
-    data.vertices.add(len(mesh.vertices))
-    data.vertices.foreach_set("co", mesh.vertices.astype(np.float32).ravel())
-    data.loops.add(mesh.face_count * 3)
-    data.loops.foreach_set("vertex_index", mesh.faces.astype(np.int32).ravel())
-    data.polygons.add(mesh.face_count)
-    data.polygons.foreach_set("loop_start", np.arange(0, mesh.face_count * 3, 3, dtype=np.int32))
-    data.update()
-    if mesh.labels is not None:
-        attribute = data.attributes.new("rr_semantic", "INT", "FACE")
-        attribute.data.foreach_set("value", mesh.labels.astype(np.int32))
-        for material in _semantic_materials():
-            data.materials.append(material)
-        classes = np.select([mesh.labels == OBJECT_LABEL, mesh.labels < wall_count,
-                             mesh.labels == wall_count], [3, 0, 1], 2)
-        data.polygons.foreach_set("material_index", classes.astype(np.int32))
-    obj = bpy.data.objects.new(name, data)
-    collection.objects.link(obj)
-    return obj
 
 
 def label_name(label: int, wall_count: int) -> str:

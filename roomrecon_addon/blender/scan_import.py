@@ -57,7 +57,7 @@ def import_scan(scene: bpy.types.Scene, path: str | Path, settings: ImportSettin
             scene_building.layout_objects(scan.layout, collection)
         if settings.import_mesh and scan.mesh_path is not None:
             progress(0.4, "Importing the scan mesh")
-            scene_building.import_mesh_file(scan.mesh_path, collection)
+            scene_building.scan_mesh_object(scan.mesh_path, scan.mesh_y_up, collection)
         if settings.create_cameras and scan.frames:
             cameras = scene_building.new_collection(scene, "Cameras", collection)
             for number, frame in enumerate(scan.frames):

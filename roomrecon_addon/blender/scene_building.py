@@ -3,17 +3,16 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Callable
 
 import bpy
 import numpy as np
 
 from ..core import conventions
 from ..core.camera_model import blender_camera_settings
-from ..core.errors import ScanFormatError
 from ..core.layout import Layout, Wall
 from ..core.layout_geometry import floor_outline
 from ..core.scan import Frame
+from .mesh_io import mesh_object, read_mesh_file
 
 COLLECTION_NAME = "RoomRecon"
 
@@ -85,18 +84,8 @@ def camera_object(frame: Frame, collection: bpy.types.Collection) -> bpy.types.O
     return obj
 
 
-def import_mesh_file(path: Path, collection: bpy.types.Collection) -> list[bpy.types.Object]:
-    """Import a PLY or OBJ mesh with Blender's importer and move it into `collection`."""
-    importers: dict[str, Callable] = {".ply": bpy.ops.wm.ply_import, ".obj": bpy.ops.wm.obj_import}
-    importer = importers.get(path.suffix.lower())
-    if importer is None:
-        raise ScanFormatError(path, "unsupported mesh type (use .ply or .obj)")
-    before = set(bpy.data.objects)
-    importer(filepath=str(path))
-    created = [o for o in bpy.data.objects if o not in before]
-    for obj in created:
-        for owner in list(obj.users_collection):
-            owner.objects.unlink(obj)
-        collection.objects.link(obj)
-        obj["rr_plane"] = "scan_mesh"
-    return created
+def scan_mesh_object(path: Path, y_up: bool, collection: bpy.types.Collection) -> bpy.types.Object:
+    """The scan's own mesh as an object, converted into Blender's world."""
+    obj = mesh_object("ScanMesh", read_mesh_file(path, y_up), collection)
+    obj["rr_plane"] = "scan_mesh"
+    return obj

@@ -53,11 +53,12 @@ class MeshProcessingResult:
     warnings: list[str] = field(default_factory=list)
 
 
-def original_mesh(scan: Scan, settings: FusionSettings, read_mesh: Callable[[Path], TriangleMesh],
+def original_mesh(scan: Scan, settings: FusionSettings,
+                  read_mesh: Callable[[Path, bool], TriangleMesh],
                   progress: Callable[[float, str], None] = lambda f, t: None) -> TriangleMesh:
     """M_original: the scan's own mesh when it has one, else its depth maps fused."""
     if scan.mesh_path is not None:
-        return read_mesh(scan.mesh_path)
+        return read_mesh(scan.mesh_path, scan.mesh_y_up)
     return fused_mesh(scan.frames, settings, progress)
 
 

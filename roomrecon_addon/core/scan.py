@@ -133,6 +133,8 @@ class Scan:
     layout: "Layout | None" = None
     mesh_path: Path | None = None
     warnings: list[str] = field(default_factory=list)
+    #: The mesh file is in ARKit's +Y-up world (ARKit exports) rather than Blender's.
+    mesh_y_up: bool = False
 
     def k_average(self) -> Intrinsics:
         """K_average of the paper: the mean fx, fy, cx, cy over the scan's frames."""

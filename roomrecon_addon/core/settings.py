@@ -7,7 +7,6 @@ holds any subset, by section: {"import": {"story": 1, "create_cameras": false}}.
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 

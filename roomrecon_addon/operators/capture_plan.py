@@ -1,8 +1,6 @@
 """Texture image acquisition operators: plan the capture, show or hide its guides, mark
 targets as captured, and assign a folder of photos taken along the plan."""
 
-from __future__ import annotations
-
 from pathlib import Path
 
 import bpy

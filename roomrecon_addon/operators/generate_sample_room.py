@@ -1,7 +1,5 @@
 """roomrecon.generate_sample_room: simulate a scan of a built-in room and import it."""
 
-from __future__ import annotations
-
 import os
 from pathlib import Path
 

@@ -1,7 +1,5 @@
 """roomrecon.import_scan: pick a scan folder or layout file and show it in the scene."""
 
-from __future__ import annotations
-
 import bpy
 from bpy_extras.io_utils import ImportHelper
 

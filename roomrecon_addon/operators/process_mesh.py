@@ -1,8 +1,6 @@
 """roomrecon.process_mesh: M_original (scan mesh or TSDF fusion), filtering, remeshing and
 M_combined with semantic labels, for the imported scan."""
 
-from __future__ import annotations
-
 from pathlib import Path
 
 import bpy

@@ -1,7 +1,5 @@
 """The RoomRecon N-panel: one sub-panel per pipeline step, in pipeline order."""
 
-from __future__ import annotations
-
 import bpy
 
 

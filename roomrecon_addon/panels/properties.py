@@ -1,7 +1,5 @@
 """Scene-level RoomRecon state: the imported scan's path, settings and result figures."""
 
-from __future__ import annotations
-
 import dataclasses
 
 import bpy

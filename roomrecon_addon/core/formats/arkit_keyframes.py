@@ -60,7 +60,7 @@ def read(folder: Path, options) -> Scan:
         scan.layout = _read_layout(metadata, metadata_path, frames)
     # A decimated preview mesh is too coarse for occlusion tests; only a full mesh.ply counts.
     if (folder / "mesh.ply").is_file():
-        scan.mesh_path = folder / "mesh.ply"
+        scan.mesh_path, scan.mesh_y_up = folder / "mesh.ply", True
     return scan
 
 
