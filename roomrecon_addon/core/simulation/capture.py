@@ -67,10 +67,6 @@ class SimulatedFrame:
     reported_pose: np.ndarray
     blur_px: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
-    @property
-    def blur_length_px(self) -> float:
-        return float(np.linalg.norm(self.blur_px))
-
 
 def base_intrinsics(width: int, height: int, horizontal_fov_deg: float) -> Intrinsics:
     """A centred pinhole camera with square pixels and the given horizontal field of view."""

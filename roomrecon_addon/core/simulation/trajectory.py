@@ -56,19 +56,26 @@ def looking_at(position: np.ndarray, target: np.ndarray, roll: float = 0.0) -> n
     return look_pose(np.asarray(position, float), yaw, pitch, roll)
 
 
-def wall_viewpoints(geometry: RoomGeometry) -> tuple[np.ndarray, np.ndarray]:
-    """A standing point in front of each wall and the wall centre it faces."""
-    points, targets = [], []
+def wall_sweeps(geometry: RoomGeometry) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """For each wall: where a sweep along it starts and ends, and the heading facing it.
+
+    The walker keeps about 45 % of the free depth in front of the wall (within
+    VIEW_DISTANCE) and walks from near one end of the wall to near the other.
+    """
+    sweeps = []
     for a, b in zip(geometry.wall_starts, geometry.wall_ends):
-        centre = (a + b) / 2
-        along = (b - a) / np.linalg.norm(b - a)
+        length = float(np.linalg.norm(b - a))
+        along = (b - a) / length
         normal = np.array([along[1], -along[0]])
+        centre = (a + b) / 2
         origin = np.array([[*centre, EYE_HEIGHT]]) + np.array([[*normal, 0.0]]) * 0.01
         free, _ = geometry.cast(origin, np.array([[*normal, 0.0]]), boxes=False)
-        distance = np.clip(0.45 * free[0], *VIEW_DISTANCE)
-        points.append(centre + normal * distance)
-        targets.append(np.array([*centre, EYE_HEIGHT - 0.1]))
-    return np.array(points), np.array(targets)
+        distance = float(np.clip(0.45 * free[0], *VIEW_DISTANCE))
+        inset = min(0.3 * length, max(0.0, length / 2 - distance * 0.5))
+        start = a + along * inset + normal * distance
+        end = b - along * inset + normal * distance
+        sweeps.append((start, end, float(np.arctan2(-normal[1], -normal[0]))))
+    return sweeps
 
 
 def _reflex_vias(outline: np.ndarray) -> np.ndarray:
@@ -99,26 +106,51 @@ def route(geometry: RoomGeometry, points: np.ndarray) -> list[np.ndarray]:
 
 
 def handheld_walk(geometry: RoomGeometry, duration: float, rng: np.random.Generator) -> Walk:
-    """A densely sampled walk past every wall, with pauses, jitter and floor/ceiling tilts."""
-    points, targets = wall_viewpoints(geometry)
-    legs = route(geometry, np.vstack([points, points[:1]]))
-    key_positions = np.array(legs)
+    """A densely sampled walk along every wall, facing it, with pauses, jitter, and tilts
+    down to the floor and up to the ceiling during each sweep."""
+    sweeps = wall_sweeps(geometry)
+    points, headings = [], []
+    for start, end, heading in sweeps:
+        points += [start, end]
+        headings += [heading, heading]
+    route_points = route(geometry, np.array(points + points[:1]))
+    key_positions = np.array(route_points)
+    key_headings = _route_headings(route_points, np.array(points), np.unwrap(headings + headings[:1]))
     arc = np.r_[0, np.cumsum(np.linalg.norm(np.diff(key_positions, axis=0), axis=1))]
     samples = 2000
     times = np.linspace(0.0, duration, samples)
     progress = _progress_with_pauses(samples, rng)
     along = progress * arc[-1]
     xy = np.column_stack([np.interp(along, arc, key_positions[:, k]) for k in range(2)])
-    yaws = _yaws_towards_walls(xy, points, targets)
+    yaws = np.interp(along, arc, key_headings)
     phase = progress * 2 * np.pi  # tilts follow the walk, so a pause holds still
-    pitches = (np.radians(8) * np.sin(3 * phase) - np.radians(48) * _bump(phase, 0.25)
-               + np.radians(42) * _bump(phase, 0.7) - np.radians(40) * _bump(phase, 0.9))
+    pitches = np.radians(8) * np.sin(3 * phase)
+    count = len(sweeps)
+    for number in range(count):
+        pitches += (-np.radians(52) * _bump(phase, (number + 0.3) / count, 0.4 / count / 3)
+                    + np.radians(48) * _bump(phase, (number + 0.65) / count, 0.4 / count / 3))
     jitter = _smooth_noise(rng, samples, 3, 40)
     heights = EYE_HEIGHT + 0.03 * np.sin(phase * 7) + 0.01 * jitter[:, 0]
     positions = np.column_stack([xy + 0.01 * jitter[:, 1:3], heights])
     yaws = yaws + np.radians(1.0) * _smooth_noise(rng, samples, 1, 25)[:, 0]
     pitches = pitches + np.radians(0.8) * _smooth_noise(rng, samples, 1, 25)[:, 0]
     return Walk(times, positions, yaws, pitches)
+
+
+def _route_headings(route_points: list, points: np.ndarray, headings: np.ndarray) -> np.ndarray:
+    """The heading at each route point: a sweep point's own, a detour's in between."""
+    result, previous = [], headings[0]
+    for index, point in enumerate(route_points):
+        matches = np.nonzero(np.all(np.isclose(points, point), axis=1))[0]
+        if len(matches):
+            previous = headings[matches[0]] if index < len(route_points) - 1 else headings[-1]
+            result.append(previous)
+        else:
+            nxt = next(headings[np.nonzero(np.all(np.isclose(points, p), axis=1))[0][0]]
+                       for p in route_points[index + 1:]
+                       if np.all(np.isclose(points, p), axis=1).any())
+            result.append((previous + nxt) / 2)
+    return np.unwrap(np.array(result))
 
 
 def _bump(phase: np.ndarray, centre: float, width: float = 0.05) -> np.ndarray:
@@ -140,15 +172,6 @@ def _progress_with_pauses(samples: int, rng: np.random.Generator) -> np.ndarray:
         speed *= np.clip((np.abs(time - centre) - PAUSE_HOLD / 2) / PAUSE_RAMP, 0.0, 1.0)
     progress = np.cumsum(np.clip(speed, 0.0, None))
     return (progress - progress[0]) / (progress[-1] - progress[0])
-
-
-def _yaws_towards_walls(xy, points, targets) -> np.ndarray:
-    """Face the wall whose viewpoint is nearest, blending smoothly between walls."""
-    weights = np.exp(-np.linalg.norm(xy[:, None] - points[None], axis=2) ** 2 / 0.5)
-    weights /= weights.sum(axis=1, keepdims=True)
-    headings = np.arctan2(targets[:, 1] - points[:, 1], targets[:, 0] - points[:, 0])
-    vectors = weights @ np.column_stack([np.cos(headings), np.sin(headings)])
-    return np.unwrap(np.arctan2(vectors[:, 1], vectors[:, 0]))
 
 
 def _smooth_noise(rng: np.random.Generator, samples: int, channels: int,
