@@ -85,3 +85,13 @@ def boundary_edge_count(mesh: TriangleMesh) -> int:
     """Edges used by exactly one face (0 for a closed surface)."""
     _, counts = edge_counts(mesh.faces)
     return int(np.count_nonzero(counts == 1))
+
+
+def face_adjacency(faces: np.ndarray) -> np.ndarray:
+    """(E, 2) pairs of faces that share an edge."""
+    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    owners = np.tile(np.arange(len(faces)), 3)
+    order = np.lexsort((edges[:, 1], edges[:, 0]))
+    edges, owners = edges[order], owners[order]
+    same = np.all(edges[1:] == edges[:-1], axis=1)
+    return np.column_stack([owners[:-1][same], owners[1:][same]])

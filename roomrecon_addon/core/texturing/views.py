@@ -1,0 +1,215 @@
+"""Candidate views per face and their data costs (MVS-Texturing, with the paper's criteria).
+
+A view is a candidate for a face when all three vertices project inside the image (with a
+margin), the face is front-facing and seen within the angle threshold (45 degrees in the
+paper; MVS-Texturing uses 75), no surface of the mesh blocks the rays from the vertices to
+the camera centre, and the face agrees with the frame's depth map where there is one. The
+data term is MVS-Texturing's gradient magnitude integral (mean Sobel magnitude over the
+projected face times its projected area) or the area alone, normalised to costs in 0..1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from ..scan import Frame
+from ..triangle_mesh import TriangleMesh
+
+#: (origins (N, 3), unit directions (N, 3), lengths (N,)) -> True where something is hit
+#: before the length is reached.
+RayBlocked = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+#: Barycentric sample points inside a triangle: its centroid and a ring around it.
+_SAMPLES = np.array([[1 / 3, 1 / 3, 1 / 3], [2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6],
+                     [1 / 6, 1 / 6, 2 / 3], [0.5, 0.25, 0.25], [0.25, 0.5, 0.25],
+                     [0.25, 0.25, 0.5]])
+
+
+@dataclass(frozen=True)
+class ViewSettings:
+    """The candidate criteria and the data term."""
+
+    max_angle_deg: float = 45.0
+    margin_px: float = 2.0
+    depth_tolerance_m: float = 0.05
+    depth_tolerance_ratio: float = 0.03
+    data_term: str = "gmi"
+    occlusion_offset_m: float = 0.01
+
+
+@dataclass
+class Candidates:
+    """(face, view) pairs with their quality, normalised cost and mean colour (0..1 RGB)."""
+
+    faces: np.ndarray
+    views: np.ndarray
+    quality: np.ndarray
+    colours: np.ndarray
+
+    @property
+    def costs(self) -> np.ndarray:
+        """MVS-Texturing's normalisation: 1 - quality / the best quality of any pair."""
+        top = self.quality.max(initial=0.0)
+        return 1.0 - self.quality / top if top > 0 else np.ones_like(self.quality)
+
+    def subset(self, keep: np.ndarray) -> "Candidates":
+        return Candidates(self.faces[keep], self.views[keep], self.quality[keep],
+                          self.colours[keep])
+
+
+def open3d_ray_blocker(mesh: TriangleMesh) -> RayBlocked:
+    """Ray casts against the mesh with Open3D's Embree scene."""
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(mesh.vertices.astype(np.float32)),
+                        o3d.core.Tensor(mesh.faces.astype(np.uint32)))
+
+    def blocked(origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+        rays = np.hstack([origins, directions]).astype(np.float32)
+        hits = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+        return hits < lengths
+
+    return blocked
+
+
+def _project(frame: Frame, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel coordinates and depth of world points in a frame's colour image."""
+    camera = (points - frame.camera_center) @ frame.camera_to_world[:3, :3]
+    k = frame.intrinsics
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = k.fx * camera[..., 0] / camera[..., 2] + k.cx
+        v = k.fy * camera[..., 1] / camera[..., 2] + k.cy
+    return np.stack([u, v], axis=-1), camera[..., 2]
+
+
+def gradient_magnitude(image: np.ndarray) -> np.ndarray:
+    """Sobel gradient magnitude of the grey image (0..1 input)."""
+    grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
+    dx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
+    dy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
+    return np.sqrt(dx * dx + dy * dy)
+
+
+def _sample(image: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    from ..image_sampling import sample_bilinear
+
+    values = image if image.ndim == 3 else image[..., None]
+    return sample_bilinear(values, pixels[..., 0], pixels[..., 1])
+
+
+def load_rgb(frame: Frame) -> np.ndarray:
+    """A frame's image as float32 RGB in 0..1."""
+    image = cv2.imread(str(frame.image_path), cv2.IMREAD_COLOR)
+    if image is None:
+        from ..errors import ScanFormatError
+
+        raise ScanFormatError(frame.image_path, "image is missing or unreadable")
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB).astype(np.float32) / 255.0
+
+
+def view_candidates(mesh: TriangleMesh, frames: list[Frame], blocked: RayBlocked | None,
+                    settings: ViewSettings = ViewSettings(),
+                    progress: Callable[[float, str], None] = lambda f, t: None) -> Candidates:
+    """Every (face, view) pair that passes the candidate tests, with its data quality."""
+    corners = mesh.vertices[mesh.faces]
+    centroids, normals = corners.mean(axis=1), mesh.face_normals()
+    parts = []
+    for index, frame in enumerate(frames):
+        progress(index / max(1, len(frames)), f"Visibility in {frame.name}")
+        parts.append(_frame_candidates(mesh, corners, centroids, normals, frame, index,
+                                       blocked, settings))
+    return Candidates(*(np.concatenate([p[i] for p in parts]) for i in range(4)))
+
+
+def _frame_candidates(mesh, corners, centroids, normals, frame: Frame, index: int, blocked,
+                      settings: ViewSettings):
+    k = frame.intrinsics
+    to_camera = frame.camera_center - centroids
+    distance = np.linalg.norm(to_camera, axis=1)
+    cosine = np.einsum("ij,ij->i", normals, to_camera) / np.maximum(distance, 1e-12)
+    pixels, depths = _project(frame, corners)
+    margin = settings.margin_px
+    inside = ((depths > 0.05).all(axis=1)
+              & (pixels[..., 0] >= margin - 0.5).all(axis=1)
+              & (pixels[..., 0] <= k.width - 0.5 - margin).all(axis=1)
+              & (pixels[..., 1] >= margin - 0.5).all(axis=1)
+              & (pixels[..., 1] <= k.height - 0.5 - margin).all(axis=1))
+    keep = inside & (cosine >= np.cos(np.radians(settings.max_angle_deg)))
+    faces = np.nonzero(keep)[0]
+    if len(faces) and blocked is not None:
+        faces = faces[_unoccluded(mesh, faces, frame, blocked, settings)]
+    if len(faces) and frame.depth is not None:
+        faces = faces[_depth_consistent(frame, centroids[faces], settings)]
+    image = load_rgb(frame)
+    samples = np.einsum("sk,fkd->fsd", _SAMPLES, pixels[faces])
+    colours = _sample(image, samples).mean(axis=1)
+    area = 0.5 * np.abs(np.cross(pixels[faces, 1] - pixels[faces, 0],
+                                 pixels[faces, 2] - pixels[faces, 0]))
+    if settings.data_term == "area":
+        quality = area
+    else:
+        gradient = _sample(gradient_magnitude(image), samples)[..., 0].mean(axis=1)
+        quality = gradient * area
+    return faces, np.full(len(faces), index), quality.astype(np.float64), colours
+
+
+def _unoccluded(mesh: TriangleMesh, faces: np.ndarray, frame: Frame, blocked: RayBlocked,
+                settings: ViewSettings) -> np.ndarray:
+    """Faces whose three vertices all see the camera centre."""
+    vertices = np.unique(mesh.faces[faces])
+    points = mesh.vertices[vertices]
+    towards = frame.camera_center - points
+    lengths = np.linalg.norm(towards, axis=1)
+    directions = towards / lengths[:, None]
+    offset = settings.occlusion_offset_m
+    hit = blocked(points + directions * offset, directions, lengths - 2 * offset)
+    visible = np.zeros(len(mesh.vertices), bool)
+    visible[vertices] = ~hit
+    return visible[mesh.faces[faces]].all(axis=1)
+
+
+def _depth_consistent(frame: Frame, centroids: np.ndarray, settings: ViewSettings) -> np.ndarray:
+    """Faces whose centroid depth matches the depth map (or where the map has no depth)."""
+    depth = frame.load_depth()
+    camera = frame.depth_camera()
+    local = (centroids - frame.camera_center) @ frame.camera_to_world[:3, :3]
+    u = np.round(camera.fx * local[:, 0] / local[:, 2] + camera.cx).astype(int)
+    v = np.round(camera.fy * local[:, 1] / local[:, 2] + camera.cy).astype(int)
+    inside = (u >= 0) & (u < camera.width) & (v >= 0) & (v < camera.height)
+    measured = np.zeros(len(centroids))
+    measured[inside] = depth[v[inside], u[inside]]
+    tolerance = settings.depth_tolerance_m + settings.depth_tolerance_ratio * local[:, 2]
+    return (measured <= 0) | (np.abs(measured - local[:, 2]) <= tolerance)
+
+
+def remove_photometric_outliers(candidates: Candidates, sigma: float = 0.1,
+                                iterations: int = 10) -> Candidates:
+    """Drop views whose colour of a face is far from the consensus of its other views.
+
+    Per face, a Gaussian-weighted mean of the candidates' colours is iterated (a mean shift
+    in colour space, as MVS-Texturing's photometric consistency check); views farther than
+    3 sigma from it are removed. Faces with fewer than 3 views are left alone.
+    """
+    order = np.argsort(candidates.faces, kind="stable")
+    faces, colours = candidates.faces[order], candidates.colours[order]
+    face_count = faces.max(initial=-1) + 1
+    counts = np.bincount(faces, minlength=face_count)
+    mean = np.zeros((face_count, 3))
+    np.add.at(mean, faces, colours)
+    mean /= np.maximum(counts, 1)[:, None]
+    for _ in range(iterations):
+        weights = np.exp(-np.sum((colours - mean[faces]) ** 2, axis=1) / (2 * sigma ** 2))
+        total = np.bincount(faces, weights=weights, minlength=face_count)
+        shifted = np.zeros((face_count, 3))
+        np.add.at(shifted, faces, colours * weights[:, None])
+        mean = np.where(total[:, None] > 0, shifted / np.maximum(total, 1e-12)[:, None], mean)
+    far = np.linalg.norm(colours - mean[faces], axis=1) > 3 * sigma
+    keep_sorted = ~far | (counts[faces] < 3)
+    keep = np.empty(len(order), bool)
+    keep[order] = keep_sorted
+    return candidates.subset(keep)
