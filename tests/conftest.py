@@ -38,6 +38,20 @@ def clean_blender():
     return bpy
 
 
+@pytest.fixture(scope="session")
+def small_sample_scan(tmp_path_factory) -> Path:
+    """The built-in sample room, simulated once per session with fewer and smaller frames
+    than the demo (60 frames at 320x240, ground truth at 100 px/m)."""
+    bpy = pytest.importorskip("bpy")
+    from roomrecon_addon.blender.simulated_scan import generate_scan
+    from roomrecon_addon.core.simulation.capture import CaptureSettings
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    return generate_scan("sample", tmp_path_factory.mktemp("sample") / "scan", seed=0,
+                         capture=CaptureSettings(frames=60, width=320, height=240),
+                         pixels_per_metre=100)
+
+
 @pytest.fixture
 def addon(clean_blender):
     """The add-on registered in a clean Blender session, unregistered afterwards."""

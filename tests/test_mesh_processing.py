@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -152,25 +151,13 @@ def test_bad_meshes_get_a_clear_error(mesh, problem):
         check_original(mesh, ROOM, "mesh.ply")
 
 
-@pytest.fixture(scope="module")
-def simulated_sample(tmp_path_factory) -> Path:
-    """The built-in sample room, simulated with fewer and smaller frames than the demo."""
-    from roomrecon_addon.blender.simulated_scan import generate_scan
-    from roomrecon_addon.core.simulation.capture import CaptureSettings
-
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    return generate_scan("sample", tmp_path_factory.mktemp("mesh") / "sample", seed=0,
-                         capture=CaptureSettings(frames=60, width=320, height=240),
-                         pixels_per_metre=100)
-
-
 def _box_distance(box, points):
     local = (points - box.center) @ box.rotation
     q = np.abs(local) - box.half
     return np.abs(np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0))
 
 
-def test_filtering_the_fused_sample_room_removes_planes_and_keeps_furniture(simulated_sample):
+def test_filtering_the_fused_sample_room_removes_planes_and_keeps_furniture(small_sample_scan):
     """Against the simulator's truth: >= 99 % of faces on the true planes removed, >= 95 % of
     furniture faces farther than 10 cm from every plane kept."""
     from roomrecon_addon.core.formats import load_scan
@@ -179,9 +166,9 @@ def test_filtering_the_fused_sample_room_removes_planes_and_keeps_furniture(simu
     from roomrecon_addon.core.simulation.geometry import room_geometry
     from roomrecon_addon.core.simulation.room import room_from_document
 
-    scan = load_scan(simulated_sample)
+    scan = load_scan(small_sample_scan)
     original = fused_mesh(scan.frames)
-    room = room_from_document(json.loads((simulated_sample / "gt" / "room.json").read_text()))
+    room = room_from_document(json.loads((small_sample_scan / "gt" / "room.json").read_text()))
     truth = room.layout()
     centroids = original.face_centroids()
     everywhere = np.ones(len(centroids), bool)
@@ -195,12 +182,12 @@ def test_filtering_the_fused_sample_room_removes_planes_and_keeps_furniture(simu
     assert keep[furniture].mean() >= 0.95
 
 
-def test_fused_sample_room_agrees_with_its_layout(simulated_sample):
+def test_fused_sample_room_agrees_with_its_layout(small_sample_scan):
     from roomrecon_addon.core.formats import load_scan
     from roomrecon_addon.core.fusion import fused_mesh
     from roomrecon_addon.core.plane_agreement import plane_agreement
 
-    scan = load_scan(simulated_sample)
+    scan = load_scan(small_sample_scan)
     report = plane_agreement(fused_mesh(scan.frames), scan.layout)
     for name, row in report.items():
         assert row["faces"] > 1000 and row["median_m"] < 0.02, (name, row)
@@ -219,8 +206,8 @@ def test_fusing_the_real_scan_gives_a_floor_on_the_layout_floor(roomscanalpha):
     assert report["floor"]["faces"] > 10000
 
 
-def test_process_mesh_operator_builds_m_combined_with_semantics(addon, simulated_sample):
-    assert bpy.ops.roomrecon.import_scan(filepath=str(simulated_sample)) == {"FINISHED"}
+def test_process_mesh_operator_builds_m_combined_with_semantics(addon, small_sample_scan):
+    assert bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan)) == {"FINISHED"}
     bpy.context.scene.roomrecon.mesh.separate_objects = True
     assert bpy.ops.roomrecon.process_mesh() == {"FINISHED"}
     combined = bpy.data.objects["M_combined"]

@@ -1,0 +1,142 @@
+"""View candidates and data costs: projection, angle, occlusion, depth and sharpness."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from roomrecon_addon.core.scan import DepthSource, Frame
+from roomrecon_addon.core.simulation.capture import base_intrinsics
+from roomrecon_addon.core.simulation.trajectory import looking_at
+from roomrecon_addon.core.texturing.views import (Candidates, ViewSettings, open3d_ray_blocker,
+                                                  remove_photometric_outliers, view_candidates)
+from roomrecon_addon.core.triangle_mesh import TriangleMesh, concatenate
+
+pytest.importorskip("open3d")
+K = base_intrinsics(160, 120, 70.0)
+
+
+def wall(size=2.0, cells=8) -> TriangleMesh:
+    """A wall in the plane x = 0 facing +x, from (0, 0, 0) to (0, size, size)."""
+    steps = np.linspace(0, size, cells + 1)
+    vertices = np.array([[0.0, y, z] for z in steps for y in steps])
+    faces = []
+    for row in range(cells):
+        for column in range(cells):
+            a = row * (cells + 1) + column
+            b, c, d = a + 1, a + cells + 1, a + cells + 2
+            faces += [[a, b, d], [a, d, c]]
+    faces = np.array(faces)
+    mesh = TriangleMesh(vertices, faces)
+    flip = mesh.face_normals()[:, 0] < 0
+    faces[flip] = faces[flip][:, ::-1]
+    return TriangleMesh(vertices, faces)
+
+
+def frame(tmp_path: Path, name: str, eye, target=(0, 1, 1), blur: float = 0.0,
+          depth: np.ndarray | None = None) -> Frame:
+    rng = np.random.default_rng(abs(hash(name)) % 2 ** 32)
+    image = (rng.random((K.height, K.width, 3)) * 255).astype(np.uint8)
+    if blur:
+        image = cv2.GaussianBlur(image, (0, 0), blur)
+    path = tmp_path / f"{name}.png"
+    cv2.imwrite(str(path), image)
+    result = Frame(name, path, K, looking_at(np.array(eye, float), np.array(target, float)), 0.0)
+    if depth is not None:
+        np.save(tmp_path / f"{name}_depth.npy", depth.astype(np.float32))
+        result.depth = DepthSource(tmp_path / f"{name}_depth.npy", "npy", depth.shape[1],
+                                   depth.shape[0])
+    return result
+
+
+def faces_of(candidates: Candidates, view: int) -> set:
+    return set(candidates.faces[candidates.views == view].tolist())
+
+
+def test_a_facing_camera_sees_every_face_and_one_behind_sees_none(tmp_path):
+    mesh = wall()
+    frames = [frame(tmp_path, "front", (3.0, 1, 1)), frame(tmp_path, "behind", (-3.0, 1, 1))]
+    candidates = view_candidates(mesh, frames, open3d_ray_blocker(mesh))
+    assert faces_of(candidates, 0) == set(range(mesh.face_count))
+    assert faces_of(candidates, 1) == set()
+
+
+def test_the_angle_threshold_and_the_image_bounds_are_respected(tmp_path):
+    mesh = wall()
+    oblique = frame(tmp_path, "oblique", (1.0, 3.5, 1), target=(0, 1, 1))  # about 68 degrees
+    close = frame(tmp_path, "close", (0.7, 1, 1))  # sees only the middle of the wall
+    candidates = view_candidates(mesh, [oblique, close], None)
+    assert faces_of(candidates, 0) == set()
+    loose = view_candidates(mesh, [oblique], None, ViewSettings(max_angle_deg=75))
+    assert faces_of(loose, 0)
+    assert 0 < len(faces_of(candidates, 1)) < mesh.face_count
+
+
+def test_an_occluder_hides_the_faces_behind_it(tmp_path):
+    mesh = wall()
+    square = TriangleMesh(np.array([[1.0, 0.8, 0.8], [1.0, 1.2, 0.8], [1.0, 1.2, 1.2],
+                                    [1.0, 0.8, 1.2]]), np.array([[0, 1, 2], [0, 2, 3]]))
+    scene = concatenate([mesh, square])
+    front = frame(tmp_path, "front", (3.0, 1, 1))
+    candidates = view_candidates(mesh, [front], open3d_ray_blocker(scene))
+    seen = faces_of(candidates, 0)
+    centres = mesh.face_centroids()
+    behind = (np.abs(centres[:, 1] - 1) < 0.2) & (np.abs(centres[:, 2] - 1) < 0.2)
+    assert behind.any()
+    assert not (seen & set(np.nonzero(behind)[0].tolist()))
+    assert len(seen) > mesh.face_count / 2
+
+
+def test_depth_maps_veto_faces_that_something_else_stands_in_front_of(tmp_path):
+    mesh = wall()
+    depth = np.full((30, 40), 3.0)
+    depth[:, :20] = 1.5  # something 1.5 m away fills the left half of the view
+    front = frame(tmp_path, "front", (3.0, 1, 1), depth=depth)
+    candidates = view_candidates(mesh, [front], None)
+    seen = faces_of(candidates, 0)
+    assert 0 < len(seen) < mesh.face_count
+
+
+def test_sharper_views_get_lower_costs(tmp_path):
+    mesh = wall()
+    sharp = frame(tmp_path, "sharp", (3.0, 1, 1))
+    blurry = frame(tmp_path, "blurry", (3.0, 1.01, 1), blur=2.0)
+    candidates = view_candidates(mesh, [sharp, blurry], None)
+    costs = candidates.costs
+    assert costs[candidates.views == 0].mean() < costs[candidates.views == 1].mean()
+    assert costs.min() == pytest.approx(0.0) and costs.max() <= 1.0
+    area = view_candidates(mesh, [sharp, blurry], None, ViewSettings(data_term="area"))
+    assert abs(area.quality[area.views == 0].mean() - area.quality[area.views == 1].mean()) \
+        < 0.05 * area.quality.mean()
+
+
+def test_photometric_outliers_are_removed():
+    faces = np.array([0, 0, 0, 0, 1, 1])
+    colours = np.array([[0.5, 0.5, 0.5], [0.52, 0.5, 0.5], [0.49, 0.51, 0.5], [0.95, 0.1, 0.1],
+                        [0.2, 0.2, 0.2], [0.9, 0.9, 0.9]])
+    candidates = Candidates(faces, np.arange(6), np.ones(6), colours)
+    kept = remove_photometric_outliers(candidates)
+    assert kept.views.tolist() == [0, 1, 2, 4, 5]
+
+
+def test_face_adjacency_pairs_faces_sharing_an_edge():
+    from roomrecon_addon.core.triangle_mesh import face_adjacency
+
+    mesh = wall(cells=2)
+    pairs = {tuple(sorted(p)) for p in face_adjacency(mesh.faces).tolist()}
+    # 8 triangles of a 2x2 grid: 4 diagonals inside the cells + 4 edges between cells.
+    assert len(pairs) == 8
+
+
+def test_view_selection_prefers_the_sharp_view_and_keeps_patches_whole(tmp_path):
+    from roomrecon_addon.core.texturing.view_selection import select_face_views
+
+    mesh = wall()
+    frames = [frame(tmp_path, "blurry", (3.0, 1.0, 1), blur=2.0),
+              frame(tmp_path, "sharp", (3.0, 1.05, 1))]
+    selection = select_face_views(mesh, frames, open3d_ray_blocker(mesh))
+    assert selection.textured_share == 1.0
+    assert set(selection.labels.tolist()) == {2}
