@@ -30,27 +30,20 @@ FURNITURE_TEXELS_PER_METRE = 256
 BACKGROUND = (0.5, 0.5, 0.5)
 
 
-def _emission_material(name: str, image: bpy.types.Image, use_shade: bool) -> bpy.types.Material:
-    """A material that emits `image` (times the face shade attribute when asked)."""
+def _emission_material(name: str, image: bpy.types.Image, repeat: bool,
+                       strength: float = 1.0) -> bpy.types.Material:
+    """A material that emits `image` at `strength` (a face's baked light level)."""
     material = bpy.data.materials.new(name)
     material.use_nodes = True
     nodes, links = material.node_tree.nodes, material.node_tree.links
     nodes.clear()
     texture = nodes.new("ShaderNodeTexImage")
     texture.image, texture.interpolation = image, "Linear"
-    texture.extension = "REPEAT" if use_shade else "EXTEND"
+    texture.extension = "REPEAT" if repeat else "EXTEND"
     emission = nodes.new("ShaderNodeEmission")
+    emission.inputs["Strength"].default_value = strength
     output = nodes.new("ShaderNodeOutputMaterial")
-    colour = texture.outputs["Color"]
-    if use_shade:
-        shade = nodes.new("ShaderNodeAttribute")
-        shade.attribute_name = "shade"
-        multiply = nodes.new("ShaderNodeVectorMath")
-        multiply.operation = "MULTIPLY"
-        links.new(colour, multiply.inputs[0])
-        links.new(shade.outputs["Color"], multiply.inputs[1])
-        colour = multiply.outputs["Vector"]
-    links.new(colour, emission.inputs["Color"])
+    links.new(texture.outputs["Color"], emission.inputs["Color"])
     links.new(emission.outputs["Emission"], output.inputs["Surface"])
     return material
 
@@ -90,20 +83,20 @@ def _plane_object(scene, appearance: PlaneAppearance, geometry: RoomGeometry, te
     for loop in mesh.loops:
         i = loop.vertex_index
         uv.data[loop.index].uv = ((columns[i] + 0.5) / width, 1.0 - (rows[i] + 0.5) / height)
-    mesh.materials.append(_emission_material(frame.name, _load_image(path), use_shade=False))
+    mesh.materials.append(_emission_material(frame.name, _load_image(path), repeat=False))
     obj = bpy.data.objects.new(frame.name, mesh)
     scene.collection.objects.link(obj)
 
 
 def _box_object(scene, box: Box, geometry: RoomGeometry, image: bpy.types.Image) -> None:
-    """A furniture box: UVs in metres over a repeating tile, each face shaded by its light."""
+    """A furniture box: UVs in metres over a repeating tile, each face its own material
+    emitting at the face's light level."""
     corners = box.corners()
     faces = [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]]
     mesh = bpy.data.meshes.new("furniture")
     mesh.from_pydata([tuple(c) for c in corners], [], faces)
     mesh.validate()
     uv = mesh.uv_layers.new()
-    shade = mesh.color_attributes.new("shade", "FLOAT_COLOR", "CORNER")
     for polygon in mesh.polygons:
         points = corners[[mesh.loops[i].vertex_index for i in polygon.loop_indices]]
         normal = np.array(polygon.normal)
@@ -113,8 +106,8 @@ def _box_object(scene, box: Box, geometry: RoomGeometry, image: bpy.types.Image)
                               0.0, 1.0))
         for loop_index, point in zip(polygon.loop_indices, points):
             uv.data[loop_index].uv = ((point - points[0]) @ axis_u, (point - points[0]) @ axis_v)
-            shade.data[loop_index].color = (level, level, level, 1.0)
-    mesh.materials.append(_emission_material("furniture", image, use_shade=True))
+        mesh.materials.append(_emission_material("furniture", image, repeat=True, strength=level))
+        polygon.material_index = polygon.index
     obj = bpy.data.objects.new("furniture", mesh)
     scene.collection.objects.link(obj)
 
