@@ -140,3 +140,39 @@ def test_view_selection_prefers_the_sharp_view_and_keeps_patches_whole(tmp_path)
     selection = select_face_views(mesh, frames, open3d_ray_blocker(mesh))
     assert selection.textured_share == 1.0
     assert set(selection.labels.tolist()) == {2}
+
+
+def test_projected_plane_images_reproduce_what_the_camera_saw(tmp_path):
+    """A camera photographs a smooth pattern on a wall; projecting its photo back onto the
+    wall's plane image through the selected view gives the pattern again."""
+    from roomrecon_addon.core.layout import layout_from_corners
+    from roomrecon_addon.core.metrics import psnr
+    from roomrecon_addon.core.plane_frames import layout_plane_frames
+    from roomrecon_addon.core.texturing.projection import project_plane
+    from roomrecon_addon.core.texturing.views import load_rgb
+
+    layout = layout_from_corners([[0, 0], [0, 2], [2, 2], [2, 0]], 0.0, 2.0)
+    plane = layout_plane_frames(layout)[0]
+
+    def pattern(points):
+        s = (points - plane.center) @ plane.right
+        t = (points - plane.center) @ plane.up
+        return np.stack([0.5 + 0.4 * np.sin(3 * s), 0.5 + 0.4 * np.cos(2 * t),
+                         0.5 + 0.2 * np.sin(2 * s + t)], axis=-1)
+
+    camera = Frame("photo", tmp_path / "photo.png", base_intrinsics(320, 320, 80.0),
+                   looking_at(np.array([1.6, 1.0, 1.0]), plane.center), 0.0)
+    k = camera.intrinsics
+    rows, columns = np.mgrid[0:k.height, 0:k.width]
+    rays = np.stack([(columns - k.cx) / k.fx, (rows - k.cy) / k.fy, np.ones_like(rows, float)], -1)
+    directions = rays @ camera.camera_to_world[:3, :3].T
+    t = (plane.center - camera.camera_center) @ plane.normal / (directions @ plane.normal)
+    seen = pattern(camera.camera_center + directions * t[..., None])
+    cv2.imwrite(str(camera.image_path), (np.clip(seen, 0, 1) * 255).round().astype(np.uint8)[..., ::-1])
+    mesh = wall()
+    labels = np.ones(mesh.face_count, dtype=np.int64)
+    image, textured = project_plane(plane, mesh, labels, [camera], [load_rgb(camera)],
+                                    np.arange(mesh.face_count), pixels_per_metre=100)
+    truth = pattern(plane.pixel_grid(100))
+    assert textured.mean() > 0.95
+    assert psnr(image, truth, textured) >= 35.0

@@ -2,8 +2,8 @@
 
 A view is a candidate for a face when all three vertices project inside the image (with a
 margin), the face is front-facing and seen within the angle threshold (45 degrees in the
-paper; MVS-Texturing uses 75), no surface of the mesh blocks the rays from the vertices to
-the camera centre, and the face agrees with the frame's depth map where there is one. The
+paper; MVS-Texturing uses 75), no surface of the mesh blocks the rays from the vertices (and
+the centroid) to the camera centre, and the face agrees with the frame's depth map where there is one. The
 data term is MVS-Texturing's gradient magnitude integral (mean Sobel magnitude over the
 projected face times its projected area) or the area alone, normalised to costs in 0..1.
 """
@@ -158,19 +158,27 @@ def _frame_candidates(mesh, corners, centroids, normals, frame: Frame, index: in
     return faces, np.full(len(faces), index), quality.astype(np.float64), colours
 
 
-def _unoccluded(mesh: TriangleMesh, faces: np.ndarray, frame: Frame, blocked: RayBlocked,
-                settings: ViewSettings) -> np.ndarray:
-    """Faces whose three vertices all see the camera centre."""
-    vertices = np.unique(mesh.faces[faces])
-    points = mesh.vertices[vertices]
+def _sees_camera(points: np.ndarray, frame: Frame, blocked: RayBlocked, offset: float
+                 ) -> np.ndarray:
     towards = frame.camera_center - points
     lengths = np.linalg.norm(towards, axis=1)
     directions = towards / lengths[:, None]
-    offset = settings.occlusion_offset_m
-    hit = blocked(points + directions * offset, directions, lengths - 2 * offset)
+    return ~blocked(points + directions * offset, directions, lengths - 2 * offset)
+
+
+def _unoccluded(mesh: TriangleMesh, faces: np.ndarray, frame: Frame, blocked: RayBlocked,
+                settings: ViewSettings) -> np.ndarray:
+    """Faces whose three vertices and centroid all see the camera centre.
+
+    The centroid catches thin occluders (a table top) that pass between the vertices.
+    """
+    vertices = np.unique(mesh.faces[faces])
     visible = np.zeros(len(mesh.vertices), bool)
-    visible[vertices] = ~hit
-    return visible[mesh.faces[faces]].all(axis=1)
+    offset = settings.occlusion_offset_m
+    visible[vertices] = _sees_camera(mesh.vertices[vertices], frame, blocked, offset)
+    centroids = mesh.vertices[mesh.faces[faces]].mean(axis=1)
+    return visible[mesh.faces[faces]].all(axis=1) & _sees_camera(centroids, frame, blocked,
+                                                                offset)
 
 
 def _depth_consistent(frame: Frame, centroids: np.ndarray, settings: ViewSettings) -> np.ndarray:
