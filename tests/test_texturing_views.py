@@ -176,3 +176,34 @@ def test_projected_plane_images_reproduce_what_the_camera_saw(tmp_path):
     truth = pattern(plane.pixel_grid(100))
     assert textured.mean() > 0.95
     assert psnr(image, truth, textured) >= 35.0
+
+
+def test_an_atlas_holds_one_patch_per_view_region_and_maps_faces_back(tmp_path):
+    """Two views split a wall; each face's UVs in the atlas sample what its view saw."""
+    from roomrecon_addon.core.image_sampling import sample_bilinear
+    from roomrecon_addon.core.texturing.atlas import build_atlas, texture_patches
+    from roomrecon_addon.core.texturing.views import load_rgb
+
+    mesh = wall()
+    frames = [frame(tmp_path, "left", (3.0, 0.5, 1)), frame(tmp_path, "right", (3.0, 1.5, 1))]
+    images = [load_rgb(f) for f in frames]
+    left = mesh.face_centroids()[:, 1] < 1.0
+    labels = np.where(left, 1, 2)
+    labels[0] = 0  # one face no view sees
+    patches = texture_patches(mesh, labels)
+    assert sorted(label for label, _ in patches) == [1, 2]
+    atlas = build_atlas(mesh, labels, frames, images)
+    assert len(atlas.images) == 1 and atlas.images[0].shape[0] in (256, 512, 1024)
+    assert atlas.untextured.tolist() == [True] + [False] * (mesh.face_count - 1)
+    side = atlas.images[0].shape[0]
+    for face in (5, 100):
+        centre_uv = atlas.uvs[face].mean(axis=0)
+        from_atlas = sample_bilinear(atlas.images[0], np.array([centre_uv[0] * side - 0.5]),
+                                     np.array([(1 - centre_uv[1]) * side - 0.5]))
+        view = labels[face] - 1
+        local = (mesh.face_centroids()[face] - frames[view].camera_center) @ \
+            frames[view].camera_to_world[:3, :3]
+        k = frames[view].intrinsics
+        u, v = k.fx * local[0] / local[2] + k.cx, k.fy * local[1] / local[2] + k.cy
+        from_view = sample_bilinear(images[view], np.array([u]), np.array([v]))
+        np.testing.assert_allclose(from_atlas, from_view, atol=0.02)
