@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import zlib
 from pathlib import Path
 
 import cv2
@@ -38,7 +39,7 @@ def wall(size=2.0, cells=8) -> TriangleMesh:
 
 def frame(tmp_path: Path, name: str, eye, target=(0, 1, 1), blur: float = 0.0,
           depth: np.ndarray | None = None) -> Frame:
-    rng = np.random.default_rng(abs(hash(name)) % 2 ** 32)
+    rng = np.random.default_rng(zlib.crc32(name.encode()))
     image = (rng.random((K.height, K.width, 3)) * 255).astype(np.uint8)
     if blur:
         image = cv2.GaussianBlur(image, (0, 0), blur)
@@ -197,13 +198,13 @@ def test_an_atlas_holds_one_patch_per_view_region_and_maps_faces_back(tmp_path):
     assert atlas.untextured.tolist() == [True] + [False] * (mesh.face_count - 1)
     side = atlas.images[0].shape[0]
     for face in (5, 100):
-        centre_uv = atlas.uvs[face].mean(axis=0)
-        from_atlas = sample_bilinear(atlas.images[0], np.array([centre_uv[0] * side - 0.5]),
-                                     np.array([(1 - centre_uv[1]) * side - 0.5]))
+        corner_uv = atlas.uvs[face, 1]  # corners map exactly (interiors up to perspective)
+        from_atlas = sample_bilinear(atlas.images[0], np.array([corner_uv[0] * side - 0.5]),
+                                     np.array([(1 - corner_uv[1]) * side - 0.5]))
         view = labels[face] - 1
-        local = (mesh.face_centroids()[face] - frames[view].camera_center) @ \
+        local = (mesh.vertices[mesh.faces[face, 1]] - frames[view].camera_center) @ \
             frames[view].camera_to_world[:3, :3]
         k = frames[view].intrinsics
         u, v = k.fx * local[0] / local[2] + k.cx, k.fy * local[1] / local[2] + k.cy
         from_view = sample_bilinear(images[view], np.array([u]), np.array([v]))
-        np.testing.assert_allclose(from_atlas, from_view, atol=0.02)
+        np.testing.assert_allclose(from_atlas, from_view, atol=1e-5)
