@@ -14,6 +14,7 @@ from scipy.sparse.csgraph import connected_components
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh, face_adjacency
 from .mrf import NONE
+from .views import project_points
 
 PADDING_PX = 2
 MIN_ATLAS = 256
@@ -64,13 +65,6 @@ def texture_patches(mesh: TriangleMesh, labels: np.ndarray) -> list[tuple[int, n
     return [(int(labels[group[0]]), group) for group in np.split(order, splits) if len(group)]
 
 
-def _project(frame: Frame, points: np.ndarray) -> np.ndarray:
-    local = (points - frame.camera_center) @ frame.camera_to_world[:3, :3]
-    k = frame.intrinsics
-    return np.stack([k.fx * local[..., 0] / local[..., 2] + k.cx,
-                     k.fy * local[..., 1] / local[..., 2] + k.cy], axis=-1)
-
-
 def _window(pixels: np.ndarray, frame: Frame) -> tuple[int, int, int, int]:
     """The padded integer pixel window around projected corners, clamped to the image."""
     k = frame.intrinsics
@@ -109,7 +103,7 @@ def build_atlas(mesh: TriangleMesh, labels: np.ndarray, frames: list[Frame],
     patches = []
     for label, faces in texture_patches(mesh, labels):
         frame = frames[label - 1]
-        patches.append(Patch(label, faces, _window(_project(frame, corners[faces]), frame)))
+        patches.append(Patch(label, faces, _window(project_points(frame, corners[faces])[0], frame)))
     sizes = pack(patches) if patches else []
     atlases = [np.zeros((size, size, 3), np.float32) for size in sizes]
     face_atlas = np.full(mesh.face_count, -1)
@@ -119,7 +113,7 @@ def build_atlas(mesh: TriangleMesh, labels: np.ndarray, frames: list[Frame],
         ox, oy = patch.offset
         side = sizes[patch.atlas]
         atlases[patch.atlas][oy:oy + y1 - y0, ox:ox + x1 - x0] = images[patch.label - 1][y0:y1, x0:x1]
-        pixels = _project(frames[patch.label - 1], corners[patch.faces])
+        pixels = project_points(frames[patch.label - 1], corners[patch.faces])[0]
         uvs[patch.faces, :, 0] = (pixels[..., 0] - x0 + ox + 0.5) / side
         uvs[patch.faces, :, 1] = 1.0 - (pixels[..., 1] - y0 + oy + 0.5) / side
         face_atlas[patch.faces] = patch.atlas

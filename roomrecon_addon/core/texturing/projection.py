@@ -13,6 +13,7 @@ from ..plane_frames import PIXELS_PER_METRE, PlaneFrame
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh
 from .mrf import NONE
+from .views import project_points
 
 
 def face_index_image(frame: PlaneFrame, mesh: TriangleMesh, faces: np.ndarray,
@@ -42,10 +43,7 @@ def project_plane(frame: PlaneFrame, mesh: TriangleMesh, labels: np.ndarray, fra
             continue
         view = frames[label - 1]
         where = chosen == label
-        local = (points[where] - view.camera_center) @ view.camera_to_world[:3, :3]
-        k = view.intrinsics
-        u = k.fx * local[:, 0] / local[:, 2] + k.cx
-        v = k.fy * local[:, 1] / local[:, 2] + k.cy
-        image[where] = sample_bilinear(images[label - 1], u, v)
+        pixels, _ = project_points(view, points[where])
+        image[where] = sample_bilinear(images[label - 1], pixels[:, 0], pixels[:, 1])
         textured[where] = True
     return image, textured

@@ -77,8 +77,8 @@ def open3d_ray_blocker(mesh: TriangleMesh) -> RayBlocked:
     return blocked
 
 
-def _project(frame: Frame, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel coordinates and depth of world points in a frame's colour image."""
+def project_points(frame: Frame, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel coordinates (..., 2) and depth (...) of world points in a frame's colour image."""
     camera = (points - frame.camera_center) @ frame.camera_to_world[:3, :3]
     k = frame.intrinsics
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -132,7 +132,7 @@ def _frame_candidates(mesh, corners, centroids, normals, frame: Frame, index: in
     to_camera = frame.camera_center - centroids
     distance = np.linalg.norm(to_camera, axis=1)
     cosine = np.einsum("ij,ij->i", normals, to_camera) / np.maximum(distance, 1e-12)
-    pixels, depths = _project(frame, corners)
+    pixels, depths = project_points(frame, corners)
     margin = settings.margin_px
     inside = ((depths > 0.05).all(axis=1)
               & (pixels[..., 0] >= margin - 0.5).all(axis=1)
