@@ -220,6 +220,10 @@ def test_process_mesh_operator_builds_m_combined_with_semantics(addon, small_sam
         assert name in bpy.data.objects
     assert bpy.data.objects["M_original"].hide_viewport
     assert "kept" in bpy.context.scene.roomrecon.mesh_status
+    assert bpy.ops.roomrecon.process_mesh() == {"FINISHED"}  # a re-run replaces the first
+    assert [c.name for c in bpy.data.collections if c.name.startswith("Mesh Processing")] == \
+        ["Mesh Processing"]
+    assert not any(o.name.startswith("M_combined.") for o in bpy.data.objects)
 
 
 def test_process_mesh_on_a_layout_only_scan_fails_cleanly(addon):

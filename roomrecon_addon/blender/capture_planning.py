@@ -6,7 +6,6 @@ Both the operators and batch/run.py call `run_capture_planning`.
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -20,13 +19,13 @@ from ..core.capture_plan import CapturePlan, LineOfSight, PlanSettings, plan_cap
 from ..core.frame_sampling import frame_blurriness, sample_sharp_frames
 from ..core.recapture import Assignment, assign_photos, coverage_report, nearest_frames
 from ..core.scan import Frame, Scan
+from ..core.simulation.capture import base_intrinsics
 from ..core.settings import AcquisitionSettings, ImportSettings
 from ..core.timing import StepClock
 from ..core.triangle_mesh import TriangleMesh
 from .datablocks import undone_on_error
-from .mesh_processing import _parent_collection
 from .scan_import import read_scan
-from .scene_building import new_collection
+from .scene_building import new_collection, replace_collection, roomrecon_collection
 
 GUIDES_COLLECTION = "Capture Plan"
 TARGET_RED = (0.9, 0.05, 0.05, 0.6)
@@ -101,7 +100,7 @@ def _arrow(start: np.ndarray, end: np.ndarray, width: float = 0.03) -> tuple[np.
 
 def build_guides(scene: bpy.types.Scene, plan: CapturePlan) -> bpy.types.Collection:
     """Targets (red quads with white edges), phone markers at X*, arrows between targets."""
-    collection = new_collection(scene, GUIDES_COLLECTION, _parent_collection(scene))
+    collection = new_collection(scene, GUIDES_COLLECTION, roomrecon_collection(scene))
     red, white, cyan = (_material("RR target", TARGET_RED), _material("RR phone", PHONE_WHITE),
                         _material("RR arrow", ARROW_CYAN))
     previous = None
@@ -149,25 +148,12 @@ def run_capture_planning(scene: bpy.types.Scene, scan: Scan, settings: PlanSetti
     old = guides_collection()
     with undone_on_error():
         new = build_guides(scene, plan)
-    if old is not None:
-        _replace(old, new)
+    replace_collection(old, new, GUIDES_COLLECTION)
     return plan
-
-
-def _replace(old: bpy.types.Collection, new: bpy.types.Collection) -> None:
-    """Remove the old guides and give the new ones their plain names."""
-    for obj in list(old.objects):
-        bpy.data.objects.remove(obj)
-    bpy.data.collections.remove(old)
-    new.name = GUIDES_COLLECTION
-    for obj in new.objects:
-        obj.name = re.sub(r"\.\d{3}$", "", obj.name)
 
 
 def _default_camera():
     """A phone camera (64 degrees across) for layout-only scans without frames."""
-    from ..core.simulation.capture import base_intrinsics
-
     return base_intrinsics(1920, 1440, 64.0)
 
 

@@ -19,7 +19,9 @@ from ..core.scan import Scan
 from ..core.timing import StepClock
 from .datablocks import undone_on_error
 from .mesh_io import mesh_object, read_mesh_file
-from .scene_building import COLLECTION_NAME, new_collection
+from .scene_building import new_collection, replace_collection, roomrecon_collection
+
+MESH_COLLECTION = "Mesh Processing"
 
 #: delaunay_2d_cdt's output type 1: the triangles inside the constraint edges.
 CDT_INSIDE = 1
@@ -41,20 +43,12 @@ def label_name(label: int, wall_count: int) -> str:
     return "Floor_mesh" if label == wall_count else "Ceiling_mesh"
 
 
-def _parent_collection(scene: bpy.types.Scene) -> bpy.types.Collection:
-    collection = bpy.data.collections.get(COLLECTION_NAME)
-    if collection is None or collection.name not in scene.collection.children:
-        collection = new_collection(scene, COLLECTION_NAME)
-    return collection
-
-
 def run_mesh_processing(scene: bpy.types.Scene, scan: Scan, settings: MeshProcessingSettings,
                         clock: StepClock, separate_objects: bool = False,
                         progress: Callable[[float, str], None] = lambda f, t: None
                         ) -> MeshProcessingResult:
-    """M_original, filtering, remeshing and M_combined, shown in a "Mesh Processing" collection.
-
-    On failure the scene is left as it was.
+    """M_original, filtering, remeshing and M_combined, shown in a "Mesh Processing" collection
+    that replaces the one of an earlier run. On failure the scene is left as it was.
     """
     if scan.layout is None:
         raise ScanFormatError(scan.root, "mesh processing needs a layout, and the scan has none")
@@ -64,8 +58,9 @@ def run_mesh_processing(scene: bpy.types.Scene, scan: Scan, settings: MeshProces
     progress(0.8, "Filtering and remeshing")
     result = process_mesh(scan.layout, original, settings, mathutils_cdt, clock)
     result.warnings += warnings
+    old = bpy.data.collections.get(MESH_COLLECTION)
     with undone_on_error():
-        collection = new_collection(scene, "Mesh Processing", _parent_collection(scene))
+        collection = new_collection(scene, MESH_COLLECTION, roomrecon_collection(scene))
         walls = len(scan.layout.walls)
         hidden = mesh_object("M_original", original, collection)
         hidden.hide_viewport = hidden.hide_render = True
@@ -74,5 +69,6 @@ def run_mesh_processing(scene: bpy.types.Scene, scan: Scan, settings: MeshProces
             for label in np.unique(result.combined.labels):
                 part = result.combined.subset(result.combined.labels == label)
                 mesh_object(label_name(int(label), walls), part, collection, walls)
+    replace_collection(old, collection, MESH_COLLECTION)
     progress(1.0, "Mesh processed")
     return result

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import bpy
@@ -23,6 +24,25 @@ def new_collection(scene: bpy.types.Scene, name: str,
     collection = bpy.data.collections.new(name)
     (parent or scene.collection).children.link(collection)
     return collection
+
+
+def roomrecon_collection(scene: bpy.types.Scene) -> bpy.types.Collection:
+    """The scene's newest RoomRecon collection (one per import), or a new one."""
+    ours = [c for c in scene.collection.children if c.name.split(".")[0] == COLLECTION_NAME]
+    return ours[-1] if ours else new_collection(scene, COLLECTION_NAME)
+
+
+def replace_collection(old: bpy.types.Collection | None, new: bpy.types.Collection,
+                       name: str) -> None:
+    """Remove an earlier run's collection and its objects; give the new ones plain names."""
+    if old is None:
+        return
+    for obj in list(old.objects):
+        bpy.data.objects.remove(obj)
+    bpy.data.collections.remove(old)
+    new.name = name
+    for obj in new.objects:
+        obj.name = re.sub(r"\.\d{3}$", "", obj.name)
 
 
 def _mesh_object(name: str, vertices: np.ndarray, faces: list[list[int]],

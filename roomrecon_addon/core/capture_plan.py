@@ -101,7 +101,8 @@ def _rectangle(frame: PlaneFrame, extent) -> np.ndarray:
                      for s, t in ((s0, t0), (s1, t0), (s1, t1), (s0, t1))])
 
 
-def _sample_points(corners: np.ndarray, count: int = 5) -> np.ndarray:
+def grid_points(corners: np.ndarray, count: int = 5) -> np.ndarray:
+    """count x count points spread evenly inside a rectangle given by its four corners."""
     a, b, _, d = corners
     steps = (np.arange(count) + 0.5) / count
     return np.array([a + (b - a) * u + (d - a) * v for u in steps for v in steps])
@@ -167,7 +168,7 @@ def divide_wall(frame: PlaneFrame, room: _Room, fov_deg, settings: PlanSettings,
     centre = corners.mean(axis=0)
     distance = optimal_distance(width, height, fov_deg, settings.margin)
     position = centre + frame.normal * distance
-    blocked = line_of_sight(position, _sample_points(corners)) if line_of_sight else 0.0
+    blocked = line_of_sight(position, grid_points(corners)) if line_of_sight else 0.0
     if room.allows(position) and distance <= settings.max_distance and blocked <= settings.max_blocked:
         return [SubPlane(frame.name, extent, corners, position, -frame.normal, frame.up,
                          distance, fov_deg)]
@@ -233,7 +234,7 @@ def _cover_horizontal(frame, room: _Room, fov_deg, footprint, camera_height, dis
                       line_of_sight, settings: PlanSettings) -> list[SubPlane]:
     s0, s1, t0, t1 = extent
     corners = _rectangle(frame, extent)
-    if not point_in_polygon(_sample_points(corners)[:, :2], room.outline).any():
+    if not point_in_polygon(grid_points(corners)[:, :2], room.outline).any():
         return []
     if (s1 - s0 > footprint[0] or t1 - t0 > footprint[1]) and \
             max(s1 - s0, t1 - t0) / 2 >= settings.min_subplane_m:

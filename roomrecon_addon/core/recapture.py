@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .capture_plan import CapturePlan, SubPlane
+from .capture_plan import CapturePlan, SubPlane, grid_points
 from .scan import Frame
 
 
@@ -56,12 +56,6 @@ def sees_centre(frame: Frame, subplane: SubPlane) -> bool:
     return visible_share(frame, subplane.center) == 1.0
 
 
-def _grid_points(corners: np.ndarray, count: int = 5) -> np.ndarray:
-    a, b, _, d = corners
-    steps = (np.arange(count) + 0.5) / count
-    return np.array([a + (b - a) * u + (d - a) * v for u in steps for v in steps])
-
-
 def assign_photos(plan: CapturePlan, frames: list[Frame], blurriness: list[float],
                   settings: AssignmentSettings = AssignmentSettings()) -> list[Assignment]:
     """Give each sub-plane the sharpest photo taken close to its planned camera."""
@@ -90,10 +84,10 @@ def nearest_frames(plan: CapturePlan, frames: list[Frame], blurriness: list[floa
     assignments = []
     for number, subplane in enumerate(plan.subplanes):
         scored = []
-        points = _grid_points(subplane.corners)
+        points = grid_points(subplane.corners)
         shares = [visible_share(frame, points) for frame in frames]
         if max(shares, default=0) == 0 and subplane.region is not None:
-            points = _grid_points(subplane.region, 10)
+            points = grid_points(subplane.region, 10)
             shares = [visible_share(frame, points) for frame in frames]
         needed = 1.0 if any(sees_centre(f, subplane) for f in frames) else max(shares, default=0)
         for index, frame in enumerate(frames):

@@ -16,6 +16,8 @@ from typing import Callable
 import cv2
 import numpy as np
 
+from ..errors import ScanFormatError
+from ..image_sampling import sample_bilinear
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh
 
@@ -96,8 +98,6 @@ def gradient_magnitude(image: np.ndarray) -> np.ndarray:
 
 
 def _sample(image: np.ndarray, pixels: np.ndarray) -> np.ndarray:
-    from ..image_sampling import sample_bilinear
-
     values = image if image.ndim == 3 else image[..., None]
     return sample_bilinear(values, pixels[..., 0], pixels[..., 1])
 
@@ -106,8 +106,6 @@ def load_rgb(frame: Frame) -> np.ndarray:
     """A frame's image as float32 RGB in 0..1."""
     image = cv2.imread(str(frame.image_path), cv2.IMREAD_COLOR)
     if image is None:
-        from ..errors import ScanFormatError
-
         raise ScanFormatError(frame.image_path, "image is missing or unreadable")
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB).astype(np.float32) / 255.0
 
