@@ -1,0 +1,173 @@
+"""ImageMode inpainting: fill a plane image's untextured pixels.
+
+OpenCV's Telea (fast marching) and Navier-Stokes methods are built in. A learned model runs
+through onnxruntime when the user supplies a LaMa-style ONNX file: inputs `image`
+(1, 3, H, W) float32 in 0..1 and `mask` (1, 1, H, W) float32, 1 = fill; output (1, 3, H, W).
+Models with free H and W get the image padded to a multiple of 8 (what LaMa exports need);
+models with a fixed input size get it resized to that size and back. The paper uses ZIT; any
+model with this interface can stand in. Pixels outside the mask are always kept exactly.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import MissingDependencyError, RoomReconError
+
+INPAINT_METHODS = ("telea", "ns", "onnx")
+#: LaMa exports downsample by 8, so free input sizes are padded to a multiple of this.
+_MODEL_MULTIPLE = 8
+
+
+def untextured_mask(image: np.ndarray) -> np.ndarray:
+    """The pixels of an RGBA plane image that no view textured (alpha below one half)."""
+    if image.ndim != 3 or image.shape[2] != 4:
+        raise RoomReconError(f"an RGBA image is needed to find untextured pixels, got shape "
+                             f"{image.shape}")
+    return image[..., 3] < 0.5
+
+
+def inpaint(image: np.ndarray, mask: np.ndarray | None = None, method: str = "telea",
+            model_path: str | Path | None = None, radius: float = 3.0) -> np.ndarray:
+    """Fill the masked pixels of an RGB or RGBA image (0..1), keeping every other pixel.
+
+    Without a mask, an RGBA image's untextured pixels (alpha < 0.5) are filled. The result
+    has the input's channels; its alpha is 1 on the filled pixels.
+    """
+    image = np.asarray(image, np.float32)
+    if image.ndim != 3 or image.shape[2] not in (3, 4):
+        raise RoomReconError(f"inpainting needs an (H, W, 3) or (H, W, 4) image, got "
+                             f"{image.shape}")
+    fill = untextured_mask(image) if mask is None else np.asarray(mask, bool)
+    if fill.shape != image.shape[:2]:
+        raise RoomReconError(f"the mask is {fill.shape[::-1]} pixels but the image is "
+                             f"{image.shape[1::-1]}")
+    if method not in INPAINT_METHODS:
+        raise RoomReconError(f"unknown inpainting method {method!r}; known: {INPAINT_METHODS}")
+    result = image.copy()
+    if not fill.any():
+        return result
+    if fill.all():
+        raise RoomReconError("the whole image is masked: there is nothing to inpaint from")
+    rgb = image[..., :3]
+    if method == "onnx":
+        filled = _model_inpaint(rgb, fill, model_path)
+    else:
+        filled = _opencv_inpaint(rgb, fill, method, radius)
+    result[..., :3][fill] = filled[fill]
+    if image.shape[2] == 4:
+        result[..., 3][fill] = 1.0
+    return result
+
+
+def _opencv_inpaint(rgb: np.ndarray, fill: np.ndarray, method: str, radius: float
+                    ) -> np.ndarray:
+    """Telea or Navier-Stokes, channel by channel in 16 bits (OpenCV takes 16-bit images one
+    channel at a time, and its float32 Telea path returns garbage on smooth gradients)."""
+    cv2 = _import("cv2", "OpenCV inpainting", "opencv-python-headless")
+    flag = cv2.INPAINT_TELEA if method == "telea" else cv2.INPAINT_NS
+    mask = fill.astype(np.uint8)
+    levels = np.round(np.clip(rgb, 0.0, 1.0) * 65535).astype(np.uint16)
+    channels = [cv2.inpaint(np.ascontiguousarray(levels[..., c]), mask, float(radius), flag)
+                for c in range(3)]
+    return np.dstack(channels).astype(np.float32) / 65535
+
+
+def _model_inpaint(rgb: np.ndarray, fill: np.ndarray, model_path: str | Path | None
+                   ) -> np.ndarray:
+    """Run a LaMa-style ONNX model on the image and mask; (H, W, 3) in 0..1."""
+    session, path = _model_session(model_path)
+    image_input, mask_input = _model_inputs(session, path)
+    fixed = _fixed_size(image_input)
+    height, width = fill.shape
+    image, mask = rgb * ~fill[..., None], fill.astype(np.float32)[..., None]
+    if fixed is not None:
+        image, mask = _resized(image, fixed), np.round(_resized(mask, fixed))
+    else:
+        padding = ((0, -height % _MODEL_MULTIPLE), (0, -width % _MODEL_MULTIPLE), (0, 0))
+        image, mask = np.pad(image, padding, "symmetric"), np.pad(mask, padding, "symmetric")
+    feed = {image_input.name: _nchw(image), mask_input.name: _nchw(mask)}
+    try:
+        output = session.run(None, feed)[0]
+    except Exception as error:  # onnxruntime raises its own, unexported error types
+        raise RoomReconError(f"{path}: the inpainting model failed to run ({error})") from None
+    output = _model_output(output, image.shape[:2], path)
+    if fixed is not None:
+        return np.clip(_resized(output, (height, width)), 0.0, 1.0)
+    return output[:height, :width]
+
+
+def _model_session(model_path: str | Path | None):
+    """An onnxruntime session of the model file, with errors that name the file."""
+    if not model_path:
+        raise RoomReconError("ONNX inpainting needs a model file: set its path in the "
+                             "RoomRecon add-on preferences")
+    path = Path(model_path)
+    if not path.is_file():
+        raise RoomReconError(f"{path}: the ONNX inpainting model file does not exist")
+    runtime = _import("onnxruntime", "ONNX inpainting", "onnxruntime")
+    try:
+        session = runtime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    except Exception as error:  # invalid protobuf, unsupported operators, ...
+        raise RoomReconError(f"{path}: not a loadable ONNX model ({error})") from None
+    return session, path
+
+
+def _model_inputs(session, path: Path):
+    """The model's image and mask inputs, by name, else by channel count."""
+    inputs = session.get_inputs()
+    expected = ("LaMa-style inputs: image (1, 3, H, W) and mask (1, 1, H, W) float32")
+    found = ", ".join(f"{i.name} {i.shape} {i.type}" for i in inputs)
+    if len(inputs) != 2 or any(len(i.shape) != 4 or i.type != "tensor(float)" for i in inputs):
+        raise RoomReconError(f"{path}: the model must take {expected}; it takes {found}")
+    by_name = {i.name.lower(): i for i in inputs}
+    if {"image", "mask"} <= set(by_name):
+        return by_name["image"], by_name["mask"]
+    by_channels = {i.shape[1]: i for i in inputs}
+    if {3, 1} <= set(by_channels):
+        return by_channels[3], by_channels[1]
+    raise RoomReconError(f"{path}: the model must take {expected}; it takes {found}")
+
+
+def _fixed_size(model_input) -> tuple[int, int] | None:
+    """(height, width) when the model fixes its input size, else None."""
+    height, width = model_input.shape[2:]
+    if isinstance(height, int) and isinstance(width, int) and height > 0 and width > 0:
+        return height, width
+    return None
+
+
+def _model_output(output: np.ndarray, size: tuple[int, int], path: Path) -> np.ndarray:
+    """The model's (1, 3, H, W) output as an (H, W, 3) image in 0..1."""
+    output = np.asarray(output, np.float32)
+    if output.shape != (1, 3, *size):
+        raise RoomReconError(f"{path}: the model returned shape {output.shape}, expected "
+                             f"(1, 3, {size[0]}, {size[1]})")
+    image = output[0].transpose(1, 2, 0)
+    if image.max() > 1.5:  # some LaMa exports return 0..255
+        image = image / 255.0
+    return np.clip(image, 0.0, 1.0)
+
+
+def _nchw(image: np.ndarray) -> np.ndarray:
+    """(H, W, C) to a contiguous float32 (1, C, H, W) batch."""
+    return np.ascontiguousarray(image.transpose(2, 0, 1)[None], dtype=np.float32)
+
+
+def _resized(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """An (H, W, C) image resized to (height, width), bilinearly."""
+    cv2 = _import("cv2", "Resizing for a fixed-size model", "opencv-python-headless")
+    resized = cv2.resize(np.ascontiguousarray(image, np.float32), (size[1], size[0]),
+                         interpolation=cv2.INTER_LINEAR)
+    return resized.reshape(*size, image.shape[2])
+
+
+def _import(module: str, feature: str, package: str):
+    """An optional module, or a MissingDependencyError saying what to install."""
+    try:
+        return __import__(module)
+    except ImportError as error:
+        raise MissingDependencyError(f"{feature} needs {module} ({error}); install "
+                                     f"{package}") from None
