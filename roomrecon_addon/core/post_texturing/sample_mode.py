@@ -49,8 +49,8 @@ def tile_sample(sample: np.ndarray, plane: PlaneFrame | tuple[int, int],
     settings.check()
     sample = _as_image(sample)
     columns, rows = plane.image_size(pixels_per_metre) if isinstance(plane, PlaneFrame) else plane
-    tile = _fit(sample, max(1, round(settings.height_m * pixels_per_metre)),
-                max(1, round(settings.width_m * pixels_per_metre)))
+    tile = fit_image(sample, max(1, round(settings.width_m * pixels_per_metre)),
+                     max(1, round(settings.height_m * pixels_per_metre)))
     along, across = _sample_coordinates(columns, rows, settings.angle_deg, pixels_per_metre)
     period_x = settings.width_m + settings.offset_m
     period_y = settings.height_m + settings.offset_m
@@ -74,8 +74,9 @@ def _sample_coordinates(columns: int, rows: int, angle_deg: float, pixels_per_me
     return x * np.cos(angle) - y * np.sin(angle), x * np.sin(angle) + y * np.cos(angle)
 
 
-def _fit(sample: np.ndarray, rows: int, columns: int) -> np.ndarray:
-    """The sample resampled to rows x columns: box-averaged first when it is much larger."""
+def fit_image(sample: np.ndarray, columns: int, rows: int) -> np.ndarray:
+    """An (h, w, C) image resampled to rows x columns: box-averaged first when it is much
+    larger, then bilinear (a sample to its size on the plane, or a replacement image)."""
     factor_y, factor_x = max(1, sample.shape[0] // rows), max(1, sample.shape[1] // columns)
     if factor_y > 1 or factor_x > 1:
         cropped = sample[:sample.shape[0] // factor_y * factor_y,

@@ -1,0 +1,112 @@
+"""Plane images in Blender as numpy arrays: `RR plane <name>` images, (H, W, 4) float32 in
+0..1 with row 0 at the top of the plane (Blender stores the bottom row first).
+
+Plane2Image creates them, post-texturing edits them and export reads them, all through these
+helpers. Each carries `image["rr_plane"] = name` and `image["rr_pixels_per_metre"] = p`;
+alpha is 1 where the plane is textured and 0 where it is not.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from ..core.errors import RoomReconError, ScanFormatError
+from ..core.plane_frames import PIXELS_PER_METRE
+
+PLANE_IMAGE_PREFIX = "RR plane "
+
+
+def plane_image_name(plane: str) -> str:
+    """The Blender image name of a plane (PlaneFrame.name: wall_00, floor, ceiling)."""
+    return PLANE_IMAGE_PREFIX + plane
+
+
+def is_plane_image(image: bpy.types.Image) -> bool:
+    """Whether an image is one of the plane images."""
+    return image.name.startswith(PLANE_IMAGE_PREFIX)
+
+
+def plane_images() -> list[bpy.types.Image]:
+    """Every plane image, by name."""
+    return sorted((i for i in bpy.data.images if is_plane_image(i)), key=lambda i: i.name)
+
+
+def find_plane_image(name: str) -> bpy.types.Image:
+    """The plane image of this Blender name, or a RoomReconError listing the ones there are."""
+    image = bpy.data.images.get(name)
+    if image is None or not is_plane_image(image):
+        known = ", ".join(i.name for i in plane_images()) or "none (run Plane2Image first)"
+        raise RoomReconError(f"there is no plane image {name!r}; plane images: {known}")
+    return image
+
+
+def plane_pixels_per_metre(image: bpy.types.Image) -> float:
+    """The resolution a plane image was made at (the paper's 500 px/m unless it says)."""
+    return float(image.get("rr_pixels_per_metre", PIXELS_PER_METRE))
+
+
+def image_pixels(image: bpy.types.Image) -> np.ndarray:
+    """An image's pixels as (H, W, 4) float32, top row first."""
+    width, height = image.size
+    if width == 0 or height == 0:
+        raise RoomReconError(f"image {image.name!r} has no pixels (its file may be missing)")
+    flat = np.empty(len(image.pixels), np.float32)
+    image.pixels.foreach_get(flat)
+    channels = flat.size // (width * height)
+    pixels = flat.reshape(height, width, channels)[::-1]
+    if channels == 4:
+        return np.ascontiguousarray(pixels)
+    rgba = np.ones((height, width, 4), np.float32)
+    rgba[..., :3] = pixels[..., :3] if channels >= 3 else pixels[..., :1]
+    return rgba
+
+
+def set_image_pixels(image: bpy.types.Image, pixels: np.ndarray, pack: bool = True) -> None:
+    """Write (H, W, 4) pixels, top row first, into an image of that size.
+
+    Packing stores them in the .blend file, so edits of generated images survive a save.
+    """
+    width, height = image.size
+    if pixels.shape != (height, width, 4):
+        raise RoomReconError(f"image {image.name!r} is {width}x{height} RGBA but the new "
+                             f"pixels are {pixels.shape}")
+    image.pixels.foreach_set(np.ascontiguousarray(pixels[::-1], np.float32).ravel())
+    image.update()
+    if pack:
+        image.pack()
+
+
+def new_plane_image(plane: str, pixels: np.ndarray,
+                    pixels_per_metre: float = PIXELS_PER_METRE) -> bpy.types.Image:
+    """The plane's image holding `pixels` (H, W, 4), created or replaced, with its properties."""
+    name = plane_image_name(plane)
+    height, width = pixels.shape[:2]
+    existing = bpy.data.images.get(name)
+    if existing is not None:
+        bpy.data.images.remove(existing)
+    image = bpy.data.images.new(name, width, height, alpha=True)
+    image.alpha_mode = "STRAIGHT"
+    image["rr_plane"] = plane
+    image["rr_pixels_per_metre"] = float(pixels_per_metre)
+    set_image_pixels(image, pixels)
+    return image
+
+
+def read_image_file(path: str | Path) -> np.ndarray:
+    """Any image file Blender reads, as (H, W, 4) float32, top row first."""
+    path = Path(path)
+    if not path.is_file():
+        raise ScanFormatError(path, "image file is missing")
+    try:
+        image = bpy.data.images.load(str(path), check_existing=False)
+    except RuntimeError as error:
+        raise ScanFormatError(path, f"not an image Blender can read ({error})") from None
+    try:
+        if image.size[0] == 0 or image.size[1] == 0:
+            raise ScanFormatError(path, "not an image Blender can read")
+        return image_pixels(image)
+    finally:
+        bpy.data.images.remove(image)

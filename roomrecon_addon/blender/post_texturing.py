@@ -1,0 +1,106 @@
+"""Post-texturing on Blender's plane images: ImageMode (replace, inpaint, reload after an
+external edit) and SampleMode (tile a sample over a plane, with a cheap live preview).
+
+Operators and batch call these; the image processing itself is in core.post_texturing. Each
+step computes the new pixels first and writes them last, so a failure changes nothing.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from ..core.errors import RoomReconError
+from ..core.post_texturing.inpainting import inpaint, untextured_mask
+from ..core.post_texturing.sample_mode import SampleSettings, cut_sample, fit_image, tile_sample
+from .plane_images import (image_pixels, plane_pixels_per_metre, read_image_file,
+                           set_image_pixels)
+
+SAMPLE_IMAGE_PREFIX = "RR sample "
+#: The live preview tiles at most this many pixels, then scales up to the image.
+PREVIEW_PIXELS = 250_000
+
+
+def replace_plane_image(image: bpy.types.Image, path: str | Path) -> None:
+    """Replace a plane image's pixels with an image file's, resampled to the plane's size.
+
+    The file's alpha is kept, so a transparent region stays untextured (to inpaint).
+    """
+    columns, rows = image.size
+    set_image_pixels(image, fit_image(read_image_file(path), columns, rows))
+
+
+def reload_plane_image(image: bpy.types.Image) -> None:
+    """Read a plane image back from its file on disk, after editing it in another program."""
+    path = Path(bpy.path.abspath(image.filepath_raw)) if image.filepath_raw else None
+    if path is None or not path.is_file():
+        raise RoomReconError(f"{image.name!r} has no file on disk to reload from: save it "
+                             "(Image > Save As), edit that file, then reload")
+    replace_plane_image(image, path)
+
+
+def inpaint_plane_image(image: bpy.types.Image, method: str = "telea",
+                        model_path: str | None = None, radius: float = 3.0) -> int:
+    """Fill a plane image's untextured pixels; returns how many were filled."""
+    pixels = image_pixels(image)
+    filled = int(untextured_mask(pixels).sum())
+    set_image_pixels(image, inpaint(pixels, method=method, model_path=model_path, radius=radius))
+    return filled
+
+
+def sample_from_plane(image: bpy.types.Image, left_m: float, top_m: float, width_m: float,
+                      height_m: float) -> np.ndarray:
+    """A rectangle (metres from the top-left corner) cut out of a plane image."""
+    return cut_sample(image_pixels(image), left_m, top_m, width_m, height_m,
+                      plane_pixels_per_metre(image))
+
+
+def apply_sample(image: bpy.types.Image, sample: np.ndarray, settings: SampleSettings) -> None:
+    """Tile a sample over a plane image at full resolution, and keep the sample beside it
+    (image `RR sample <plane>`) for the live preview."""
+    tiled = _opaque(tile_sample(sample, tuple(image.size), settings,
+                                plane_pixels_per_metre(image)))
+    kept = _sample_image(image, sample.shape[1], sample.shape[0])
+    set_image_pixels(kept, _opaque(sample))
+    set_image_pixels(image, tiled)
+
+
+def preview_sample(image: bpy.types.Image, settings: SampleSettings) -> bool:
+    """Re-tile the plane's kept sample at preview resolution; False when it has none."""
+    kept = bpy.data.images.get(SAMPLE_IMAGE_PREFIX + _plane_name(image))
+    if kept is None:
+        return False
+    columns, rows = image.size
+    scale = min(1.0, np.sqrt(PREVIEW_PIXELS / (columns * rows)))
+    small_size = (max(1, round(columns * scale)), max(1, round(rows * scale)))
+    small = tile_sample(image_pixels(kept), small_size, settings,
+                        plane_pixels_per_metre(image) * scale)
+    row_index = (np.arange(rows) * small.shape[0]) // rows
+    column_index = (np.arange(columns) * small.shape[1]) // columns
+    set_image_pixels(image, _opaque(small[row_index[:, None], column_index[None, :]]),
+                     pack=False)
+    return True
+
+
+def _sample_image(image: bpy.types.Image, width: int, height: int) -> bpy.types.Image:
+    """The (new, or resized) image that keeps the sample of a plane."""
+    name = SAMPLE_IMAGE_PREFIX + _plane_name(image)
+    kept = bpy.data.images.get(name)
+    if kept is None:
+        kept = bpy.data.images.new(name, width, height, alpha=True)
+    elif tuple(kept.size) != (width, height):
+        kept.scale(width, height)
+    return kept
+
+
+def _plane_name(image: bpy.types.Image) -> str:
+    return str(image.get("rr_plane", image.name))
+
+
+def _opaque(pixels: np.ndarray) -> np.ndarray:
+    """RGBA pixels with alpha 1: a tiled plane is textured everywhere."""
+    rgba = np.ones((*pixels.shape[:2], 4), np.float32)
+    rgba[..., :3] = pixels[..., :3] if pixels.shape[2] >= 3 else pixels[..., :1]
+    return rgba

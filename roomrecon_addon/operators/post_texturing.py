@@ -1,0 +1,222 @@
+"""Post-texturing operators (paper section 3.8). ImageMode: replace a plane image with a file,
+inpaint its untextured pixels, open it for touch-up, reload it after an external edit.
+SampleMode: tile a sample (a file, or a rectangle of a plane image) over a plane."""
+
+import bpy
+from bpy_extras.io_utils import ImportHelper
+
+from ..blender.datablocks import undone_on_error
+from ..blender.plane_images import find_plane_image, plane_images, read_image_file
+from ..blender.post_texturing import (apply_sample, inpaint_plane_image, reload_plane_image,
+                                      replace_plane_image, sample_from_plane)
+from ..core.post_texturing.sample_mode import SampleSettings
+from ..preferences import onnx_model_path
+from .progress import run_step
+
+INPAINT_METHODS = [("telea", "Telea", "OpenCV fast marching (Telea 2004)"),
+                   ("ns", "Navier-Stokes", "OpenCV Navier-Stokes (Bertalmio 2001)"),
+                   ("onnx", "ONNX Model", "The LaMa-style model set in the add-on preferences")]
+_NO_PLANES = ("NONE", "No plane images", "Run Plane2Image first")
+# Blender reads dynamic enum items after the callback returns: keep them referenced here.
+_plane_items: list[tuple[str, str, str]] = []
+
+
+def plane_items(self, context):
+    """The enum items of every `RR plane *` image."""
+    _plane_items[:] = [(i.name, i.get("rr_plane", i.name), f"Plane image {i.name}")
+                       for i in plane_images()] or [_NO_PLANES]
+    return _plane_items
+
+
+def _plane_property(name: str = "Plane"):
+    return bpy.props.EnumProperty(name=name, items=plane_items,
+                                  description="A plane image made by Plane2Image")
+
+
+def _run(operator, context, work) -> set:
+    """Run one step on the scene; CANCELLED with its error, and nothing changed, on failure."""
+    def guarded(progress):
+        with undone_on_error():
+            return work(progress)
+
+    message = run_step(operator, context, guarded)
+    if message is None:
+        return {"CANCELLED"}
+    operator.report({"INFO"}, message)
+    return {"FINISHED"}
+
+
+class ROOMRECON_OT_replace_plane_image(bpy.types.Operator, ImportHelper):
+    """Replace a plane image with an image file, resampled to the plane's size"""
+
+    bl_idname = "roomrecon.replace_plane_image"
+    bl_label = "Replace Image"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filter_glob: bpy.props.StringProperty(
+        default="*.png;*.jpg;*.jpeg;*.tif;*.tiff;*.exr;*.bmp;*.tga;*.webp", options={"HIDDEN"})
+    plane: _plane_property()
+
+    def execute(self, context):
+        def work(progress):
+            image = find_plane_image(self.plane)
+            progress(0.0, f"Replacing {image.name}")
+            replace_plane_image(image, bpy.path.abspath(self.filepath))
+            return f"{image.name} replaced by {self.filepath}"
+
+        return _run(self, context, work)
+
+
+class ROOMRECON_OT_inpaint_plane(bpy.types.Operator):
+    """Fill the untextured pixels of a plane image"""
+
+    bl_idname = "roomrecon.inpaint_plane"
+    bl_label = "Inpaint"
+    bl_options = {"REGISTER", "UNDO"}
+
+    plane: _plane_property()
+    method: bpy.props.EnumProperty(name="Method", default="telea", items=INPAINT_METHODS)
+    radius: bpy.props.FloatProperty(name="Radius", default=3.0, min=1.0, max=50.0,
+                                    description="OpenCV's neighbourhood radius (pixels)")
+    model_path: bpy.props.StringProperty(
+        name="Model", subtype="FILE_PATH",
+        description="ONNX model file; empty takes the one in the add-on preferences")
+
+    def execute(self, context):
+        model = bpy.path.abspath(self.model_path) if self.model_path else onnx_model_path(context)
+
+        def work(progress):
+            image = find_plane_image(self.plane)
+            progress(0.0, f"Inpainting {image.name}")
+            filled = inpaint_plane_image(image, self.method, model or None, self.radius)
+            return f"{image.name}: {filled} untextured pixels filled ({self.method})"
+
+        return _run(self, context, work)
+
+
+class ROOMRECON_OT_edit_plane_image(bpy.types.Operator):
+    """Open a plane image in an Image Editor, in paint mode, for touch-up"""
+
+    bl_idname = "roomrecon.edit_plane_image"
+    bl_label = "Edit Image"
+
+    plane: _plane_property()
+
+    def execute(self, context):
+        if bpy.app.background or context.window is None:
+            self.report({"ERROR"}, "Editing an image needs Blender's UI (running in background)")
+            return {"CANCELLED"}
+        image = bpy.data.images.get(self.plane)
+        if image is None:
+            self.report({"ERROR"}, f"There is no plane image {self.plane!r}")
+            return {"CANCELLED"}
+        space = _image_editor(context)
+        space.image = image
+        space.ui_mode = "PAINT"
+        return {"FINISHED"}
+
+
+def _image_editor(context):
+    """An Image Editor space: an open one, else the largest area of a new window."""
+    for window in context.window_manager.windows:
+        for area in window.screen.areas:
+            if area.type == "IMAGE_EDITOR":
+                return area.spaces.active
+    bpy.ops.wm.window_new()
+    area = max(context.window_manager.windows[-1].screen.areas, key=lambda a: a.width * a.height)
+    area.type = "IMAGE_EDITOR"
+    return area.spaces.active
+
+
+class ROOMRECON_OT_reload_plane_image(bpy.types.Operator):
+    """Read a plane image back from its file, after editing it in another program"""
+
+    bl_idname = "roomrecon.reload_plane_image"
+    bl_label = "Reload Image"
+    bl_options = {"REGISTER", "UNDO"}
+
+    plane: _plane_property()
+
+    def execute(self, context):
+        def work(progress):
+            image = find_plane_image(self.plane)
+            reload_plane_image(image)
+            return f"{image.name} reloaded from {image.filepath_raw}"
+
+        return _run(self, context, work)
+
+
+class SampleParameters:
+    """SampleMode's parameters, shared by the operator and the Scene's settings."""
+
+    width_m: bpy.props.FloatProperty(name="Sample Width", default=SampleSettings.width_m,
+                                     min=0.01, unit="LENGTH",
+                                     description="Width one sample covers on the plane")
+    height_m: bpy.props.FloatProperty(name="Sample Height", default=SampleSettings.height_m,
+                                      min=0.01, unit="LENGTH",
+                                      description="Height one sample covers on the plane")
+    offset_m: bpy.props.FloatProperty(name="Offset", default=SampleSettings.offset_m, min=0.0,
+                                      unit="LENGTH",
+                                      description="Spacing between consecutive samples")
+    angle_deg: bpy.props.FloatProperty(name="Angle", default=SampleSettings.angle_deg,
+                                       description="Counter-clockwise turn of the samples "
+                                                   "from MBB_align, about the plane normal "
+                                                   "(degrees)")
+    gap_colour: bpy.props.FloatVectorProperty(name="Gap Colour", subtype="COLOR", size=3,
+                                              min=0.0, max=1.0,
+                                              default=SampleSettings.gap_colour,
+                                              description="Colour between the samples")
+    cut_left_m: bpy.props.FloatProperty(name="Left", default=0.0, min=0.0, unit="LENGTH",
+                                        description="Rectangle's left edge, from the image's")
+    cut_top_m: bpy.props.FloatProperty(name="Top", default=0.0, min=0.0, unit="LENGTH",
+                                       description="Rectangle's top edge, from the image's")
+    cut_width_m: bpy.props.FloatProperty(name="Width", default=0.5, min=0.01, unit="LENGTH",
+                                         description="Rectangle's width")
+    cut_height_m: bpy.props.FloatProperty(name="Height", default=0.5, min=0.01, unit="LENGTH",
+                                          description="Rectangle's height")
+
+    def sample_settings(self) -> SampleSettings:
+        """These properties as core SampleSettings."""
+        return SampleSettings(self.width_m, self.height_m, self.offset_m, self.angle_deg,
+                              tuple(self.gap_colour))
+
+    def cut_rectangle(self) -> tuple[float, float, float, float]:
+        """(left, top, width, height) in metres of the rectangle to cut a sample from."""
+        return self.cut_left_m, self.cut_top_m, self.cut_width_m, self.cut_height_m
+
+
+SAMPLE_SOURCES = [("FILE", "File", "An image file"),
+                  ("PLANE", "Plane Rectangle", "A rectangle cut out of a plane image")]
+
+
+class ROOMRECON_OT_apply_sample_mode(SampleParameters, bpy.types.Operator):
+    """Tile a sample (an image file, or a rectangle of a plane image) over a plane"""
+
+    bl_idname = "roomrecon.apply_sample_mode"
+    bl_label = "Apply SampleMode"
+    bl_options = {"REGISTER", "UNDO"}
+
+    plane: _plane_property()
+    source: bpy.props.EnumProperty(name="Sample From", items=SAMPLE_SOURCES, default="FILE")
+    filepath: bpy.props.StringProperty(name="Sample File", subtype="FILE_PATH")
+    source_plane: _plane_property("Sample Plane")
+
+    def execute(self, context):
+        def work(progress):
+            image = find_plane_image(self.plane)
+            progress(0.0, f"Tiling {image.name}")
+            apply_sample(image, self._sample(), self.sample_settings())
+            return f"{image.name} tiled with {self.width_m:g} x {self.height_m:g} m samples"
+
+        return _run(self, context, work)
+
+    def _sample(self):
+        if self.source == "PLANE":
+            return sample_from_plane(find_plane_image(self.source_plane), *self.cut_rectangle())
+        return read_image_file(bpy.path.abspath(self.filepath))
+
+
+classes = (ROOMRECON_OT_replace_plane_image, ROOMRECON_OT_inpaint_plane,
+           ROOMRECON_OT_edit_plane_image, ROOMRECON_OT_reload_plane_image,
+           ROOMRECON_OT_apply_sample_mode)
+register, unregister = bpy.utils.register_classes_factory(classes)
