@@ -69,7 +69,7 @@ def apply_sample(image: bpy.types.Image, sample: np.ndarray, settings: SampleSet
 
 def preview_sample(image: bpy.types.Image, settings: SampleSettings) -> bool:
     """Re-tile the plane's kept sample at preview resolution; False when it has none."""
-    kept = bpy.data.images.get(SAMPLE_IMAGE_PREFIX + _plane_name(image))
+    kept = kept_sample(image)
     if kept is None:
         return False
     columns, rows = image.size
@@ -82,6 +82,11 @@ def preview_sample(image: bpy.types.Image, settings: SampleSettings) -> bool:
     set_image_pixels(image, _opaque(small[row_index[:, None], column_index[None, :]]),
                      pack=False)
     return True
+
+
+def kept_sample(image: bpy.types.Image) -> bpy.types.Image | None:
+    """The sample SampleMode last tiled over this plane image, if any."""
+    return bpy.data.images.get(SAMPLE_IMAGE_PREFIX + _plane_name(image))
 
 
 def _sample_image(image: bpy.types.Image, width: int, height: int) -> bpy.types.Image:

@@ -9,6 +9,7 @@ from ..blender.datablocks import undone_on_error
 from ..blender.plane_images import find_plane_image, plane_images, read_image_file
 from ..blender.post_texturing import (apply_sample, inpaint_plane_image, reload_plane_image,
                                       replace_plane_image, sample_from_plane)
+from ..core.errors import RoomReconError
 from ..core.post_texturing.sample_mode import SampleSettings
 from ..preferences import onnx_model_path
 from .progress import run_step
@@ -106,9 +107,10 @@ class ROOMRECON_OT_edit_plane_image(bpy.types.Operator):
         if bpy.app.background or context.window is None:
             self.report({"ERROR"}, "Editing an image needs Blender's UI (running in background)")
             return {"CANCELLED"}
-        image = bpy.data.images.get(self.plane)
-        if image is None:
-            self.report({"ERROR"}, f"There is no plane image {self.plane!r}")
+        try:
+            image = find_plane_image(self.plane)
+        except RoomReconError as error:
+            self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         space = _image_editor(context)
         space.image = image

@@ -4,7 +4,7 @@
 import bpy
 
 from ..blender.plane_images import is_plane_image
-from ..blender.post_texturing import preview_sample
+from ..blender.post_texturing import kept_sample, preview_sample
 from ..core.errors import RoomReconError
 from ..operators.post_texturing import INPAINT_METHODS, SAMPLE_SOURCES, SampleParameters
 from .main_panel import RoomReconSidebar
@@ -69,47 +69,51 @@ class ROOMRECON_PT_post_texturing(RoomReconSidebar, bpy.types.Panel):
             layout.label(text="Choose a plane image (RR plane ...)", icon="INFO")
             return
         plane = settings.plane.name
-        self._draw_image_mode(layout.box(), settings, plane)
-        self._draw_sample_mode(layout.box(), settings, plane)
+        _draw_image_mode(layout.box(), settings, plane)
+        _draw_sample_mode(layout.box(), settings, plane)
 
-    @staticmethod
-    def _draw_image_mode(box, settings, plane: str) -> None:
-        box.label(text="ImageMode")
-        row = box.row(align=True)
-        row.operator("roomrecon.replace_plane_image", icon="FILEBROWSER").plane = plane
-        row.operator("roomrecon.edit_plane_image", icon="TPAINT_HLT").plane = plane
-        row.operator("roomrecon.reload_plane_image", icon="FILE_REFRESH").plane = plane
-        row = box.row(align=True)
-        row.prop(settings, "inpaint_method", text="")
-        inpaint = row.operator("roomrecon.inpaint_plane", icon="BRUSH_DATA")
-        inpaint.plane, inpaint.method = plane, settings.inpaint_method
 
-    @staticmethod
-    def _draw_sample_mode(box, settings, plane: str) -> None:
-        box.label(text="SampleMode")
-        box.prop(settings, "sample_source", expand=True)
-        column = box.column(align=True)
-        if settings.sample_source == "FILE":
-            column.prop(settings, "sample_path")
-        else:
-            column.prop(settings, "sample_plane")
-            row = column.row(align=True)
-            row.prop(settings, "cut_left_m")
-            row.prop(settings, "cut_top_m")
-            row = column.row(align=True)
-            row.prop(settings, "cut_width_m")
-            row.prop(settings, "cut_height_m")
-        column = box.column(align=True)
-        for name in _PREVIEWED:
-            column.prop(settings, name)
-        box.prop(settings, "live_preview")
-        apply = box.operator("roomrecon.apply_sample_mode", icon="TEXTURE")
-        apply.plane, apply.source = plane, settings.sample_source
-        apply.filepath = settings.sample_path
-        if settings.sample_plane is not None:
-            apply.source_plane = settings.sample_plane.name
-        for name in (*_PREVIEWED, "cut_left_m", "cut_top_m", "cut_width_m", "cut_height_m"):
-            setattr(apply, name, getattr(settings, name))
+def _draw_image_mode(box, settings, plane: str) -> None:
+    """Replace, touch up, reload and inpaint the chosen plane image."""
+    box.label(text="ImageMode")
+    row = box.row(align=True)
+    row.operator("roomrecon.replace_plane_image", icon="FILEBROWSER").plane = plane
+    row.operator("roomrecon.edit_plane_image", icon="TPAINT_HLT").plane = plane
+    row.operator("roomrecon.reload_plane_image", icon="FILE_REFRESH").plane = plane
+    row = box.row(align=True)
+    row.prop(settings, "inpaint_method", text="")
+    inpaint = row.operator("roomrecon.inpaint_plane", icon="BRUSH_DATA")
+    inpaint.plane, inpaint.method = plane, settings.inpaint_method
+
+
+def _draw_sample_mode(box, settings, plane: str) -> None:
+    """The sample source, the tiling parameters and the Apply button."""
+    box.label(text="SampleMode")
+    box.prop(settings, "sample_source", expand=True)
+    column = box.column(align=True)
+    if settings.sample_source == "FILE":
+        column.prop(settings, "sample_path")
+    else:
+        column.prop(settings, "sample_plane")
+        row = column.row(align=True)
+        row.prop(settings, "cut_left_m")
+        row.prop(settings, "cut_top_m")
+        row = column.row(align=True)
+        row.prop(settings, "cut_width_m")
+        row.prop(settings, "cut_height_m")
+    column = box.column(align=True)
+    for name in _PREVIEWED:
+        column.prop(settings, name)
+    box.prop(settings, "live_preview")
+    if settings.live_preview and kept_sample(settings.plane) is None:
+        box.label(text="Apply once; then changes preview live", icon="INFO")
+    apply = box.operator("roomrecon.apply_sample_mode", icon="TEXTURE")
+    apply.plane, apply.source = plane, settings.sample_source
+    apply.filepath = settings.sample_path
+    if settings.sample_plane is not None:
+        apply.source_plane = settings.sample_plane.name
+    for name in (*_PREVIEWED, "cut_left_m", "cut_top_m", "cut_width_m", "cut_height_m"):
+        setattr(apply, name, getattr(settings, name))
 
 
 classes = (RoomReconSampleModeSettings, ROOMRECON_PT_post_texturing)
