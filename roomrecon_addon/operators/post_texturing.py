@@ -18,14 +18,17 @@ INPAINT_METHODS = [("telea", "Telea", "OpenCV fast marching (Telea 2004)"),
                    ("ns", "Navier-Stokes", "OpenCV Navier-Stokes (Bertalmio 2001)"),
                    ("onnx", "ONNX Model", "The LaMa-style model set in the add-on preferences")]
 _NO_PLANES = ("NONE", "No plane images", "Run Plane2Image first")
-# Blender reads dynamic enum items after the callback returns: keep them referenced here.
+# Blender reads dynamic enum items after the callback returns: keep them referenced here,
+# and keep the same strings while the plane images stay the same.
 _plane_items: list[tuple[str, str, str]] = []
 
 
 def plane_items(self, context):
     """The enum items of every `RR plane *` image."""
-    _plane_items[:] = [(i.name, i.get("rr_plane", i.name), f"Plane image {i.name}")
-                       for i in plane_images()] or [_NO_PLANES]
+    items = [(i.name, str(i.get("rr_plane", i.name)), f"Plane image {i.name}")
+             for i in plane_images()] or [_NO_PLANES]
+    if items != _plane_items:
+        _plane_items[:] = items
     return _plane_items
 
 
