@@ -23,7 +23,7 @@ from roomrecon_addon.blender.gltf_export import export_room, export_rooms  # noq
 from roomrecon_addon.blender.mesh_processing import mathutils_cdt  # noqa: E402
 from roomrecon_addon.blender.revert import (PLANES_COLLECTION, RoomPlanes,  # noqa: E402
                                             load_plane_images, plane_image_node, revert_layout)
-from roomrecon_addon.core.errors import RoomReconError  # noqa: E402
+from roomrecon_addon.core.errors import RoomReconError, ScanFormatError  # noqa: E402
 from roomrecon_addon.core.gltf_check import summarize  # noqa: E402
 from roomrecon_addon.core.layout import layout_from_corners, signed_area  # noqa: E402
 from roomrecon_addon.core.layout_geometry import floor_outline, point_in_polygon  # noqa: E402
@@ -195,6 +195,8 @@ def test_export_passes_the_khronos_validator(clean_blender, tmp_path, file_forma
     report = khronos_report(result.path)
     assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
     assert report["issues"]["numWarnings"] == 0, report["issues"]["messages"]
+    walls = len(L_SHAPE)
+    assert report["info"]["totalTriangleCount"] == 2 * walls + 2 * (walls - 2)
 
 
 @pytest.mark.parametrize("file_format, image_format", FORMATS)
@@ -288,6 +290,25 @@ def test_plane_images_read_from_files_are_exported_byte_for_byte(clean_blender, 
         assert path.read_bytes() == sources[name].read_bytes()
 
 
+def test_packed_plane_images_are_exported_as_packed(clean_blender, tmp_path):
+    bpy = clean_blender
+    layout = room(RECTANGLE)
+    images = plane_images(bpy, layout)
+    for image in images.values():
+        image.pack()
+    objects = revert_layout(bpy.context.scene, layout, None, images)
+    result = export_room(bpy.context.scene, objects, tmp_path / "export")
+    for name, path in result.plane_images.items():
+        assert path.read_bytes() == bytes(images[name].packed_file.data)
+
+
+def test_a_file_that_is_not_glb_is_refused(tmp_path):
+    bad = tmp_path / "room.glb"
+    bad.write_bytes(b"PK\x03\x04" + bytes(16))
+    with pytest.raises(ScanFormatError, match="not a glTF 2.0 binary"):
+        summarize(bad)
+
+
 # ---- multi-room (paper A.3) ----------------------------------------------------------------
 
 def test_two_rooms_in_one_world_frame_export_as_one_file(clean_blender, tmp_path):
@@ -305,3 +326,53 @@ def test_two_rooms_in_one_world_frame_export_as_one_file(clean_blender, tmp_path
     floor = world_vertices(bpy.data.objects["RR plane room_01/floor"])
     np.testing.assert_allclose(np.sort(np.unique(floor[:, 0].round(6))), [4, 6, 8], atol=1e-6)
     assert bpy.data.objects["RR plane room_00/wall_00"]["rr_plane"] == "room_00/wall_00"
+
+
+# ---- operators and panel -------------------------------------------------------------------
+
+@pytest.fixture
+def export_addon(addon, tmp_path):
+    """The add-on with the export operators and panel, and a rectangular room imported."""
+    import roomrecon_addon
+    from roomrecon_addon.core.formats.roomrecon_scan import write_document
+    from roomrecon_addon.operators import export
+    from roomrecon_addon.panels import export_panel
+
+    own = [m for m in (export, export_panel)
+           if m.__name__.removeprefix("roomrecon_addon.") not in roomrecon_addon._MODULES]
+    for module in own:
+        module.register()
+    scan_file = write_document([], tmp_path, room(RECTANGLE))
+    addon.ops.roomrecon.import_scan(filepath=str(scan_file))
+    yield addon
+    for module in reversed(own):
+        module.unregister()
+
+
+def test_operators_revert_the_imported_layout_and_export_it(export_addon, tmp_path):
+    bpy = export_addon
+    with pytest.raises(RuntimeError, match="run Revert Planes first"):
+        bpy.ops.roomrecon.export_room(filepath=str(tmp_path / "out" / "flat.glb"))
+    plane_images(bpy, room(RECTANGLE))
+    assert bpy.ops.roomrecon.revert_planes() == {"FINISHED"}
+    assert len(bpy.data.collections[PLANES_COLLECTION].objects) == 6
+    assert bpy.ops.roomrecon.export_room(filepath=str(tmp_path / "out" / "flat.glb"),
+                                         file_format="GLTF_SEPARATE",
+                                         image_format="JPEG") == {"FINISHED"}
+    assert (tmp_path / "out" / "flat.gltf").is_file()
+    assert (tmp_path / "out" / "planes" / "ceiling.jpg").is_file()
+
+
+def test_export_panel_counts_the_textured_planes(export_addon):
+    from roomrecon_addon.panels.export_panel import ROOMRECON_PT_export
+
+    bpy = export_addon
+    images = plane_images(bpy, room(RECTANGLE))
+    bpy.data.images.remove(images["floor"])
+    bpy.ops.roomrecon.revert_planes()
+    calls = []
+    layout = type("Recorder", (), {"__getattr__": lambda self, name: (
+        lambda *args, **kwargs: calls.append((name, args, kwargs)) or self)})()
+    ROOMRECON_PT_export.draw(type("PanelStandIn", (), {"layout": layout})(), bpy.context)
+    assert ("label", (), {"text": "6 planes, 5 textured"}) in calls
+    assert ("operator", ("roomrecon.export_room",), {"icon": "EXPORT"}) in calls

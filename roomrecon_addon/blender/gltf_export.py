@@ -53,6 +53,7 @@ def export_room(scene: bpy.types.Scene, objects: list[bpy.types.Object], out_dir
     if file_format not in FILE_FORMATS or image_format not in IMAGE_FORMATS:
         raise RoomReconError(f"unknown export format {file_format!r} / {image_format!r}")
     out_dir = Path(out_dir)
+    files = [f"{name}{suffix}" for suffix in FILE_FORMATS[file_format]]
     created = not out_dir.exists()
     out_dir.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".roomrecon-export-", dir=out_dir))
@@ -60,21 +61,19 @@ def export_room(scene: bpy.types.Scene, objects: list[bpy.types.Object], out_dir
         planes = write_plane_images(objects, staging / PLANES_FOLDER, image_format)
         extra = [_object_faces(scene, object_mesh)] if include_objects else []
         try:
-            _run_exporter(scene, objects + extra, planes, staging / f"{name}{FILE_FORMATS[file_format][0]}",
-                          file_format)
+            _run_exporter(scene, objects + extra, planes, staging / files[0], file_format)
         finally:
             for obj in extra:
                 _remove_object(obj)
-        moved = _publish(staging, out_dir, [f"{name}{ext}" for ext in FILE_FORMATS[file_format]])
+        written = _publish(staging, out_dir, files)
     except BaseException:
         if created:
             shutil.rmtree(out_dir, ignore_errors=True)
         raise
     finally:
         shutil.rmtree(staging, ignore_errors=True)
-    return ExportResult(out_dir / f"{name}{FILE_FORMATS[file_format][0]}",
-                        {plane: out_dir / path.relative_to(staging) for plane, path in planes.items()},
-                        moved)
+    published = {plane: out_dir / path.relative_to(staging) for plane, path in planes.items()}
+    return ExportResult(out_dir / files[0], published, written)
 
 
 def export_rooms(scene: bpy.types.Scene, rooms: list[RoomPlanes], out_dir: str | Path,
@@ -108,8 +107,8 @@ def write_plane_images(objects: list[bpy.types.Object], folder: Path, image_form
 
 def save_image(image: bpy.types.Image, path: Path, image_format: str) -> None:
     """Write an image as PNG or JPEG, copying its file's bytes when they already are that."""
-    encoded = _file_bytes(image)
-    if encoded is not None and encoded.startswith(_MAGIC[image_format]):
+    encoded = _encoded_as(image, image_format)
+    if encoded is not None:
         path.write_bytes(encoded)
         return
     previous = image.file_format
@@ -120,6 +119,13 @@ def save_image(image: bpy.types.Image, path: Path, image_format: str) -> None:
         image.file_format = previous
     if not path.is_file():
         raise RoomReconError(f"{path}: Blender did not write image {image.name!r}")
+
+
+def _encoded_as(image: bpy.types.Image, image_format: str) -> bytes | None:
+    """The bytes of the unmodified file an image came from, if that file is in `image_format`
+    (the glTF exporter then embeds them as they are)."""
+    encoded = _file_bytes(image)
+    return encoded if encoded is not None and encoded.startswith(_MAGIC[image_format]) else None
 
 
 def _file_bytes(image: bpy.types.Image) -> bytes | None:
@@ -136,7 +142,7 @@ def _run_exporter(scene: bpy.types.Scene, objects: list[bpy.types.Object],
                   planes: dict[str, Path], path: Path, file_format: str) -> None:
     """Blender's glTF exporter on exactly `objects`, their textures read from `planes`."""
     with ExitStack() as stack:
-        stack.enter_context(_textures_from_files(objects, planes))
+        stack.enter_context(_textures_from_files(objects, planes, file_format))
         stack.enter_context(_selection(scene, objects))
         with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
             bpy.ops.export_scene.gltf(
@@ -150,21 +156,33 @@ def _run_exporter(scene: bpy.types.Scene, objects: list[bpy.types.Object],
 
 
 @contextmanager
-def _textures_from_files(objects: list[bpy.types.Object], planes: dict[str, Path]) -> Iterator[None]:
-    """Point each plane's Image Texture at its written file for the export, then back."""
+def _textures_from_files(objects: list[bpy.types.Object], planes: dict[str, Path],
+                         file_format: str) -> Iterator[None]:
+    """Point each plane's Image Texture at its written file for the export, then back.
+
+    A .gltf must reference the files in planes/; a GLB embeds their bytes, so an image that
+    already is such a file is kept (reading the copy back would decode it once more).
+    """
     swapped = []
     try:
         for obj in objects:
             node = plane_image_node(obj)
-            if node is not None and obj.get("rr_plane") in planes:
-                exported = bpy.data.images.load(str(planes[obj["rr_plane"]]), check_existing=False)
-                swapped.append((node, node.image, exported))
-                node.image = exported
+            path = planes.get(obj.get("rr_plane"))
+            if node is None or path is None or (
+                    file_format == "GLB" and _encoded_as(node.image, _format_of(path)) is not None):
+                continue
+            exported = bpy.data.images.load(str(path), check_existing=False)
+            swapped.append((node, node.image, exported))
+            node.image = exported
         yield
     finally:
         for node, original, exported in swapped:
             node.image = original
             bpy.data.images.remove(exported)
+
+
+def _format_of(path: Path) -> str:
+    return next(kind for kind, suffix in IMAGE_FORMATS.items() if suffix == path.suffix)
 
 
 @contextmanager

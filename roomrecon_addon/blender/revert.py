@@ -23,11 +23,10 @@ from ..core.plane_frames import layout_plane_frames
 from ..core.plane_geometry import PlaneGeometry, layout_plane_geometry, room_plane_name
 from .datablocks import undone_on_error
 from .mesh_processing import mathutils_cdt
+from .plane_images import plane_image_name, plane_pixels_per_metre
 from .scene_building import new_collection, replace_collection, roomrecon_collection
 
 PLANES_COLLECTION = "RoomRecon Planes"
-#: Prefix of plane images, plane objects and their materials: `RR plane wall_00`.
-PLANE_PREFIX = "RR plane "
 UV_MAP = "UVMap"
 #: A plane without an image shows this base colour.
 UNTEXTURED_COLOUR = (0.5, 0.5, 0.5, 1.0)
@@ -42,16 +41,11 @@ class RoomPlanes:
     images: dict[str, bpy.types.Image] | None = None
 
 
-def plane_datablock_name(plane: str) -> str:
-    """The shared name of a plane's image, object and material."""
-    return PLANE_PREFIX + plane
-
-
 def scene_plane_images(layout: Layout) -> dict[str, bpy.types.Image]:
     """The plane images already in the file (`RR plane <name>`) for a layout's planes."""
     names = [frame.name for frame in layout_plane_frames(layout)]
-    return {name: bpy.data.images[plane_datablock_name(name)] for name in names
-            if plane_datablock_name(name) in bpy.data.images}
+    return {name: bpy.data.images[plane_image_name(name)] for name in names
+            if plane_image_name(name) in bpy.data.images}
 
 
 def load_plane_images(paths: dict[str, Path], pixels_per_metre: float
@@ -60,7 +54,7 @@ def load_plane_images(paths: dict[str, Path], pixels_per_metre: float
     images = {}
     for plane, path in paths.items():
         image = bpy.data.images.load(str(path), check_existing=False)
-        image.name = plane_datablock_name(plane)
+        image.name = plane_image_name(plane)
         image["rr_plane"], image["rr_pixels_per_metre"] = plane, float(pixels_per_metre)
         images[plane] = image
     return images
@@ -97,8 +91,7 @@ def revert_rooms(scene: bpy.types.Scene, rooms: list[RoomPlanes]) -> list[bpy.ty
 
 def _room_geometry(room: RoomPlanes, images: dict[str, bpy.types.Image]) -> list[PlaneGeometry]:
     sizes = {name: tuple(image.size) for name, image in images.items()}
-    densities = {name: float(image["rr_pixels_per_metre"]) for name, image in images.items()
-                 if "rr_pixels_per_metre" in image}
+    densities = {name: plane_pixels_per_metre(image) for name, image in images.items()}
     return layout_plane_geometry(room.layout, mathutils_cdt, room.mbb, sizes, densities)
 
 
@@ -116,7 +109,7 @@ def _claim_name(store, block, name: str) -> None:
 def plane_object(plane: str, geometry: PlaneGeometry, image: bpy.types.Image | None,
                  collection: bpy.types.Collection) -> bpy.types.Object:
     """One plane as a mesh object with its UVs and material, tagged `rr_plane`."""
-    name = plane_datablock_name(plane)
+    name = plane_image_name(plane)
     mesh = bpy.data.meshes.new(name)
     mesh.from_pydata([tuple(v) for v in geometry.vertices], [],
                      [tuple(t) for t in geometry.triangles])

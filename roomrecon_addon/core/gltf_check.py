@@ -99,6 +99,7 @@ def summarize(path: Path) -> GltfSummary:
         mime = image.get("mimeType") or MIME_TYPES.get(Path(unquote(image.get("uri", ""))).suffix)
         images.append(GltfImage(image.get("name", str(index)),
                                 (decoded.shape[1], decoded.shape[0]), mime or ""))
+    meshes = document.get("meshes", [])
     return GltfSummary(nodes=[node.get("name", "") for node in document.get("nodes", [])],
-                       primitives_per_mesh=[len(m["primitives"]) for m in document.get("meshes", [])],
+                       primitives_per_mesh=[len(mesh["primitives"]) for mesh in meshes],
                        images=images)

@@ -60,11 +60,6 @@ def uv_to_world(frame: PlaneFrame, uvs: np.ndarray, image_size: tuple[int, int],
                                 pixels_per_metre)
 
 
-def fitted_pixels_per_metre(frame: PlaneFrame, image_size: tuple[int, int]) -> float:
-    """The resolution of an image whose columns span the plane's width (when none is given)."""
-    return image_size[0] / frame.width
-
-
 def wall_quad(layout: Layout, index: int) -> tuple[np.ndarray, np.ndarray]:
     """A wall's four corners (bottom-first, bottom-second, top-second, top-first) and its
     two triangles facing into the room."""
@@ -100,8 +95,8 @@ def layout_plane_geometry(layout: Layout, triangulate: Triangulate,
                           ) -> list[PlaneGeometry]:
     """Every wall quad, then the floor and ceiling polygons, with UVs for their images.
 
-    A plane without an image size gets the nominal Plane2Image size at 500 px/m; an image
-    without a known resolution gets the one that spans its plane's width.
+    Resolutions default to Plane2Image's 500 px/m, and sizes to the plane's image size at
+    its resolution.
     """
     image_sizes, pixels_per_metre = image_sizes or {}, pixels_per_metre or {}
     frames = layout_plane_frames(layout, mbb or layout_bounding_box(layout))
@@ -110,12 +105,8 @@ def layout_plane_geometry(layout: Layout, triangulate: Triangulate,
                horizontal_polygon(layout, True, triangulate)]
     planes = []
     for frame, (vertices, triangles) in zip(frames, shapes):
-        if frame.name in image_sizes:
-            size = tuple(image_sizes[frame.name])
-            density = pixels_per_metre.get(frame.name) or fitted_pixels_per_metre(frame, size)
-        else:
-            density = pixels_per_metre.get(frame.name, PIXELS_PER_METRE)
-            size = frame.image_size(density)
+        density = pixels_per_metre.get(frame.name, PIXELS_PER_METRE)
+        size = tuple(image_sizes.get(frame.name, frame.image_size(density)))
         planes.append(PlaneGeometry(frame, vertices, triangles,
                                     plane_uvs(frame, vertices, size, density), size, density))
     return planes
