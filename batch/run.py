@@ -18,7 +18,8 @@ import traceback
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # Blender's -P does not add it
-from cli_common import script_arguments  # noqa: E402
+from cli_common import script_arguments  # noqa: E402  (puts the repository on sys.path)
+from roomrecon_addon.core.settings import TEXTURING_METHODS  # noqa: E402
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -32,6 +33,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--config", type=Path, help="settings.json (any subset of the settings)")
     parser.add_argument("--recaptured", type=Path,
                         help="photos taken along the capture plan (a scan folder of any format)")
+    parser.add_argument("--method", choices=TEXTURING_METHODS,
+                        help="texturing method (default: the settings', ours-mvstex)")
     parser.add_argument("--debug", action="store_true", help="print tracebacks of failures")
     return parser.parse_args(argv)
 
@@ -47,7 +50,7 @@ def write_json_atomically(path: Path, document: dict) -> None:
 
 #: The pipeline's steps in order, named as in the paper's timing table.
 STEPS = ["import", "capture", "layout_parsing", "loop_check", "form_floor_ceiling",
-         "mesh_processing", "blur", "capture_plan"]
+         "mesh_processing", "blur", "capture_plan", "texturing"]
 
 
 def progress_line(name: str, milliseconds: float | None) -> None:
@@ -112,12 +115,15 @@ def run(args: argparse.Namespace) -> dict:
     from roomrecon_addon.blender.mesh_processing import run_mesh_processing
     from roomrecon_addon.core.capture_plan import write_plan
     from roomrecon_addon.blender.scan_import import import_scan
+    from roomrecon_addon.blender.texturing import run_texturing
     from roomrecon_addon.core.settings import load_settings
     from roomrecon_addon.core.timing import StepClock
 
     if args.out.resolve() == args.scan.resolve() or args.scan.resolve() in args.out.resolve().parents:
         raise ValueError(f"{args.out}: the output folder must lie outside the scan folder")
     settings = load_settings(args.config)
+    if args.method:
+        settings.texturing.method = args.method
     args.out.mkdir(parents=True, exist_ok=True)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     clock = StepClock(progress_line)
@@ -136,6 +142,11 @@ def run(args: argparse.Namespace) -> dict:
         report["capture"] = capture_summary(acquisition, len(scan.frames),
                                             clock.timings_ms["blur"])
         report["outputs"] = {"capture_plan": str(args.out / "capture_plan.json")}
+        if scan.frames:
+            textured = run_texturing(bpy.context.scene, scan.layout, mesh.combined, scan.frames,
+                                     acquisition.sampled, acquisition.recaptured,
+                                     settings.texturing, clock)
+            report["texturing"] = textured.summary()
     else:
         print("mesh processing skipped: the scan has no depth frames or mesh", flush=True)
     report["counts"] = {"frames": len(scan.frames),

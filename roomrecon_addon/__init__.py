@@ -9,7 +9,8 @@ import importlib
 
 # Registration order: properties first (operators and panels read them), panels last.
 _MODULES = ("panels.properties", "operators.import_scan", "operators.generate_sample_room",
-            "operators.process_mesh", "operators.capture_plan", "panels.main_panel")
+            "operators.process_mesh", "operators.capture_plan", "operators.texturing",
+            "panels.main_panel")
 
 
 def _modules():

@@ -17,23 +17,49 @@ pytest.importorskip("open3d")
 
 
 @pytest.fixture(scope="module")
-def selection_and_truth(small_sample_scan):
+def processed(small_sample_scan):
+    """The small sample scan and its mesh processing result."""
     from roomrecon_addon.blender.mesh_processing import mathutils_cdt
     from roomrecon_addon.core.fusion import fused_mesh
     from roomrecon_addon.core.mesh_processing import MeshProcessingSettings, process_mesh
-    from roomrecon_addon.core.simulation.geometry import room_geometry
-    from roomrecon_addon.core.simulation.room import room_from_document
     from roomrecon_addon.core.timing import StepClock
 
     scan = load_scan(small_sample_scan)
-    processed = process_mesh(scan.layout, fused_mesh(scan.frames), MeshProcessingSettings(),
-                             mathutils_cdt, StepClock())
-    combined = processed.combined
+    return scan, process_mesh(scan.layout, fused_mesh(scan.frames), MeshProcessingSettings(),
+                              mathutils_cdt, StepClock())
+
+
+@pytest.fixture(scope="module")
+def selection_and_truth(small_sample_scan, processed):
+    from roomrecon_addon.core.simulation.geometry import room_geometry
+    from roomrecon_addon.core.simulation.room import room_from_document
+
+    scan, result = processed
+    combined = result.combined
     selection = select_face_views(combined, scan.frames, open3d_ray_blocker(combined))
     room = room_from_document(json.loads((small_sample_scan / "gt" / "room.json").read_text()))
     truth = [np.array(f["true_camera_to_world"]) for f in
              json.loads((small_sample_scan / "gt" / "frames.json").read_text())["frames"]]
     return scan, combined, selection, room_geometry(room), truth
+
+
+@pytest.fixture(scope="module")
+def exact_photos(small_sample_scan, processed, tmp_path_factory):
+    """One sharp photo per planned sub-plane, with exact poses (placement noise only)."""
+    from roomrecon_addon.blender.capture_planning import bvh_line_of_sight
+    from roomrecon_addon.blender.simulated_scan import recapture
+    from roomrecon_addon.core.capture_plan import plan_capture, write_plan
+    from roomrecon_addon.core.simulation.capture import RecaptureSettings
+
+    scan, result = processed
+    folder = tmp_path_factory.mktemp("exact")
+    plan = plan_capture(scan.layout, scan.k_average(),
+                        line_of_sight=bvh_line_of_sight(result.filtered))
+    write_plan(plan, folder / "plan.json")
+    photos = recapture(small_sample_scan, folder / "plan.json", folder / "photos",
+                       settings=RecaptureSettings(width=480, height=640, pose_error_m=0.0,
+                                                  pose_error_deg=0.0))
+    return load_scan(photos).frames
 
 
 def test_faces_behind_furniture_get_no_texture_from_views_it_hides_them_in(selection_and_truth):
@@ -66,3 +92,32 @@ def test_the_labelling_energy_is_within_1_percent_of_a_long_run(selection_and_tr
                           sweeps=50)
     reference = energy(selection.problem, long_run)
     assert selection.energy <= reference * 1.01
+
+
+def test_with_exact_poses_and_a_sharp_photo_per_wall_each_wall_reproduces_its_truth(
+        small_sample_scan, processed, exact_photos):
+    """The acceptance of texturing: ours-mvstex, pose refinement off (the poses are exact),
+    seam leveling on; every wall's plane image against gt/planes, masked where the
+    simulator says furniture stands close in front of it."""
+    import cv2
+
+    from roomrecon_addon.core.metrics import psnr
+    from roomrecon_addon.core.plane_frames import layout_plane_frames
+    from roomrecon_addon.core.settings import TexturingSettings
+    from roomrecon_addon.core.texturing.pipeline import texture_mesh
+    from roomrecon_addon.core.texturing.projection import plane_image
+
+    scan, result = processed
+    combined = result.combined
+    textured = texture_mesh(combined, exact_photos, TexturingSettings(pose_refinement="off"),
+                            scan.layout, open3d_ray_blocker(combined))
+    assert textured.views_used == len(exact_photos)
+    planes = small_sample_scan / "gt" / "planes"
+    for index, frame in enumerate(layout_plane_frames(scan.layout)[:len(scan.layout.walls)]):
+        image, seen = plane_image(frame, combined, textured.atlas,
+                                  np.nonzero(combined.labels == index)[0], 100)
+        truth = cv2.cvtColor(cv2.imread(str(planes / f"{frame.name}.png")), cv2.COLOR_BGR2RGB)
+        hidden = cv2.imread(str(planes / f"{frame.name}_mask.png"), cv2.IMREAD_GRAYSCALE) > 0
+        compared = seen & ~hidden
+        assert compared.mean() > 0.6, frame.name
+        assert psnr(image, truth / 255.0, compared) >= 30.0, frame.name

@@ -143,13 +143,14 @@ def test_view_selection_prefers_the_sharp_view_and_keeps_patches_whole(tmp_path)
     assert set(selection.labels.tolist()) == {2}
 
 
-def test_projected_plane_images_reproduce_what_the_camera_saw(tmp_path):
-    """A camera photographs a smooth pattern on a wall; projecting its photo back onto the
-    wall's plane image through the selected view gives the pattern again."""
+def test_plane_images_from_the_atlas_reproduce_what_the_camera_saw(tmp_path):
+    """A camera photographs a smooth pattern on a wall; the wall's plane image looked up in
+    the atlas through the faces' UVs gives the pattern again."""
     from roomrecon_addon.core.layout import layout_from_corners
     from roomrecon_addon.core.metrics import psnr
     from roomrecon_addon.core.plane_frames import layout_plane_frames
-    from roomrecon_addon.core.texturing.projection import project_plane
+    from roomrecon_addon.core.texturing.atlas import build_atlas
+    from roomrecon_addon.core.texturing.projection import plane_image
     from roomrecon_addon.core.texturing.views import load_rgb
 
     layout = layout_from_corners([[0, 0], [0, 2], [2, 2], [2, 0]], 0.0, 2.0)
@@ -172,8 +173,9 @@ def test_projected_plane_images_reproduce_what_the_camera_saw(tmp_path):
     cv2.imwrite(str(camera.image_path), (np.clip(seen, 0, 1) * 255).round().astype(np.uint8)[..., ::-1])
     mesh = wall()
     labels = np.ones(mesh.face_count, dtype=np.int64)
-    image, textured = project_plane(plane, mesh, labels, [camera], [load_rgb(camera)],
-                                    np.arange(mesh.face_count), pixels_per_metre=100)
+    atlas = build_atlas(mesh, labels, [camera], [load_rgb(camera)])
+    image, textured = plane_image(plane, mesh, atlas, np.arange(mesh.face_count),
+                                  pixels_per_metre=100)
     truth = pattern(plane.pixel_grid(100))
     assert textured.mean() > 0.95
     assert psnr(image, truth, textured) >= 35.0

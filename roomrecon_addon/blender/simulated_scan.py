@@ -220,7 +220,8 @@ def recapture(scan: Path, plan: Path, out: Path | None = None, seed: int = 0,
               settings: RecaptureSettings | None = None,
               pixels_per_metre: float = PIXELS_PER_METRE, overwrite: bool = False,
               progress: Progress = _no_progress) -> Path:
-    """Render sharp portrait photos at a capture plan's camera positions.
+    """Render sharp portrait photos, with the phone's LiDAR depth, at a capture plan's camera
+    positions.
 
     The camera stands a little off each planned pose (placement), and the pose written to
     scan.json is off the true one by the tracking error; gt/recaptured.json keeps the truth.
@@ -230,6 +231,9 @@ def recapture(scan: Path, plan: Path, out: Path | None = None, seed: int = 0,
     cameras = read_capture_plan(plan)
     out = Path(out or scan.parent / f"{scan.name}_recaptured")
     rng = np.random.default_rng(seed)
+    depth_rng = np.random.default_rng([seed, 1])
+    depth_capture = CaptureSettings(depth_width=settings.depth_width,
+                                    depth_height=settings.depth_height)
     capture = json.loads((scan / "gt" / "frames.json").read_text())["capture"]
     k = _portrait_intrinsics(settings, capture["horizontal_fov_deg"])
     geometry = room_geometry(room)
@@ -246,7 +250,12 @@ def recapture(scan: Path, plan: Path, out: Path | None = None, seed: int = 0,
                 reported = _jittered(true_pose, rng, settings.pose_error_m, settings.pose_error_deg)
                 path = staging / "images" / f"photo_{number:03d}.png"
                 simulation.render_view(scene, k, true_pose, path)
-                frames.append(Frame(f"photo_{number:03d}", path, k, reported, float(number)))
+                depth_path = staging / "depth" / f"photo_{number:03d}.png"
+                write_uint16_png(depth_path, lidar_depth(geometry, k, true_pose, depth_capture,
+                                                         depth_rng), 0.001)
+                frames.append(Frame(f"photo_{number:03d}", path, k, reported, float(number),
+                                    DepthSource(depth_path, "uint16_png", settings.depth_width,
+                                                settings.depth_height, 0.001)))
                 truth.append(_pose_document(true_pose))
         write_document(frames, staging)
         _write_json(staging / "gt" / "recaptured.json",

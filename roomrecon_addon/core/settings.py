@@ -13,9 +13,14 @@ from pathlib import Path
 from .errors import ScanFormatError
 
 
-def setting(default, help_text: str):
-    """A settings field with the one-line help that the UI shows as its tooltip."""
-    return field(default=default, metadata={"help": help_text})
+def setting(default, help_text: str, choices: tuple[str, ...] = ()):
+    """A settings field with the one-line help that the UI shows as its tooltip, and for
+    text fields the values it may take (a menu in the UI)."""
+    return field(default=default, metadata={"help": help_text, "choices": choices})
+
+
+#: The texturing methods of the paper's tables; `ours-*` texture from C_recaptured.
+TEXTURING_METHODS = ("colormapopt", "mvstex", "seamlesstex", "ours-mvstex", "ours-seamlesstex")
 
 
 @dataclass
@@ -104,14 +109,54 @@ class AcquisitionSettings:
 
 
 @dataclass
+class TexturingSettings:
+    """Texturing (section 3.6): the method, view selection, seam leveling and pose refinement."""
+
+    method: str = setting("ours-mvstex", "colormapopt, mvstex or seamlesstex texture from "
+                                         "C_sampled; ours-* from C_recaptured",
+                          TEXTURING_METHODS)
+    data_term: str = setting("gmi", "View quality: gradient magnitude integral, or area",
+                             ("gmi", "area"))
+    max_angle_deg: float = setting(45.0, "A view textures faces it sees within this angle "
+                                         "of their normal (degrees)")
+    smoothness: float = setting(0.3, "Potts weight on a change of view between neighbours")
+    outlier_removal: bool = setting(False, "Drop views whose colour of a face disagrees "
+                                           "with the others")
+    global_leveling: bool = setting(True, "Even out colour between patches (per-vertex "
+                                          "least squares)")
+    local_leveling: bool = setting(True, "Poisson-blend a strip along each patch border")
+    pose_refinement: str = setting("auto", "Refine the texture photos' poses against the "
+                                           "layout: auto is on for ours-* methods",
+                                   ("auto", "on", "off"))
+    chart_search_px: int = setting(3, "seamlesstex: how far a chart may shift to line up "
+                                      "with its neighbours (pixels)")
+    colormap_iterations: int = setting(300, "colormapopt: optimiser iterations")
+    colormap_edge_m: float = setting(0.03, "colormapopt: layout faces are subdivided to "
+                                           "about this edge length (m)")
+
+    @property
+    def uses_recaptured(self) -> bool:
+        """Whether the method textures from C_recaptured rather than C_sampled."""
+        return self.method.startswith("ours-")
+
+    @property
+    def refines_poses(self) -> bool:
+        """Whether the texture photos' poses are refined before texturing."""
+        return self.pose_refinement == "on" or (self.pose_refinement == "auto"
+                                                and self.uses_recaptured)
+
+
+@dataclass
 class Settings:
     """Every step's settings."""
 
     import_: ImportSettings = field(default_factory=ImportSettings)
     mesh: MeshSettings = field(default_factory=MeshSettings)
     capture: AcquisitionSettings = field(default_factory=AcquisitionSettings)
+    texturing: TexturingSettings = field(default_factory=TexturingSettings)
 
-    SECTIONS = {"import": "import_", "mesh": "mesh", "capture": "capture"}
+    SECTIONS = {"import": "import_", "mesh": "mesh", "capture": "capture",
+                "texturing": "texturing"}
 
     def to_document(self) -> dict:
         """The settings as a JSON-ready dict keyed by section name."""
@@ -150,4 +195,7 @@ def _apply(section, values, path: Path, name: str) -> None:
             value = float(value)
         if type(value) is not expected:
             raise ScanFormatError(path, f"setting {name}.{key} must be {expected.__name__}")
+        choices = fields[key].metadata.get("choices")
+        if choices and value not in choices:
+            raise ScanFormatError(path, f"setting {name}.{key} must be one of {list(choices)}")
         setattr(section, key, value)

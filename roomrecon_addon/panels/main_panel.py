@@ -100,7 +100,36 @@ class ROOMRECON_PT_capture_plan(RoomReconSidebar, bpy.types.Panel):
             layout.label(text=props.capture_status)
 
 
+class ROOMRECON_PT_texturing(RoomReconSidebar, bpy.types.Panel):
+    """Texturing: the method, view selection, seam leveling and pose refinement."""
+
+    bl_label = "Texturing"
+    bl_idname = "ROOMRECON_PT_texturing"
+    bl_parent_id = "ROOMRECON_PT_main"
+
+    def draw(self, context):
+        props = context.scene.roomrecon
+        layout = self.layout
+        settings = props.texturing
+        layout.prop(settings, "method")
+        column = layout.column(align=True)
+        column.label(text="View selection")
+        for name in ("data_term", "max_angle_deg", "smoothness", "outlier_removal"):
+            column.prop(settings, name)
+        column = layout.column(align=True)
+        column.label(text="Seams and poses")
+        for name in ("global_leveling", "local_leveling", "pose_refinement", "chart_search_px"):
+            column.prop(settings, name)
+        if settings.method == "colormapopt":
+            column = layout.column(align=True)
+            column.prop(settings, "colormap_iterations")
+            column.prop(settings, "colormap_edge_m")
+        layout.operator("roomrecon.texture", icon="TEXTURE")
+        if props.texturing_status:
+            layout.label(text=props.texturing_status)
+
+
 classes = (ROOMRECON_PT_main, ROOMRECON_PT_import, ROOMRECON_PT_mesh_processing,
-           ROOMRECON_PT_capture_plan)
+           ROOMRECON_PT_capture_plan, ROOMRECON_PT_texturing)
 
 register, unregister = bpy.utils.register_classes_factory(classes)

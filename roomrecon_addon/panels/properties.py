@@ -4,13 +4,17 @@ import dataclasses
 
 import bpy
 
-from ..core.settings import AcquisitionSettings, ImportSettings, MeshSettings
+from ..core.settings import AcquisitionSettings, ImportSettings, MeshSettings, TexturingSettings
 
 
 def _blender_property(field: dataclasses.Field):
     """A bpy property mirroring one settings field: its type, default and help."""
     label = field.name.replace("_deg", "").replace("_", " ").title()
     help_text = field.metadata.get("help", "")
+    if field.metadata.get("choices"):
+        items = [(choice, choice, "") for choice in field.metadata["choices"]]
+        return bpy.props.EnumProperty(name=label, items=items, default=field.default,
+                                      description=help_text)
     if field.type in (bool, "bool"):
         return bpy.props.BoolProperty(name=label, default=field.default, description=help_text)
     if field.type in (int, "int"):
@@ -38,6 +42,7 @@ def settings_group(settings_type: type, name: str) -> type:
 
 RoomReconMeshSettings = settings_group(MeshSettings, "RoomReconMeshSettings")
 RoomReconCaptureSettings = settings_group(AcquisitionSettings, "RoomReconCaptureSettings")
+RoomReconTexturingSettings = settings_group(TexturingSettings, "RoomReconTexturingSettings")
 
 
 class ImportSettingsProperties:
@@ -78,9 +83,12 @@ class RoomReconSceneProperties(ImportSettingsProperties, bpy.types.PropertyGroup
     capture_status: bpy.props.StringProperty(name="Capture Status")
     recaptured_path: bpy.props.StringProperty(name="Photos", subtype="DIR_PATH",
                                               description="Folder of photos taken along the plan")
+    texturing: bpy.props.PointerProperty(type=RoomReconTexturingSettings)
+    texturing_status: bpy.props.StringProperty(name="Texturing Status")
 
 
-classes = (RoomReconMeshSettings, RoomReconCaptureSettings, RoomReconSceneProperties)
+classes = (RoomReconMeshSettings, RoomReconCaptureSettings, RoomReconTexturingSettings,
+           RoomReconSceneProperties)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
 
 

@@ -54,6 +54,8 @@ class RecaptureSettings:
     placement_deg: float = 2.0
     pose_error_m: float = 0.01
     pose_error_deg: float = 0.2
+    depth_width: int = 192
+    depth_height: int = 256
 
 
 @dataclass

@@ -97,13 +97,23 @@ def pack(patches: list[Patch], max_size: int = MAX_ATLAS) -> list[int]:
 
 
 def build_atlas(mesh: TriangleMesh, labels: np.ndarray, frames: list[Frame],
-                images: list[np.ndarray]) -> TextureAtlas:
-    """Cut every patch from its view, pack them, and give each textured face its UVs."""
+                images: list[np.ndarray | None], shifts: np.ndarray | None = None
+                ) -> TextureAtlas:
+    """Cut every patch from its view, pack them, and give each textured face its UVs.
+
+    `images[i]` is frame i's RGB image (None for frames no face chose); `shifts` (F, 2) moves
+    each face's projection in its view by that many pixels (seamlesstex's chart alignment).
+    """
+    pixels = np.zeros((mesh.face_count, 3, 2))
+    textured = np.nonzero(labels != NONE)[0]
     corners = mesh.vertices[mesh.faces]
-    patches = []
-    for label, faces in texture_patches(mesh, labels):
-        frame = frames[label - 1]
-        patches.append(Patch(label, faces, _window(project_points(frame, corners[faces])[0], frame)))
+    for label in np.unique(labels[textured]):
+        faces = textured[labels[textured] == label]
+        pixels[faces] = project_points(frames[label - 1], corners[faces])[0]
+    if shifts is not None:
+        pixels += shifts[:, None, :]
+    patches = [Patch(label, faces, _window(pixels[faces], frames[label - 1]))
+               for label, faces in texture_patches(mesh, labels)]
     sizes = pack(patches) if patches else []
     atlases = [np.zeros((size, size, 3), np.float32) for size in sizes]
     face_atlas = np.full(mesh.face_count, -1)
@@ -113,8 +123,7 @@ def build_atlas(mesh: TriangleMesh, labels: np.ndarray, frames: list[Frame],
         ox, oy = patch.offset
         side = sizes[patch.atlas]
         atlases[patch.atlas][oy:oy + y1 - y0, ox:ox + x1 - x0] = images[patch.label - 1][y0:y1, x0:x1]
-        pixels = project_points(frames[patch.label - 1], corners[patch.faces])[0]
-        uvs[patch.faces, :, 0] = (pixels[..., 0] - x0 + ox + 0.5) / side
-        uvs[patch.faces, :, 1] = 1.0 - (pixels[..., 1] - y0 + oy + 0.5) / side
+        uvs[patch.faces, :, 0] = (pixels[patch.faces, :, 0] - x0 + ox + 0.5) / side
+        uvs[patch.faces, :, 1] = 1.0 - (pixels[patch.faces, :, 1] - y0 + oy + 0.5) / side
         face_atlas[patch.faces] = patch.atlas
     return TextureAtlas(atlases, face_atlas, uvs, patches)

@@ -1,0 +1,150 @@
+"""The texturing step in Blender: texture M_combined with the chosen method and show the
+result, M_textured, as an object whose materials carry the atlas images."""
+
+from __future__ import annotations
+
+import re
+from typing import Callable
+
+import bpy
+import numpy as np
+from mathutils import Vector
+from mathutils.bvhtree import BVHTree
+
+from ..core.layout import Layout
+from ..core.scan import Frame
+from ..core.settings import TexturingSettings
+from ..core.texturing.atlas import TextureAtlas
+from ..core.texturing.pipeline import TexturingResult, method_photos, texture_mesh
+from ..core.texturing.views import RayBlocked
+from ..core.timing import StepClock
+from ..core.triangle_mesh import TriangleMesh
+from .datablocks import undone_on_error
+from .mesh_io import mesh_object
+from .scene_building import new_collection, replace_collection, roomrecon_collection
+
+TEXTURED_COLLECTION = "RoomRecon Textured"
+TEXTURED_OBJECT = "RoomRecon Textured"
+UNTEXTURED_MATERIAL = "RR untextured"
+
+
+def ray_blocker(mesh: TriangleMesh) -> RayBlocked:
+    """Open3D's Embree ray caster, or Blender's BVH tree when Open3D is not installed."""
+    try:
+        from ..core.texturing.views import open3d_ray_blocker
+
+        return open3d_ray_blocker(mesh)
+    except ImportError:
+        return bvh_ray_blocker(mesh)
+
+
+def bvh_ray_blocker(mesh: TriangleMesh) -> RayBlocked:
+    """Ray casts against the mesh with mathutils' BVH tree (one Python call per ray)."""
+    tree = BVHTree.FromPolygons(mesh.vertices.tolist(), mesh.faces.tolist())
+
+    def blocked(origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+        return np.array([tree.ray_cast(Vector(o), Vector(d), float(n))[0] is not None
+                         for o, d, n in zip(origins, directions, lengths)], dtype=bool)
+
+    return blocked
+
+
+def atlas_image(name: str, pixels: np.ndarray) -> bpy.types.Image:
+    """A packed Blender image holding an atlas (rows top-down, RGB 0..1)."""
+    height, width = pixels.shape[:2]
+    image = bpy.data.images.new(name, width, height, alpha=False)
+    rgba = np.ones((height, width, 4), np.float32)
+    rgba[..., :3] = pixels[::-1]
+    image.pixels.foreach_set(rgba.ravel())
+    image.pack()
+    return image
+
+
+def emission_material(name: str, image: bpy.types.Image | None) -> bpy.types.Material:
+    """A material that shows an image as it is (emission), or black without one."""
+    material = bpy.data.materials.new(name)
+    material.use_nodes = True
+    nodes, links = material.node_tree.nodes, material.node_tree.links
+    nodes.clear()
+    output = nodes.new("ShaderNodeOutputMaterial")
+    emission = nodes.new("ShaderNodeEmission")
+    links.new(emission.outputs["Emission"], output.inputs["Surface"])
+    if image is None:
+        emission.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
+        return material
+    texture = nodes.new("ShaderNodeTexImage")
+    texture.image = image
+    texture.interpolation = "Linear"
+    texture.extension = "EXTEND"
+    links.new(texture.outputs["Color"], emission.inputs["Color"])
+    nodes.active = texture
+    return material
+
+
+def textured_object(mesh: TriangleMesh, atlas: TextureAtlas, collection: bpy.types.Collection,
+                    wall_count: int) -> bpy.types.Object:
+    """M_textured: the mesh with UV map `UVMap`, one material per atlas and one for the
+    untextured faces (the last material slot)."""
+    obj = mesh_object(TEXTURED_OBJECT, mesh, collection, wall_count)
+    data = obj.data
+    data.materials.clear()
+    for index, pixels in enumerate(atlas.images):
+        name = f"RR atlas {index:02d}"
+        data.materials.append(emission_material(name, atlas_image(f"{name}.png", pixels)))
+    data.materials.append(emission_material(UNTEXTURED_MATERIAL, None))
+    slots = np.where(atlas.face_atlas >= 0, atlas.face_atlas, len(atlas.images))
+    data.polygons.foreach_set("material_index", slots.astype(np.int32))
+    uv_layer = data.uv_layers.new(name="UVMap")
+    uv_layer.data.foreach_set("uv", atlas.uvs.astype(np.float32).ravel())
+    return obj
+
+
+def show_textures(screen: bpy.types.Screen | None) -> None:
+    """Switch the 3D viewports of a screen to solid shading with texture colours."""
+    if screen is None:
+        return
+    for area in screen.areas:
+        if area.type == "VIEW_3D":
+            shading = area.spaces.active.shading
+            if shading.type == "WIREFRAME":
+                shading.type = "SOLID"
+            shading.color_type = "TEXTURE"
+
+
+def _drop_earlier_atlases() -> None:
+    """Remove an earlier run's atlas materials and images, now unused, and give the new ones
+    their plain names."""
+    ours = [m for m in bpy.data.materials
+            if m.name.startswith("RR atlas") or m.name.startswith(UNTEXTURED_MATERIAL)]
+    images = [i for i in bpy.data.images if i.name.startswith("RR atlas")]
+    for block, collection in [(m, bpy.data.materials) for m in ours] + \
+                             [(i, bpy.data.images) for i in images]:
+        if block.users == 0:
+            collection.remove(block)
+    for block in list(bpy.data.materials) + list(bpy.data.images):
+        if block.name.startswith(("RR atlas", UNTEXTURED_MATERIAL)):
+            block.name = re.sub(r"\.\d{3}$", "", block.name)
+
+
+def run_texturing(scene: bpy.types.Scene, layout: Layout, combined: TriangleMesh,
+                  frames: list[Frame], sampled: list[int], recaptured: list[Frame],
+                  settings: TexturingSettings, clock: StepClock,
+                  progress: Callable[[float, str], None] = lambda f, t: None
+                  ) -> TexturingResult:
+    """Texture M_combined and show M_textured in a collection that replaces an earlier run's.
+    On failure the scene is left as it was."""
+    with clock.step("texturing"):
+        photos = method_photos(settings, frames, sampled, recaptured)
+        references = [frames[i] for i in sampled]
+        result = texture_mesh(combined, photos, settings, layout, ray_blocker(combined),
+                              references, progress)
+    old = bpy.data.collections.get(TEXTURED_COLLECTION)
+    with undone_on_error():
+        collection = new_collection(scene, TEXTURED_COLLECTION, roomrecon_collection(scene))
+        textured_object(result.mesh, result.atlas, collection, len(layout.walls))
+    replace_collection(old, collection, TEXTURED_COLLECTION)
+    _drop_earlier_atlases()
+    scene.display_settings.display_device = "sRGB"
+    scene.view_settings.view_transform = "Standard"
+    progress(1.0, "Textured")
+    return result

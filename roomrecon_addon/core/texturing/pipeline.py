@@ -1,0 +1,131 @@
+"""The texturing step, one function for the operators and batch mode: the method's photos,
+their pose refinement, view selection, chart alignment (seamlesstex), the atlas and seam
+leveling; or, for colormapopt, Open3D's colour map optimisation baked into an atlas.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from ..errors import RoomReconError
+from ..layout import Layout
+from ..scan import Frame
+from ..settings import TexturingSettings
+from ..timing import StepClock
+from ..triangle_mesh import TriangleMesh
+from .atlas import TextureAtlas, build_atlas
+from .mrf import NONE
+from .view_selection import SelectionSettings, ViewSelection, select_face_views
+from .views import RayBlocked, ViewSettings, load_rgb
+
+Progress = Callable[[float, str], None]
+
+
+@dataclass
+class TexturingResult:
+    """M_textured's geometry and atlas, the photos it used and what was changed on the way."""
+
+    method: str
+    mesh: TriangleMesh
+    atlas: TextureAtlas
+    frames: list[Frame]
+    selection: ViewSelection | None = None
+    pose_changes: list[dict] = field(default_factory=list)
+    timings_ms: dict = field(default_factory=dict)
+    seam_leveling: dict = field(default_factory=dict)
+
+    @property
+    def textured_share(self) -> float:
+        """Share of faces with a texture."""
+        return float(np.mean(~self.atlas.untextured)) if self.mesh.face_count else 0.0
+
+    @property
+    def views_used(self) -> int:
+        """How many of the photos texture at least one face."""
+        return len({patch.label for patch in self.atlas.patches})
+
+    def summary(self) -> dict:
+        """The report's "texturing" section."""
+        return {"method": self.method, "photos": len(self.frames),
+                "views_used": self.views_used, "textured_share": self.textured_share,
+                "faces": self.mesh.face_count, "atlases": [a.shape[0] for a in self.atlas.images],
+                "energy": self.selection.energy if self.selection else None,
+                "pose_changes": self.pose_changes, "seam_leveling": self.seam_leveling,
+                "timings_ms": {k: round(v, 3) for k, v in self.timings_ms.items()}}
+
+
+def method_photos(settings: TexturingSettings, frames: list[Frame], sampled: list[int],
+                  recaptured: list[Frame]) -> list[Frame]:
+    """The photos a method textures from: C_recaptured for ours-*, else C_sampled."""
+    photos = recaptured if settings.uses_recaptured else [frames[i] for i in sampled]
+    if not photos:
+        source = "C_recaptured" if settings.uses_recaptured else "C_sampled"
+        raise RoomReconError(f"texturing with {settings.method} needs photos, but {source} "
+                             "is empty")
+    return photos
+
+
+def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSettings,
+                 layout: Layout | None, blocked: RayBlocked | None,
+                 references: list[Frame] = (), progress: Progress = lambda f, t: None
+                 ) -> TexturingResult:
+    """Texture M_combined from the photos with the chosen method."""
+    clock = StepClock()
+    pose_changes: list[dict] = []
+    if settings.refines_poses and layout is not None:
+        with clock.step("pose_refinement"):
+            progress(0.0, "Refining photo poses")
+            photos, pose_changes = _refined(photos, layout, list(references))
+    if settings.method == "colormapopt":
+        from .colormap import colour_map_texture
+
+        with clock.step("colormapopt"):
+            textured, atlas = colour_map_texture(mesh, photos, settings, progress)
+        return TexturingResult(settings.method, textured, atlas, photos, None, pose_changes,
+                               clock.timings_ms)
+    with clock.step("view_selection"):
+        selection = select_face_views(
+            mesh, photos, blocked,
+            ViewSettings(max_angle_deg=settings.max_angle_deg, data_term=settings.data_term),
+            SelectionSettings(settings.smoothness, settings.outlier_removal),
+            lambda f, t: progress(0.1 + 0.6 * f, t))
+    progress(0.7, "Building the atlas")
+    with clock.step("atlas"):
+        images = _chosen_images(photos, selection.labels)
+        shifts = None
+        if settings.method.endswith("seamlesstex"):
+            from .chart_alignment import align_charts
+
+            shifts = align_charts(mesh, selection.labels, photos, images,
+                                  settings.chart_search_px)
+        atlas = build_atlas(mesh, selection.labels, photos, images, shifts)
+    if settings.global_leveling or settings.local_leveling:
+        progress(0.85, "Leveling seams")
+        with clock.step("seam_leveling"):
+            from .seam_leveling import level_seams
+
+            atlas, leveling = level_seams(mesh, atlas, global_leveling=settings.global_leveling,
+                                          local_leveling=settings.local_leveling)
+    return TexturingResult(settings.method, mesh, atlas, photos, selection, pose_changes,
+                           clock.timings_ms, asdict(leveling))
+
+
+def _chosen_images(photos: list[Frame], labels: np.ndarray) -> list[np.ndarray | None]:
+    """The RGB images of the photos some face chose; None for the others."""
+    chosen = set((np.unique(labels[labels != NONE]) - 1).tolist())
+    return [load_rgb(photo) if index in chosen else None for index, photo in enumerate(photos)]
+
+
+def _refined(photos: list[Frame], layout: Layout, references: list[Frame]
+             ) -> tuple[list[Frame], list[dict]]:
+    """The photos with refined poses, and the change made to each."""
+    from .pose_refinement import refine_poses
+
+    refinements = refine_poses(photos, layout, references)
+    changes = [{"photo": r.frame.name, "translation_m": r.translation_m,
+                "rotation_deg": r.rotation_deg, "status": r.status, "inliers": r.inliers,
+                "reason": r.reason} for r in refinements]
+    return [r.frame for r in refinements], changes
