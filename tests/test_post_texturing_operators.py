@@ -63,6 +63,14 @@ def test_replace_puts_the_file_on_the_plane_top_row_first(floor, tmp_path):
     assert floor.packed_file is not None
 
 
+def test_a_16_bit_file_replaces_with_the_same_srgb_values_as_an_8_bit_one(floor, tmp_path):
+    grey = np.full((10, 10, 3), 0.5)
+    path = tmp_path / "grey16.png"
+    cv2.imwrite(str(path), np.round(grey * 65535).astype(np.uint16))
+    bpy.ops.roomrecon.replace_plane_image(filepath=str(path), plane="RR plane floor")
+    np.testing.assert_allclose(image_pixels(floor)[..., :3], 0.5, atol=STEP)
+
+
 def test_replace_with_a_missing_file_cancels_and_keeps_the_image(floor, tmp_path):
     before, names = image_pixels(floor), image_names()
     with pytest.raises(RuntimeError, match="absent.png: image file is missing"):
@@ -247,3 +255,20 @@ def test_the_panel_draws_both_modes_under_the_roomrecon_tab(floor, source):
             "roomrecon.edit_plane_image", "roomrecon.reload_plane_image",
             "roomrecon.apply_sample_mode", "angle_deg", "offset_m"} <= set(drawn)
     assert ("sample_path" in drawn) == (source == "FILE")
+
+
+def test_the_live_preview_of_a_large_plane_tiles_at_low_resolution_close_to_the_full(
+        post_texturing):
+    from roomrecon_addon.blender.post_texturing import (PREVIEW_PIXELS, apply_sample,
+                                                        preview_sample)
+
+    image = new_plane_image("ceiling", np.zeros((600, 1000, 4), np.float32), 200.0)
+    rows, columns = np.mgrid[0:100, 0:100] / 100
+    smooth = np.dstack([rows, columns, 0.5 + 0.0 * rows]).astype(np.float32)
+    settings = SampleSettings(0.5, 0.5, 0.0, 20.0)
+    apply_sample(image, smooth, settings)
+    full = image_pixels(image)
+    assert 1000 * 600 > PREVIEW_PIXELS
+    assert preview_sample(image, settings)
+    preview = image_pixels(image)
+    assert np.abs(preview - full).mean() < 0.02

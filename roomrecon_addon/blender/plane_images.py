@@ -49,7 +49,8 @@ def plane_pixels_per_metre(image: bpy.types.Image) -> float:
 
 
 def image_pixels(image: bpy.types.Image) -> np.ndarray:
-    """An image's pixels as (H, W, 4) float32, top row first."""
+    """An image's pixels as (H, W, 4) float32, top row first, as Blender holds them (8-bit
+    images: their sRGB values; float images: scene-linear)."""
     width, height = image.size
     if width == 0 or height == 0:
         raise RoomReconError(f"image {image.name!r} has no pixels (its file may be missing)")
@@ -96,7 +97,11 @@ def new_plane_image(plane: str, pixels: np.ndarray,
 
 
 def read_image_file(path: str | Path) -> np.ndarray:
-    """Any image file Blender reads, as (H, W, 4) float32, top row first."""
+    """Any image file Blender reads, as (H, W, 4) float32 sRGB values, top row first.
+
+    Blender holds 16-bit and float files (EXR, 16-bit PNG) scene-linear: they are encoded
+    to sRGB like the 8-bit plane images.
+    """
     path = Path(path)
     if not path.is_file():
         raise ScanFormatError(path, "image file is missing")
@@ -107,6 +112,16 @@ def read_image_file(path: str | Path) -> np.ndarray:
     try:
         if image.size[0] == 0 or image.size[1] == 0:
             raise ScanFormatError(path, "not an image Blender can read")
-        return image_pixels(image)
+        pixels = image_pixels(image)
+        if image.is_float and not image.colorspace_settings.is_data:
+            pixels[..., :3] = _srgb_from_linear(pixels[..., :3])
+        return pixels
     finally:
         bpy.data.images.remove(image)
+
+
+def _srgb_from_linear(linear: np.ndarray) -> np.ndarray:
+    """Scene-linear colour to sRGB values 0..1 (the Standard view transform)."""
+    linear = np.clip(linear, 0.0, 1.0)
+    return np.where(linear <= 0.0031308, 12.92 * linear,
+                    1.055 * np.power(linear, 1 / 2.4) - 0.055).astype(np.float32)
