@@ -24,7 +24,7 @@ from roomrecon_addon.blender.mesh_processing import mathutils_cdt  # noqa: E402
 from roomrecon_addon.blender.revert import (PLANES_COLLECTION, RoomPlanes,  # noqa: E402
                                             load_plane_images, plane_image_node, revert_layout)
 from roomrecon_addon.core.errors import RoomReconError, ScanFormatError  # noqa: E402
-from roomrecon_addon.core.gltf_check import summarize  # noqa: E402
+from roomrecon_addon.core.gltf_check import read_document, summarize  # noqa: E402
 from roomrecon_addon.core.layout import layout_from_corners, signed_area  # noqa: E402
 from roomrecon_addon.core.layout_geometry import floor_outline, point_in_polygon  # noqa: E402
 from roomrecon_addon.core.plane_frames import layout_plane_frames  # noqa: E402
@@ -41,8 +41,8 @@ RECTANGLE = [(0.0, 0.0), (0.0, 3.0), (4.0, 3.0), (4.0, 0.0)]
 L_SHAPE = [(0.0, 0.0), (0.0, 3.0), (2.0, 3.0), (2.0, 1.5), (4.0, 1.5), (4.0, 0.0)]
 
 
-def room(corners, offset=(0.0, 0.0)):
-    return layout_from_corners(np.asarray(corners) + offset, 0.1, 2.6)
+def room(corners, offset=(0.0, 0.0), closed=True):
+    return layout_from_corners(np.asarray(corners) + offset, 0.1, 2.6, closed=closed)
 
 
 def gradient_image(bpy, name: str, size: tuple[int, int], shade: float):
@@ -87,9 +87,10 @@ def khronos_report(path: Path) -> dict:
 
 # ---- core: quads, polygons and UVs ---------------------------------------------------------
 
-@pytest.mark.parametrize("corners", [RECTANGLE, L_SHAPE], ids=["rectangle", "L"])
-def test_every_vertex_uv_maps_back_through_its_plane_frame_to_the_vertex(corners):
-    layout = room(corners)
+@pytest.mark.parametrize("corners, closed", [(RECTANGLE, True), (L_SHAPE, True), (L_SHAPE, False)],
+                         ids=["rectangle", "L", "open L"])
+def test_every_vertex_uv_maps_back_through_its_plane_frame_to_the_vertex(corners, closed):
+    layout = room(corners, closed=closed)
     for plane in layout_plane_geometry(layout, mathutils_cdt, image_sizes={}):
         back = uv_to_world(plane.frame, plane.uvs, plane.image_size, plane.pixels_per_metre)
         np.testing.assert_allclose(back, plane.vertices, atol=1e-9)
@@ -300,6 +301,19 @@ def test_packed_plane_images_are_exported_as_packed(clean_blender, tmp_path):
     result = export_room(bpy.context.scene, objects, tmp_path / "export")
     for name, path in result.plane_images.items():
         assert path.read_bytes() == bytes(images[name].packed_file.data)
+
+
+def test_the_file_is_y_up_in_metres_in_the_scan_world_frame(clean_blender, tmp_path):
+    result, expected = exported_room(clean_blender, tmp_path)
+    document, _ = read_document(result.path)
+    for node in document["nodes"]:
+        assert "translation" not in node and "rotation" not in node and "scale" not in node
+        accessor = document["accessors"][
+            document["meshes"][node["mesh"]]["primitives"][0]["attributes"]["POSITION"]]
+        vertices = expected[node["extras"]["rr_plane"]][0]
+        y_up = vertices[:, [0, 2, 1]] * (1, 1, -1)
+        np.testing.assert_allclose(accessor["min"], y_up.min(axis=0), atol=1e-6)
+        np.testing.assert_allclose(accessor["max"], y_up.max(axis=0), atol=1e-6)
 
 
 def test_a_file_that_is_not_glb_is_refused(tmp_path):
