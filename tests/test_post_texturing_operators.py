@@ -272,3 +272,18 @@ def test_the_live_preview_of_a_large_plane_tiles_at_low_resolution_close_to_the_
     assert preview_sample(image, settings)
     preview = image_pixels(image)
     assert np.abs(preview - full).mean() < 0.02
+
+
+def test_batch_post_texturing_tiles_the_floor_and_inpaints_the_walls(post_texturing, tmp_path):
+    from roomrecon_addon.blender.post_texturing import post_texture_planes
+
+    floor = new_plane_image("floor", plane_with_holes(100, 150), 100.0)
+    wall = new_plane_image("wall_00", plane_with_holes(48, 64), 100.0)
+    path = write_png(tmp_path / "tile.png", np.full((10, 10, 3), 0.25))
+    done = post_texture_planes("ns", samples={"floor": path},
+                               sample_settings=SampleSettings(0.1, 0.1))
+    assert done == {"RR plane floor": "tiled with tile.png",
+                    "RR plane wall_00": "320 pixels inpainted (ns)"}
+    np.testing.assert_allclose(image_pixels(floor), np.broadcast_to((0.25, 0.25, 0.25, 1),
+                                                                    (100, 150, 4)), atol=STEP)
+    assert (image_pixels(wall)[..., 3] == 1).all()

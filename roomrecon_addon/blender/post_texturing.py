@@ -15,8 +15,8 @@ import numpy as np
 from ..core.errors import RoomReconError
 from ..core.post_texturing.inpainting import inpaint, untextured_mask
 from ..core.post_texturing.sample_mode import SampleSettings, cut_sample, fit_image, tile_sample
-from .plane_images import (image_pixels, plane_pixels_per_metre, read_image_file,
-                           set_image_pixels)
+from .plane_images import (find_plane_image, image_pixels, plane_image_name, plane_images,
+                           plane_pixels_per_metre, read_image_file, set_image_pixels)
 
 SAMPLE_IMAGE_PREFIX = "RR sample "
 #: The live preview tiles at most this many pixels, then scales up to the image.
@@ -87,6 +87,24 @@ def preview_sample(image: bpy.types.Image, settings: SampleSettings) -> bool:
 def kept_sample(image: bpy.types.Image) -> bpy.types.Image | None:
     """The sample SampleMode last tiled over this plane image, if any."""
     return bpy.data.images.get(SAMPLE_IMAGE_PREFIX + _plane_name(image))
+
+
+def post_texture_planes(inpaint_method: str | None = "telea", model_path: str | None = None,
+                        radius: float = 3.0, samples: dict[str, str | Path] | None = None,
+                        sample_settings: SampleSettings = SampleSettings()) -> dict[str, str]:
+    """Batch post-texturing: tile each sample file over its plane (by PlaneFrame name, e.g.
+    floor, ceiling), then inpaint every plane image's remaining untextured pixels."""
+    done = {}
+    for plane, path in (samples or {}).items():
+        image = find_plane_image(plane_image_name(plane))
+        apply_sample(image, read_image_file(path), sample_settings)
+        done[image.name] = f"tiled with {Path(path).name}"
+    if inpaint_method:
+        for image in plane_images():
+            filled = inpaint_plane_image(image, inpaint_method, model_path, radius)
+            if filled:
+                done[image.name] = f"{filled} pixels inpainted ({inpaint_method})"
+    return done
 
 
 def _sample_image(image: bpy.types.Image, width: int, height: int) -> bpy.types.Image:
