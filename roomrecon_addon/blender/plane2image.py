@@ -1,0 +1,331 @@
+"""Plane2Image in Blender (paper 3.7): each wall, the floor and the ceiling of M_textured
+rendered orthographically (Workbench, EEVEE) or baked (Cycles EMIT, selected to active) to
+its plane image, RGB plus alpha = 1 where the plane's textured faces cover the pixel.
+
+Everything happens in a temporary scene that holds one plane at a time: a temporary object
+with only that plane's textured faces (rr_semantic = the plane's label, material not
+`RR untextured`), so other planes, furniture and the untextured faces are never seen.
+The scene, its objects, cameras and images, and the one preference changed on the way
+(anisotropic texture filtering, which blurs software-GPU renders) are removed or restored
+afterwards. Renders are read back as linear EXR files and turned into sRGB like the
+Standard view transform.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterator
+
+import bpy
+import cv2
+import numpy as np
+
+from ..core import conventions
+from ..core.errors import RoomReconError
+from ..core.layout import Layout
+from ..core.plane2image import (ENGINES, bake_quad, orthographic_view, plane_labels,
+                                srgb_from_linear)
+from ..core.plane_frames import PIXELS_PER_METRE, PlaneFrame, layout_plane_frames
+from ..core.timing import StepClock
+from .datablocks import remove_created_since, snapshot, undone_on_error
+from .plane_images import image_pixels, new_plane_image
+from .simulation import quiet_stdout
+from .texturing import TEXTURED_OBJECT, UNTEXTURED_MATERIAL
+
+Progress = Callable[[float, str], None]
+SCENE_NAME = "RoomRecon Plane2Image"
+UV_MAP = "UVMap"
+BLENDER_ENGINES = {"WORKBENCH": "BLENDER_WORKBENCH", "EEVEE": "BLENDER_EEVEE",
+                   "CYCLES_BAKE": "CYCLES"}
+#: The bake casts rays from this far in front of the target quad, up to twice as far.
+BAKE_CAGE_EXTRUSION = 0.01
+
+
+def _no_progress(fraction: float, text: str) -> None:
+    """The default progress callback: say nothing."""
+
+
+@dataclass
+class TexturedFaces:
+    """M_textured's polygons as arrays: world vertices, loops, UVs, labels, materials."""
+
+    vertices: np.ndarray
+    loop_vertices: np.ndarray
+    loop_starts: np.ndarray
+    loop_totals: np.ndarray
+    uvs: np.ndarray
+    labels: np.ndarray
+    material_indices: np.ndarray
+    textured: np.ndarray
+    materials: list
+
+    @classmethod
+    def read(cls, obj: bpy.types.Object) -> "TexturedFaces":
+        """Read a textured mesh object; it needs the rr_semantic attribute and UV map UVMap."""
+        mesh = obj.data
+        if obj.type != "MESH" or "rr_semantic" not in mesh.attributes:
+            raise RoomReconError(f"{obj.name!r} has no rr_semantic face labels to find its "
+                                 f"planes by")
+        if UV_MAP not in mesh.uv_layers:
+            raise RoomReconError(f"{obj.name!r} has no UV map {UV_MAP!r}")
+        vertices = _array(mesh.vertices, "co", np.float32, 3)
+        matrix = np.array(obj.matrix_world)
+        materials = [slot.material for slot in obj.material_slots]
+        material_indices = _array(mesh.polygons, "material_index", np.int32)
+        textured_slots = np.array([_is_textured(m) for m in materials] + [False])
+        return cls(vertices=vertices @ matrix[:3, :3].T + matrix[:3, 3],
+                   loop_vertices=_array(mesh.loops, "vertex_index", np.int32),
+                   loop_starts=_array(mesh.polygons, "loop_start", np.int32),
+                   loop_totals=_array(mesh.polygons, "loop_total", np.int32),
+                   uvs=_array(mesh.uv_layers[UV_MAP].data, "uv", np.float32, 2),
+                   labels=_array(mesh.attributes["rr_semantic"].data, "value", np.int32),
+                   material_indices=material_indices,
+                   textured=textured_slots[np.minimum(material_indices, len(materials))],
+                   materials=materials)
+
+
+def _array(collection, attribute: str, dtype, width: int = 1) -> np.ndarray:
+    values = np.empty(len(collection) * width, dtype)
+    collection.foreach_get(attribute, values)
+    return values.reshape(-1, width) if width > 1 else values
+
+
+def _is_textured(material: bpy.types.Material | None) -> bool:
+    return material is not None and material.name.split(".")[0] != UNTEXTURED_MATERIAL
+
+
+def plane_mesh(faces: TexturedFaces, label: int, name: str) -> bpy.types.Mesh | None:
+    """A mesh of the textured faces labelled `label` (world coordinates), or None if none."""
+    keep = (faces.labels == label) & faces.textured
+    if not keep.any():
+        return None
+    starts, totals = faces.loop_starts[keep], faces.loop_totals[keep]
+    new_starts = np.cumsum(totals) - totals
+    loops = np.arange(totals.sum()) - np.repeat(new_starts - starts, totals)
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(len(faces.vertices))
+    mesh.vertices.foreach_set("co", faces.vertices.astype(np.float32).ravel())
+    mesh.loops.add(len(loops))
+    mesh.loops.foreach_set("vertex_index", faces.loop_vertices[loops])
+    mesh.polygons.add(len(starts))
+    mesh.polygons.foreach_set("loop_start", new_starts.astype(np.int32))
+    for material in faces.materials:
+        mesh.materials.append(material)
+    mesh.polygons.foreach_set("material_index", faces.material_indices[keep])
+    mesh.uv_layers.new(name=UV_MAP).data.foreach_set("uv", faces.uvs[loops].ravel())
+    mesh.update()
+    return mesh
+
+
+def _new_scene(engine: str) -> bpy.types.Scene:
+    """The temporary scene, set up for exact texture colours at pixel centres."""
+    scene = bpy.data.scenes.new(SCENE_NAME)
+    scene.render.engine = BLENDER_ENGINES[engine]
+    render = scene.render
+    render.resolution_percentage = 100
+    render.film_transparent = True
+    render.dither_intensity = 0.0
+    render.use_compositing = render.use_sequencer = False
+    settings = render.image_settings
+    settings.file_format, settings.exr_codec = "OPEN_EXR", "NONE"
+    settings.color_depth, settings.color_mode = "32", "RGBA"
+    scene.view_settings.view_transform, scene.view_settings.look = "Standard", "None"
+    scene.display_settings.display_device = "sRGB"
+    if engine == "WORKBENCH":
+        scene.display.render_aa = "OFF"
+        shading = scene.display.shading
+        shading.light, shading.color_type = "FLAT", "TEXTURE"
+        shading.show_shadows = shading.show_cavity = shading.show_object_outline = False
+    elif engine == "EEVEE":
+        scene.eevee.taa_render_samples = 1
+        scene.eevee.use_shadows = scene.eevee.use_raytracing = False
+    else:
+        cycles = scene.cycles
+        cycles.device, cycles.samples, cycles.max_bounces = "CPU", 1, 0
+        cycles.use_adaptive_sampling = cycles.use_denoising = False
+        cycles.filter_width = 0.01
+    camera = bpy.data.objects.new(f"{SCENE_NAME} camera", bpy.data.cameras.new(SCENE_NAME))
+    camera.data.type, camera.data.sensor_fit = "ORTHO", "HORIZONTAL"
+    scene.collection.objects.link(camera)
+    scene.camera = camera
+    return scene
+
+
+@contextmanager
+def _sharp_texture_filtering() -> Iterator[None]:
+    """Turn anisotropic filtering off (software OpenGL blurs with it), then restore it."""
+    system = bpy.context.preferences.system
+    before = system.anisotropic_filter
+    system.anisotropic_filter = "FILTER_0"
+    try:
+        yield
+    finally:
+        system.anisotropic_filter = before
+
+
+def _render(scene: bpy.types.Scene, frame: PlaneFrame, pixels_per_metre: float,
+            scratch: Path) -> np.ndarray:
+    """Render the scene through the plane's orthographic camera: linear RGBA, top row first."""
+    view = orthographic_view(frame, pixels_per_metre)
+    camera = scene.camera
+    camera.data.ortho_scale = view.ortho_scale
+    camera.data.clip_start, camera.data.clip_end = view.clip_start, view.clip_end
+    camera.matrix_world = conventions.opencv_to_opengl_camera(view.camera_to_world).T.tolist()
+    scene.render.resolution_x, scene.render.resolution_y = view.resolution
+    scene.render.filepath = str(scratch / f"{frame.name}.exr")
+    try:
+        with quiet_stdout():
+            bpy.ops.render.render(write_still=True, scene=scene.name)
+    except RuntimeError as error:
+        raise RoomReconError(f"{scene.render.engine} could not render {frame.name}: "
+                             f"{error}") from None
+    image = bpy.data.images.load(scene.render.filepath, check_existing=False)
+    try:
+        return image_pixels(image)
+    finally:
+        bpy.data.images.remove(image)
+
+
+def _bake(scene: bpy.types.Scene, source: bpy.types.Object, frame: PlaneFrame,
+          pixels_per_metre: float) -> np.ndarray:
+    """Bake the source's emission onto a quad that is the plane's image: linear RGBA."""
+    width, height = frame.image_size(pixels_per_metre)
+    image = bpy.data.images.new(f"{SCENE_NAME} {frame.name}", width, height, alpha=True,
+                                float_buffer=True)
+    image.generated_color = (0.0, 0.0, 0.0, 0.0)
+    target = _target_quad(frame, pixels_per_metre, image)
+    scene.collection.objects.link(target)
+    selected = [source, target]
+    view_layer = scene.view_layers[0]
+    for obj in selected:
+        obj.select_set(True, view_layer=view_layer)
+    view_layer.objects.active = target
+    with bpy.context.temp_override(scene=scene, view_layer=view_layer, active_object=target,
+                                   object=target, selected_objects=selected,
+                                   selected_editable_objects=selected), quiet_stdout():
+        bpy.ops.object.bake(type="EMIT", use_selected_to_active=True,
+                            cage_extrusion=BAKE_CAGE_EXTRUSION,
+                            max_ray_distance=2 * BAKE_CAGE_EXTRUSION, margin=0,
+                            use_clear=False, target="IMAGE_TEXTURES", save_mode="INTERNAL")
+    return image_pixels(image)
+
+
+def _target_quad(frame: PlaneFrame, pixels_per_metre: float,
+                 image: bpy.types.Image) -> bpy.types.Object:
+    """The bake target: the image's quad on the plane, its material holding `image`."""
+    corners, uvs = bake_quad(frame, pixels_per_metre)
+    mesh = bpy.data.meshes.new(image.name)
+    mesh.from_pydata([tuple(c) for c in corners], [], [[0, 1, 2, 3]])
+    mesh.uv_layers.new(name=UV_MAP).data.foreach_set("uv", uvs.astype(np.float32).ravel())
+    material = bpy.data.materials.new(image.name)
+    node = material.node_tree.nodes.new("ShaderNodeTexImage")
+    node.image = image
+    material.node_tree.nodes.active = node
+    mesh.materials.append(material)
+    return bpy.data.objects.new(image.name, mesh)
+
+
+def _plane_pixels(scene: bpy.types.Scene, engine: str, faces: TexturedFaces, label: int,
+                  frame: PlaneFrame, pixels_per_metre: float, scratch: Path) -> np.ndarray:
+    """One plane's image: sRGB RGB and the textured mask as alpha (all 0 without faces)."""
+    width, height = frame.image_size(pixels_per_metre)
+    mesh = plane_mesh(faces, label, f"{SCENE_NAME} {frame.name}")
+    if mesh is None:
+        return np.zeros((height, width, 4), np.float32)
+    source = bpy.data.objects.new(mesh.name, mesh)
+    scene.collection.objects.link(source)
+    try:
+        if engine == "CYCLES_BAKE":
+            linear = _bake(scene, source, frame, pixels_per_metre)
+        else:
+            linear = _render(scene, frame, pixels_per_metre, scratch)
+    finally:
+        bpy.data.objects.remove(source)
+        bpy.data.meshes.remove(mesh)
+    alpha = (linear[..., 3] > 0.5).astype(np.float32)
+    rgba = np.empty_like(linear)
+    rgba[..., :3] = srgb_from_linear(linear[..., :3]) * alpha[..., None]
+    rgba[..., 3] = alpha
+    return rgba
+
+
+def render_plane_images(textured: bpy.types.Object, frames: list[PlaneFrame],
+                        engine: str = "WORKBENCH",
+                        pixels_per_metre: float = PIXELS_PER_METRE,
+                        progress: Progress = _no_progress,
+                        out_dir: Path | None = None) -> dict[str, np.ndarray]:
+    """Each plane's image (H, W, 4) float32, row 0 at the top: sRGB and alpha = textured.
+
+    `frames` are the whole layout's, in `layout_plane_frames` order. The images are also
+    stored as Blender images `RR plane <name>`, and written as RGBA PNGs to `out_dir` if
+    given. The scene is left as it was, apart from those images.
+    """
+    if engine not in ENGINES:
+        raise RoomReconError(f"unknown Plane2Image engine {engine!r}; use one of "
+                             f"{', '.join(ENGINES)}")
+    labels = plane_labels(frames)
+    faces = TexturedFaces.read(textured)
+    images = {}
+    before = snapshot()
+    try:
+        with _sharp_texture_filtering(), tempfile.TemporaryDirectory() as scratch:
+            scene = _new_scene(engine)
+            for number, frame in enumerate(frames):
+                progress(number / len(frames), f"Plane2Image ({engine}): {frame.name}")
+                images[frame.name] = _plane_pixels(scene, engine, faces, labels[frame.name],
+                                                   frame, pixels_per_metre, Path(scratch))
+    finally:
+        remove_created_since(before)
+    with undone_on_error():
+        for name, pixels in images.items():
+            new_plane_image(name, pixels, pixels_per_metre)
+    if out_dir is not None:
+        write_plane_pngs(images, Path(out_dir))
+    progress(1.0, "Plane images made")
+    return images
+
+
+def write_plane_pngs(images: dict[str, np.ndarray], folder: Path) -> list[Path]:
+    """Write `<name>.png` (8-bit RGBA) for every plane image, all of them or none."""
+    folder.mkdir(parents=True, exist_ok=True)
+    staged = {}
+    try:
+        for name, pixels in images.items():
+            staged[name] = folder / f".{name}.partial.png"
+            rgba = np.clip(np.round(pixels * 255.0), 0, 255).astype(np.uint8)
+            if not cv2.imwrite(str(staged[name]), cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGRA)):
+                raise OSError(f"{staged[name]}: could not write the plane image")
+    except BaseException:
+        for path in staged.values():
+            path.unlink(missing_ok=True)
+        raise
+    written = []
+    for name, path in staged.items():
+        written.append(folder / f"{name}.png")
+        os.replace(path, written[-1])
+    return written
+
+
+def textured_object() -> bpy.types.Object:
+    """M_textured, or a RoomReconError when texturing has not run."""
+    obj = bpy.data.objects.get(TEXTURED_OBJECT)
+    if obj is None or obj.type != "MESH":
+        raise RoomReconError(f"there is no textured mesh {TEXTURED_OBJECT!r}: run texturing "
+                             f"first")
+    return obj
+
+
+def run_plane2image(layout: Layout, engine: str = "WORKBENCH",
+                    pixels_per_metre: float = PIXELS_PER_METRE,
+                    clock: StepClock | None = None, progress: Progress = _no_progress,
+                    out_dir: Path | None = None) -> dict[str, np.ndarray]:
+    """Plane2Image of M_textured over the layout's planes (floor and ceiling aligned to
+    its MBB), timed as the step `plane2image`."""
+    clock = clock or StepClock()
+    with clock.step("plane2image"):
+        return render_plane_images(textured_object(), layout_plane_frames(layout), engine,
+                                   pixels_per_metre, progress, out_dir)
