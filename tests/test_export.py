@@ -243,6 +243,8 @@ def test_the_object_faces_of_the_textured_mesh_export_alongside(clean_blender, t
                      [], [(0, 1, 2), (3, 4, 5)])
     labels = mesh.attributes.new("rr_semantic", "INT", "FACE")
     labels.data.foreach_set("value", [4, -1])
+    mesh.uv_layers.new(name="UVMap")
+    mesh.materials.append(emission_material(bpy, "RR atlas 00"))
     textured = bpy.data.objects.new("RoomRecon Textured", mesh)
     bpy.context.scene.collection.objects.link(textured)
     result, _ = exported_room(bpy, tmp_path, include_objects=True)
@@ -253,6 +255,23 @@ def test_the_object_faces_of_the_textured_mesh_export_alongside(clean_blender, t
     bpy.ops.import_scene.gltf(filepath=str(result.path))
     objects = bpy.data.objects["RR objects"]
     np.testing.assert_allclose(world_vertices(objects)[:, 2], 1.0, atol=1e-6)
+    assert khronos_report(result.path)["issues"]["numErrors"] == 0
+
+
+def emission_material(bpy, name: str):
+    """An atlas material as texturing makes it: Image Texture -> Emission -> Output."""
+    image, _ = gradient_image(bpy, f"{name}.png", (16, 16), 0.5)
+    image.pack()
+    material = bpy.data.materials.new(name)
+    material.use_nodes = True
+    nodes = material.node_tree.nodes
+    nodes.remove(nodes["Principled BSDF"])
+    texture, emission = nodes.new("ShaderNodeTexImage"), nodes.new("ShaderNodeEmission")
+    texture.image = image
+    material.node_tree.links.new(texture.outputs["Color"], emission.inputs["Color"])
+    material.node_tree.links.new(emission.outputs["Emission"],
+                                 nodes["Material Output"].inputs["Surface"])
+    return material
 
 
 def test_a_failed_export_leaves_no_folder_and_keeps_an_earlier_export(clean_blender, tmp_path,

@@ -21,17 +21,17 @@ import bmesh
 import bpy
 
 from ..core.errors import RoomReconError
+from ..core.mesh_processing import OBJECT_LABEL
 from ..core.plane_geometry import overlapping_rooms
 from .revert import RoomPlanes, plane_image_node, revert_rooms
+from .texturing import TEXTURED_OBJECT
 
 FILE_FORMATS = {"GLB": (".glb",), "GLTF_SEPARATE": (".gltf", ".bin")}
 IMAGE_FORMATS = {"PNG": ".png", "JPEG": ".jpg"}
 _MAGIC = {"PNG": b"\x89PNG", "JPEG": b"\xff\xd8\xff"}
 PLANES_FOLDER = "planes"
-#: The textured mesh the texturing step makes, and the export's object-only copy of it.
-TEXTURED_OBJECT = "RoomRecon Textured"
+#: The export's temporary copy of the textured mesh's object faces.
 OBJECTS_NAME = "RR objects"
-OBJECT_LABEL = -1
 JPEG_QUALITY = 90
 
 
