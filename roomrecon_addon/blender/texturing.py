@@ -112,8 +112,11 @@ def show_textures(screen: bpy.types.Screen | None) -> None:
 
 
 def _drop_earlier_atlases() -> None:
-    """Remove an earlier run's atlas materials and images, now unused, and give the new ones
-    their plain names."""
+    """Remove an earlier run's mesh, atlas materials and images, now unused, and give the new
+    ones their plain names."""
+    for mesh in [m for m in bpy.data.meshes if m.name.startswith(TEXTURED_OBJECT)]:
+        if mesh.users == 0:
+            bpy.data.meshes.remove(mesh)
     ours = [m for m in bpy.data.materials
             if m.name.startswith("RR atlas") or m.name.startswith(UNTEXTURED_MATERIAL)]
     images = [i for i in bpy.data.images if i.name.startswith("RR atlas")]
