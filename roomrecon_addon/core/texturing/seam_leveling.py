@@ -1,0 +1,473 @@
+"""Seam leveling of texture atlases (Waechter et al. 2014, "Let there be color!", section 4).
+
+Global leveling (after Lempitsky and Ivanov) adds one RGB correction g per (vertex, patch). At
+every seam vertex it closes the jump f_a + g_a - f_b - g_b, where f is the patch's colour along
+the vertex's incident seam edges (samples weighted towards the vertex), while
+lambda * (g_i - g_j)^2 over the edges inside each patch keeps the correction smooth. Each face's
+three corner corrections are interpolated over its triangle in the atlas (and carried into the
+padding around it).
+
+Local leveling then Poisson-edits a strip along each patch's seams: the border texels take the
+mean of the two sides' colours at the same point of the seam, the strip keeps the patch's own
+gradients and its inner edge keeps its value. Borders against untextured faces or the mesh
+boundary keep their own colour. The edit is solved as the change of the texture, which is
+harmonic in the strip: the same system as the guided Poisson equation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy import ndimage
+from scipy.sparse import coo_matrix, identity
+from scipy.sparse.linalg import cg, splu
+
+from ..image_sampling import sample_bilinear
+from ..triangle_mesh import TriangleMesh
+from .atlas import TextureAtlas
+
+#: MVS-Texturing's weight of the smoothness term inside patches.
+SMOOTHNESS = 0.1
+#: Width of the Poisson-edited strip along each seam (MVS-Texturing's default).
+STRIP_PX = 20
+#: Tikhonov weight that fixes the free constant of each group of patches (tiny next to the rest).
+_REGULARISER = 1e-8
+#: Most seam samples per edge for the global colours, and their spacing for the local step.
+_MAX_EDGE_SAMPLES = 32
+_LOCAL_SAMPLE_SPACING_PX = 0.5
+#: Texel centres this close (in pixels) to a triangle's edge count as inside it.
+_EDGE_TOLERANCE = 1e-6
+#: Relative residual at which the Poisson strips are solved (errors about 0.02/255).
+_POISSON_TOLERANCE = 1e-2
+_CROSS = ndimage.generate_binary_structure(2, 1)
+
+
+@dataclass(frozen=True)
+class SeamLevelingReport:
+    """How much seam leveling solved: seam edges and vertices, unknowns of each step."""
+
+    seam_edges: int = 0
+    seam_vertices: int = 0
+    global_unknowns: int = 0
+    local_unknowns: int = 0
+
+
+@dataclass
+class _Seams:
+    """The mesh's half-edges (lower vertex first), the patch of each face, and edge classes.
+
+    `pairs` are half-edge pairs across a seam (two patches); `borders` are (own, other)
+    half-edges of each patch's border, other = -1 against untextured faces or the boundary.
+    """
+
+    face_patch: np.ndarray
+    face_atlas: np.ndarray
+    face: np.ndarray
+    start: np.ndarray
+    end: np.ndarray
+    corners: np.ndarray
+    pairs: np.ndarray
+    borders: np.ndarray
+
+    def points(self, half_edges: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Atlas pixel coordinates (N, 2) at fraction t from the lower vertex of half-edges."""
+        faces = self.face[half_edges]
+        a = self.corners[faces, self.start[half_edges]]
+        b = self.corners[faces, self.end[half_edges]]
+        return a + (b - a) * t[:, None]
+
+    def colours(self, images: list[np.ndarray], half_edges: np.ndarray, t: np.ndarray
+                ) -> np.ndarray:
+        """Bilinear atlas colours (N, 3) along half-edges, each in its own face's atlas."""
+        which = self.face_atlas[self.face[half_edges]]
+        points = self.points(half_edges, t)
+        colours = np.zeros((len(points), 3), np.float32)
+        for index in np.unique(which):
+            chosen = which == index
+            colours[chosen] = sample_bilinear(images[index], points[chosen, 0],
+                                              points[chosen, 1])
+        return colours
+
+    def length_px(self, half_edges: np.ndarray) -> np.ndarray:
+        """Length in atlas pixels of each half-edge."""
+        faces = self.face[half_edges]
+        return np.linalg.norm(self.corners[faces, self.end[half_edges]]
+                              - self.corners[faces, self.start[half_edges]], axis=1)
+
+
+@dataclass
+class _PatchTexels:
+    """One patch's rectangle in its atlas and the texels its triangles cover. Per texel of
+    the rectangle (flat): the nearest covered texel, the patch face there and its barycentric
+    weights of corners 1 and 2 (empty when no texel centre is covered)."""
+
+    atlas: int
+    x: int
+    y: int
+    members: np.ndarray
+    inside: np.ndarray
+    nearest: np.ndarray
+    faces: np.ndarray
+    weights: np.ndarray
+
+    def region(self, image: np.ndarray) -> np.ndarray:
+        """The patch's rectangle as a view into an atlas image."""
+        height, width = self.inside.shape
+        return image[self.y:self.y + height, self.x:self.x + width]
+
+
+def level_seams(mesh: TriangleMesh, atlas: TextureAtlas, global_leveling: bool = True,
+                local_leveling: bool = True, strip_px: int = STRIP_PX,
+                smoothness: float = SMOOTHNESS) -> tuple[TextureAtlas, SeamLevelingReport]:
+    """Global then local seam leveling; a new atlas (the input is left unchanged)."""
+    seams = _seams(mesh, atlas)
+    texels = _patch_texels(atlas, seams)
+    images = [image.copy() for image in atlas.images]
+    global_unknowns = local_unknowns = 0
+    if global_leveling and len(seams.pairs):
+        global_unknowns = _level_globally(mesh, seams, texels, images, smoothness)
+    if local_leveling and len(seams.pairs):
+        local_unknowns = _level_locally(seams, texels, images, strip_px)
+    report = SeamLevelingReport(len(seams.pairs), _seam_vertex_count(mesh, seams),
+                                global_unknowns, local_unknowns)
+    return _with_images(atlas, images), report
+
+
+def global_seam_leveling(mesh: TriangleMesh, atlas: TextureAtlas,
+                         smoothness: float = SMOOTHNESS) -> tuple[TextureAtlas, SeamLevelingReport]:
+    """Only the global step: smooth per-(vertex, patch) corrections that close the seams."""
+    return level_seams(mesh, atlas, local_leveling=False, smoothness=smoothness)
+
+
+def local_seam_leveling(mesh: TriangleMesh, atlas: TextureAtlas,
+                        strip_px: int = STRIP_PX) -> tuple[TextureAtlas, SeamLevelingReport]:
+    """Only the local step: Poisson editing in a strip along every seam."""
+    return level_seams(mesh, atlas, global_leveling=False, strip_px=strip_px)
+
+
+def seam_colour_jump(mesh: TriangleMesh, atlas: TextureAtlas) -> float:
+    """Mean absolute colour difference (0..1) between the two sides of all seams, sampled at
+    the same points along each seam edge in both patches."""
+    seams = _seams(mesh, atlas)
+    if not len(seams.pairs):
+        return 0.0
+    edges, t = _edge_samples(np.maximum(seams.length_px(seams.pairs[:, 0]),
+                                        seams.length_px(seams.pairs[:, 1]))
+                             / _LOCAL_SAMPLE_SPACING_PX)
+    own, other = (seams.colours(atlas.images, seams.pairs[edges, side], t) for side in (0, 1))
+    return float(np.abs(own - other).mean())
+
+
+def _with_images(atlas: TextureAtlas, images: list[np.ndarray]) -> TextureAtlas:
+    clipped = [np.clip(image, 0.0, 1.0, out=image) for image in images]
+    return TextureAtlas(clipped, atlas.face_atlas.copy(), atlas.uvs.copy(), list(atlas.patches))
+
+
+def _seams(mesh: TriangleMesh, atlas: TextureAtlas) -> _Seams:
+    """Half-edges of the mesh classified by the patches on their two sides."""
+    faces = mesh.faces
+    count = len(faces)
+    face = np.tile(np.arange(count), 3)
+    first = np.repeat(np.arange(3), count)
+    second = (first + 1) % 3
+    a, b = faces[face, first], faces[face, second]
+    swap = a > b
+    start, end = np.where(swap, second, first), np.where(swap, first, second)
+    low, high = np.minimum(a, b), np.maximum(a, b)
+    order = np.lexsort((high, low))
+    same = (low[order][1:] == low[order][:-1]) & (high[order][1:] == high[order][:-1])
+    pairs = np.column_stack([order[:-1][same], order[1:][same]])
+    face_patch = np.full(count, -1)
+    for index, patch in enumerate(atlas.patches):
+        face_patch[patch.faces] = index
+    side_a, side_b = face_patch[face[pairs[:, 0]]], face_patch[face[pairs[:, 1]]]
+    seam = (side_a >= 0) & (side_b >= 0) & (side_a != side_b)
+    seam_pairs = pairs[seam]
+    unpaired = np.ones(3 * count, bool)
+    unpaired[pairs.ravel()] = False
+    lone = np.nonzero(unpaired & (face_patch[face] >= 0))[0]
+    against_untextured = np.concatenate([pairs[(side_a >= 0) & (side_b < 0), 0],
+                                         pairs[(side_b >= 0) & (side_a < 0), 1]])
+    keep = np.concatenate([lone, against_untextured])
+    borders = np.concatenate([seam_pairs, seam_pairs[:, ::-1],
+                              np.column_stack([keep, np.full(len(keep), -1)])])
+    return _Seams(face_patch, atlas.face_atlas, face, start, end, _corner_pixels(atlas),
+                  seam_pairs, borders)
+
+
+def _corner_pixels(atlas: TextureAtlas) -> np.ndarray:
+    """Atlas pixel coordinates (F, 3, 2) of each face corner (pixel centres at integers)."""
+    sizes = np.array([image.shape[:2] for image in atlas.images] or [(1, 1)], float)
+    height, width = sizes[np.maximum(atlas.face_atlas, 0)].T
+    x = atlas.uvs[..., 0] * width[:, None] - 0.5
+    y = (1.0 - atlas.uvs[..., 1]) * height[:, None] - 0.5
+    return np.stack([x, y], axis=-1)
+
+
+def _edge_samples(counts: np.ndarray, most: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(edge index, fraction t in 0..1) of evenly spaced samples, ceil(count) + 1 per edge."""
+    counts = np.ceil(counts).astype(np.int64) + 1
+    counts = np.clip(counts, 2, most) if most else np.maximum(counts, 2)
+    edges = np.repeat(np.arange(len(counts)), counts)
+    starts = np.cumsum(counts) - counts
+    t = (np.arange(len(edges)) - starts[edges]) / (counts[edges] - 1)
+    return edges, t
+
+
+def _patch_texels(atlas: TextureAtlas, seams: _Seams) -> list[_PatchTexels]:
+    """Rasterise every patch's triangles in its atlas rectangle."""
+    result = []
+    for patch in atlas.patches:
+        width, height = patch.size
+        x, y = patch.offset
+        corners = seams.corners[patch.faces] - np.array([x, y], float)
+        texels, faces, weights = _rasterise(corners, width, height)
+        inside = np.zeros((height, width), bool)
+        inside.flat[texels] = True
+        nearest = _nearest(inside)[0] if len(texels) else np.zeros(0, np.int64)
+        entry = np.zeros(inside.size, np.int64)
+        entry[texels] = np.arange(len(texels))
+        chosen = entry[nearest]
+        result.append(_PatchTexels(patch.atlas, x, y, patch.faces, inside, nearest,
+                                   faces[chosen], weights[chosen]))
+    return result
+
+
+def _rasterise(corners: np.ndarray, width: int, height: int
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Scan-convert triangles (n, 3, 2 pixel coordinates): the texels (flat indices) whose
+    centres they cover, the triangle of each and its barycentric weights of corners 1 and 2."""
+    edge_1, edge_2 = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
+    det = edge_1[:, 0] * edge_2[:, 1] - edge_1[:, 1] * edge_2[:, 0]
+    degenerate = np.abs(det) < 1e-12
+    first = np.maximum(np.ceil(corners[..., 1].min(axis=1) - _EDGE_TOLERANCE), 0)
+    last = np.minimum(np.floor(corners[..., 1].max(axis=1) + _EDGE_TOLERANCE), height - 1)
+    row_counts = np.where(degenerate, 0, np.maximum(last - first + 1, 0)).astype(np.int64)
+    triangle = np.repeat(np.arange(len(corners)), row_counts)
+    rows = first[triangle] + _ramp(row_counts)
+    left, right = _scanline_span(corners[triangle], rows)
+    left = np.maximum(np.ceil(left - _EDGE_TOLERANCE), 0)
+    right = np.minimum(np.floor(right + _EDGE_TOLERANCE), width - 1)
+    counts = np.maximum(right - left + 1, 0).astype(np.int64)
+    # Along a row the weights are linear in the column: w = base + slope * column.
+    inverse = 1.0 / np.where(degenerate, 1.0, det)[triangle]
+    x0, dy = corners[triangle, 0, 0], rows - corners[triangle, 0, 1]
+    e1x, e1y = edge_1[triangle, 0], edge_1[triangle, 1]
+    e2x, e2y = edge_2[triangle, 0], edge_2[triangle, 1]
+    slopes = np.column_stack([e2y * inverse, -e1y * inverse])
+    bases = np.column_stack([-(x0 * e2y + dy * e2x) * inverse, (dy * e1x + x0 * e1y) * inverse])
+    starts = np.cumsum(counts) - counts
+    column = np.arange(counts.sum()) - np.repeat(starts - left, counts)
+    texels = column + np.repeat(rows * width, counts)
+    weights = np.repeat(bases, counts, axis=0) + np.repeat(slopes, counts, axis=0) * column[:, None]
+    return texels.astype(np.int64), np.repeat(triangle, counts), weights.astype(np.float32)
+
+
+def _ramp(counts: np.ndarray) -> np.ndarray:
+    """0, 1, ..., count - 1 for each count, concatenated."""
+    return np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+
+
+def _scanline_span(triangles: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Leftmost and rightmost x at which each row crosses its triangle (n, 3, 2)."""
+    left, right = np.full(len(rows), np.inf), np.full(len(rows), -np.inf)
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        xa, ya = triangles[:, a, 0], triangles[:, a, 1]
+        xb, yb = triangles[:, b, 0], triangles[:, b, 1]
+        low, high = np.minimum(ya, yb), np.maximum(ya, yb)
+        crosses = (rows >= low - _EDGE_TOLERANCE) & (rows <= high + _EDGE_TOLERANCE)
+        fraction = np.clip((rows - ya) / np.where(ya == yb, 1.0, yb - ya), 0.0, 1.0)
+        x = np.where(ya == yb, np.minimum(xa, xb), xa + fraction * (xb - xa))
+        x_far = np.where(ya == yb, np.maximum(xa, xb), x)
+        left = np.where(crosses, np.minimum(left, x), left)
+        right = np.where(crosses, np.maximum(right, x_far), right)
+    return left, right
+
+
+def _level_globally(mesh: TriangleMesh, seams: _Seams, texels: list[_PatchTexels],
+                    images: list[np.ndarray], smoothness: float) -> int:
+    """Solve the per-(vertex, patch) corrections and add them to the atlas images; returns
+    the number of (vertex, patch) unknowns."""
+    textured = seams.face_patch >= 0
+    keys = mesh.faces[textured] * (len(texels) + 1) + seams.face_patch[textured, None]
+    distinct, inverse = np.unique(keys, return_inverse=True)
+    unknown = np.full(mesh.faces.shape, -1)
+    unknown[textured] = inverse.reshape(-1, 3)
+    first, second, jump = _seam_constraints(seams, unknown, images)
+    corrections = _solve_corrections(len(distinct), first, second, jump,
+                                     _patch_edges(unknown[textured]), smoothness)
+    for patch in texels:
+        _add_corrections(patch, patch.region(images[patch.atlas]), unknown, corrections)
+    return len(distinct)
+
+
+def _seam_constraints(seams: _Seams, unknown: np.ndarray, images: list[np.ndarray]
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unknown pairs (a, b) meeting at a seam vertex and the colour jump f_b - f_a there.
+
+    f is the mean colour along the seam edges between the two patches incident to the
+    vertex, each sample weighted by its closeness to the vertex (1 at it, 0 at the far end).
+    """
+    own, other = seams.pairs[:, 0], seams.pairs[:, 1]
+    length = np.maximum(seams.length_px(own), seams.length_px(other))
+    edges, t = _edge_samples(length, _MAX_EDGE_SAMPLES)
+    difference = (seams.colours(images, other[edges], t)
+                  - seams.colours(images, own[edges], t)).astype(np.float64)
+    a, b, weight = [], [], []
+    for corner, closeness in ((seams.start, 1.0 - t), (seams.end, t)):
+        a.append(unknown[seams.face[own[edges]], corner[own[edges]]])
+        b.append(unknown[seams.face[other[edges]], corner[other[edges]]])
+        weight.append(closeness)
+    a, b, weight = np.concatenate(a), np.concatenate(b), np.concatenate(weight)
+    difference = np.concatenate([difference, difference]) * np.where(a < b, 1.0, -1.0)[:, None]
+    span = int(unknown.max()) + 1
+    keys, group = np.unique(np.minimum(a, b) * span + np.maximum(a, b), return_inverse=True)
+    total = np.bincount(group, weights=weight, minlength=len(keys))
+    jump = np.column_stack([np.bincount(group, weights=weight * difference[:, c],
+                                        minlength=len(keys)) for c in range(3)])
+    return keys // span, keys % span, jump / total[:, None]
+
+
+def _patch_edges(corner_unknowns: np.ndarray) -> np.ndarray:
+    """Unique (i, j) unknown pairs joined by a face edge inside one patch."""
+    edges = np.sort(corner_unknowns[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    span = int(corner_unknowns.max()) + 1
+    keys = np.unique(edges[:, 0] * span + edges[:, 1])
+    return np.column_stack([keys // span, keys % span])
+
+
+def _solve_corrections(count: int, first: np.ndarray, second: np.ndarray, jump: np.ndarray,
+                       inner: np.ndarray, smoothness: float) -> np.ndarray:
+    """Least squares of sum (g_a - g_b - jump)^2 + smoothness * sum (g_i - g_j)^2 by its
+    normal equations (a sparse graph Laplacian), factorised once for the three channels."""
+    pairs = np.concatenate([np.column_stack([first, second]), inner])
+    weights = np.concatenate([np.ones(len(first)), np.full(len(inner), smoothness)])
+    i, j = pairs[:, 0], pairs[:, 1]
+    rows, columns = np.concatenate([i, j, i, j]), np.concatenate([i, j, j, i])
+    values = np.concatenate([weights, weights, -weights, -weights])
+    normal = coo_matrix((values, (rows, columns)), shape=(count, count)).tocsc()
+    normal = normal + _REGULARISER * identity(count, format="csc")
+    rhs = np.zeros((count, 3))
+    np.add.at(rhs, first, jump)
+    np.add.at(rhs, second, -jump)
+    return splu(normal, permc_spec="MMD_AT_PLUS_A").solve(rhs)
+
+
+def _add_corrections(patch: _PatchTexels, region: np.ndarray, unknown: np.ndarray,
+                     corrections: np.ndarray) -> None:
+    """Interpolate the corner corrections over each triangle; the padding takes the nearest."""
+    corner = corrections[unknown[patch.members]].astype(np.float32)
+    if not len(patch.nearest):
+        region += corner.mean(axis=(0, 1))
+        return
+    base, along_1, along_2 = corner[:, 0], corner[:, 1] - corner[:, 0], corner[:, 2] - corner[:, 0]
+    face, weights = patch.faces, patch.weights
+    change = base[face] + weights[:, :1] * along_1[face] + weights[:, 1:] * along_2[face]
+    region += change.reshape(region.shape)
+
+
+def _seam_vertex_count(mesh: TriangleMesh, seams: _Seams) -> int:
+    """How many mesh vertices lie on a seam."""
+    half = seams.pairs[:, 0]
+    corners = np.concatenate([seams.start[half], seams.end[half]])
+    return len(np.unique(mesh.faces[np.tile(seams.face[half], 2), corners]))
+
+
+def _level_locally(seams: _Seams, texels: list[_PatchTexels], images: list[np.ndarray],
+                   strip_px: int) -> int:
+    """Poisson-edit a strip along each patch's seams towards the mean of both sides; returns
+    the number of texels solved."""
+    own, other = seams.borders[:, 0], seams.borders[:, 1]
+    edges, t = _edge_samples(seams.length_px(own) / _LOCAL_SAMPLE_SPACING_PX)
+    own, other = own[edges], other[edges]
+    seam = other >= 0
+    change = np.zeros((len(own), 3), np.float32)
+    change[seam] = 0.5 * (seams.colours(images, other[seam], t[seam])
+                          - seams.colours(images, own[seam], t[seam]))
+    points = seams.points(own, t)
+    patch_of = seams.face_patch[seams.face[own]]
+    order = np.argsort(patch_of, kind="stable")
+    bounds = np.searchsorted(patch_of[order], np.arange(len(texels) + 1))
+    solved = 0
+    for index, patch in enumerate(texels):
+        chosen = order[bounds[index]:bounds[index + 1]]
+        if seam[chosen].any() and patch.inside.any():
+            solved += _edit_patch(patch, patch.region(images[patch.atlas]), points[chosen],
+                                  seam[chosen], change[chosen], strip_px)
+    return solved
+
+
+def _edit_patch(patch: _PatchTexels, region: np.ndarray, points: np.ndarray, seam: np.ndarray,
+                change: np.ndarray, strip_px: int) -> int:
+    """Fix the patch's outline texels (half the jump across seams, none elsewhere), let the
+    change be harmonic in the strip, and add it; returns the number of texels solved."""
+    height, width = patch.inside.shape
+    eroded = ndimage.binary_erosion(patch.inside, _CROSS, border_value=0)
+    outline = np.flatnonzero(patch.inside & ~eroded)
+    fixed, on_seam = _outline_changes(patch, outline, points, seam, change)
+    if not len(on_seam):
+        return 0
+    seam_outline = np.zeros((height, width), bool)
+    seam_outline.flat[on_seam] = True
+    nearest, distance = _nearest(seam_outline)
+    free = np.flatnonzero(eroded.ravel() & (distance <= strip_px))
+    if len(free):
+        falloff = np.clip(1.0 - distance[free] / (strip_px + 1), 0.0, 1.0)
+        fixed[free] = _harmonic(free, fixed, width, fixed[nearest[free]] * falloff[:, None])
+    edited = np.zeros(patch.inside.size, bool)
+    edited[on_seam] = edited[free] = True
+    touched = np.flatnonzero(edited[patch.nearest])
+    region[touched // width, touched % width] += fixed[patch.nearest[touched]].astype(np.float32)
+    return len(free)
+
+
+def _outline_changes(patch: _PatchTexels, outline: np.ndarray, points: np.ndarray,
+                     seam: np.ndarray, change: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per texel of the rectangle, the change fixed at the outline texels (the nearest border
+    sample's: half the jump on a seam, zero elsewhere), and the outline texels on a seam."""
+    height, width = patch.inside.shape
+    columns = np.clip(np.rint(points[:, 0] - patch.x), 0, width - 1).astype(np.int64)
+    rows = np.clip(np.rint(points[:, 1] - patch.y), 0, height - 1).astype(np.int64)
+    texel = rows * width + columns
+    seam_hits = np.bincount(texel[seam], minlength=patch.inside.size)
+    other_hits = np.bincount(texel[~seam], minlength=patch.inside.size)
+    sums = np.column_stack([np.bincount(texel[seam], weights=change[seam, c],
+                                        minlength=patch.inside.size) for c in range(3)])
+    source = _nearest((seam_hits + other_hits > 0).reshape(height, width))[0][outline]
+    on_seam = seam_hits[source] > other_hits[source]
+    fixed = np.zeros((patch.inside.size, 3))
+    fixed[outline[on_seam]] = sums[source[on_seam]] / seam_hits[source[on_seam], None]
+    return fixed, outline[on_seam]
+
+
+def _nearest(targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per pixel (flat), the flat index of the nearest True pixel of `targets` and the
+    distance to it (OpenCV's 5x5 approximation of the Euclidean distance)."""
+    distance, label = cv2.distanceTransformWithLabels((~targets).astype(np.uint8), cv2.DIST_L2,
+                                                      5, labelType=cv2.DIST_LABEL_PIXEL)
+    return np.flatnonzero(targets)[label.ravel() - 1], distance.ravel()
+
+
+def _harmonic(free: np.ndarray, fixed: np.ndarray, width: int, guess: np.ndarray
+              ) -> np.ndarray:
+    """Solve the 5-point Laplace equation at the free texels (flat indices, none on the
+    rectangle's edge) with the other texels' values of `fixed` as Dirichlet conditions, by
+    conjugate gradients from `guess`."""
+    index = np.full(len(fixed), -1)
+    index[free] = np.arange(len(free))
+    rows, columns = [np.arange(len(free))], [np.arange(len(free))]
+    values = [np.full(len(free), 4.0)]
+    rhs = np.zeros((len(free), 3))
+    for step in (1, -1, width, -width):
+        neighbour = free + step
+        inner = index[neighbour] >= 0
+        rows.append(np.nonzero(inner)[0])
+        columns.append(index[neighbour[inner]])
+        values.append(np.full(inner.sum(), -1.0))
+        rhs += fixed[neighbour]
+    matrix = coo_matrix((np.concatenate(values), (np.concatenate(rows), np.concatenate(columns))),
+                        shape=(len(free), len(free))).tocsr()
+    return np.column_stack([cg(matrix, rhs[:, c], x0=guess[:, c], rtol=_POISSON_TOLERANCE)[0]
+                            for c in range(3)])

@@ -1,0 +1,183 @@
+"""Seam leveling (Waechter et al. 2014, sec. 4) on a flat wall photographed by views whose
+brightness differs from the true texture by known offsets."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from roomrecon_addon.core.image_sampling import sample_bilinear
+from roomrecon_addon.core.scan import Frame
+from roomrecon_addon.core.simulation.capture import base_intrinsics
+from roomrecon_addon.core.simulation.trajectory import looking_at
+from roomrecon_addon.core.texturing.atlas import TextureAtlas, build_atlas
+from roomrecon_addon.core.texturing.seam_leveling import (global_seam_leveling, level_seams,
+                                                          local_seam_leveling, seam_colour_jump)
+from roomrecon_addon.core.triangle_mesh import TriangleMesh
+
+K = base_intrinsics(320, 240, 70.0)
+WALL_M = 2.0
+LEVEL = 1 / 255
+
+
+def wall(cells: int = 8) -> TriangleMesh:
+    """A square wall in the plane x = 0 facing +x, from (0, 0, 0) to (0, 2, 2)."""
+    steps = np.linspace(0, WALL_M, cells + 1)
+    z, y = np.meshgrid(steps, steps, indexing="ij")
+    vertices = np.column_stack([np.zeros(z.size), y.ravel(), z.ravel()])
+    a = (np.arange(cells)[:, None] * (cells + 1) + np.arange(cells)[None, :]).ravel()
+    b, c, d = a + 1, a + cells + 1, a + cells + 2
+    faces = np.concatenate([np.column_stack([a, d, b]), np.column_stack([a, c, d])])
+    return TriangleMesh(vertices, faces)
+
+
+def true_texture(points: np.ndarray) -> np.ndarray:
+    """A smooth colour pattern on the wall (0.25..0.75)."""
+    y, z = points[..., 1], points[..., 2]
+    return np.stack([0.5 + 0.2 * np.sin(2.0 * y + 1.0), 0.5 + 0.2 * np.cos(1.5 * z),
+                     0.5 + 0.1 * np.sin(y + 2.0 * z)], axis=-1)
+
+
+def photo(eye, offset=lambda points: 0.0) -> tuple[Frame, np.ndarray]:
+    """A view of the wall from `eye` and its image: the true texture plus `offset(points)`."""
+    target = np.array([0.0, eye[1], eye[2]])
+    frame = Frame("view", Path("unused.png"), K, looking_at(np.array(eye, float), target), 0.0)
+    rows, columns = np.mgrid[0:K.height, 0:K.width]
+    rays = np.stack([(columns - K.cx) / K.fx, (rows - K.cy) / K.fy, np.ones(rows.shape)], -1)
+    directions = rays @ frame.camera_to_world[:3, :3].T
+    points = frame.camera_center + directions * (-eye[0] / directions[..., 0])[..., None]
+    colour = true_texture(points) + np.asarray(offset(points))[..., None]
+    return frame, colour.astype(np.float32)
+
+
+def two_views(offset, mesh: TriangleMesh) -> tuple[TextureAtlas, np.ndarray]:
+    """The left half of the wall textured by an exact view, the right half by one off by
+    `offset`."""
+    views = [photo((2.2, 0.8, 1.0)), photo((2.2, 1.2, 1.0), offset)]
+    labels = np.where(mesh.face_centroids()[:, 1] < WALL_M / 2, 1, 2)
+    return atlas_of(mesh, labels, views), labels
+
+
+def atlas_of(mesh: TriangleMesh, labels: np.ndarray, views) -> TextureAtlas:
+    return build_atlas(mesh, labels, [v[0] for v in views], [v[1] for v in views])
+
+
+def vertex_colours(mesh: TriangleMesh, atlas: TextureAtlas) -> tuple[np.ndarray, np.ndarray]:
+    """Atlas colours at every textured face corner (corners map exactly), and the truth."""
+    textured = np.nonzero(~atlas.untextured)[0]
+    colours = []
+    for face in textured:
+        image = atlas.images[atlas.face_atlas[face]]
+        side = image.shape[0]
+        uv = atlas.uvs[face]
+        colours.append(sample_bilinear(image, uv[:, 0] * side - 0.5, (1 - uv[:, 1]) * side - 0.5))
+    return np.concatenate(colours), true_texture(mesh.vertices[mesh.faces[textured]].reshape(-1, 3))
+
+
+def test_global_leveling_closes_a_constant_brightness_jump():
+    mesh = wall()
+    atlas, _ = two_views(lambda p: 0.1, mesh)
+    before = seam_colour_jump(mesh, atlas)
+    leveled, report = global_seam_leveling(mesh, atlas)
+    after = seam_colour_jump(mesh, leveled)
+    assert before == pytest.approx(0.1, abs=2 * LEVEL)
+    assert after < 0.5 * LEVEL
+    colours, truth = vertex_colours(mesh, leveled)
+    residual = colours - truth
+    assert np.abs(residual - residual.mean(axis=0)).max() < LEVEL
+    assert report.seam_vertices == 9
+    assert report.global_unknowns == len(mesh.vertices) + 9
+
+
+def test_global_leveling_follows_a_brightness_ramp_along_the_seam():
+    mesh = wall()
+    atlas, _ = two_views(lambda p: 0.02 + 0.04 * p[..., 2], mesh)
+    before = seam_colour_jump(mesh, atlas)
+    after = seam_colour_jump(mesh, global_seam_leveling(mesh, atlas)[0])
+    assert before > 0.05
+    assert after < 0.5 * LEVEL
+
+
+def test_three_patches_meeting_at_a_vertex_are_leveled_together():
+    mesh = wall()
+    views = [photo((2.2, 0.8, 0.8)), photo((2.2, 1.2, 0.8), lambda p: 0.08),
+             photo((2.2, 1.0, 1.2), lambda p: -0.06)]
+    centroids = mesh.face_centroids()
+    labels = np.where(centroids[:, 2] > 1.0, 3, np.where(centroids[:, 1] < 1.0, 1, 2))
+    atlas = atlas_of(mesh, labels, views)
+    leveled, report = level_seams(mesh, atlas)
+    assert seam_colour_jump(mesh, atlas) > 0.05
+    assert seam_colour_jump(mesh, leveled) < 0.5 * LEVEL
+    assert report.seam_vertices == 9 + 4
+
+
+def test_local_leveling_removes_a_jump_that_varies_faster_than_the_vertices():
+    """A jump with a 0.2 m period along the seam, vertices 0.25 m apart: the global step
+    cannot follow it, the Poisson strip does."""
+    mesh = wall()
+    atlas, _ = two_views(lambda p: 0.06 * np.sin(2 * np.pi * p[..., 2] / 0.2), mesh)
+    before = seam_colour_jump(mesh, atlas)
+    after_global = seam_colour_jump(mesh, global_seam_leveling(mesh, atlas)[0])
+    leveled, report = level_seams(mesh, atlas)
+    after_both = seam_colour_jump(mesh, leveled)
+    assert after_global > 0.5 * before
+    assert after_both < 0.1 * before
+    assert report.local_unknowns > 0
+
+
+def test_local_leveling_alone_meets_in_the_middle_and_keeps_the_texture_away_from_seams():
+    mesh = wall()
+    atlas, _ = two_views(lambda p: 0.1, mesh)
+    leveled, report = local_seam_leveling(mesh, atlas, strip_px=10)
+    assert seam_colour_jump(mesh, leveled) < 2 * LEVEL
+    assert report.global_unknowns == 0
+    colours, truth = vertex_colours(mesh, leveled)
+    far = np.abs(mesh.vertices[mesh.faces[~atlas.untextured]].reshape(-1, 3)[:, 1] - 1.0) > 0.25
+    original, _ = vertex_colours(mesh, atlas)
+    np.testing.assert_allclose(colours[far], original[far], atol=1e-6)
+
+
+def test_untextured_faces_keep_their_borders_and_nothing_outside_patches_changes():
+    mesh = wall()
+    atlas, labels = two_views(lambda p: 0.1, mesh)
+    labels = labels.copy()
+    labels[mesh.face_centroids()[:, 2] > 1.5] = 0
+    views = [photo((2.2, 0.8, 1.0)), photo((2.2, 1.2, 1.0), lambda p: 0.1)]
+    atlas = atlas_of(mesh, labels, views)
+    copies = [image.copy() for image in atlas.images], atlas.uvs.copy(), atlas.face_atlas.copy()
+    leveled, _ = level_seams(mesh, atlas)
+    for image, copy in zip(atlas.images, copies[0]):
+        np.testing.assert_array_equal(image, copy)
+    np.testing.assert_array_equal(atlas.uvs, copies[1])
+    np.testing.assert_array_equal(atlas.face_atlas, copies[2])
+    covered = np.zeros(atlas.images[0].shape[:2], bool)
+    for patch in atlas.patches:
+        (width, height), (x, y) = patch.size, patch.offset
+        covered[y:y + height, x:x + width] = True
+    np.testing.assert_array_equal(leveled.images[0][~covered], atlas.images[0][~covered])
+    assert seam_colour_jump(mesh, leveled) < LEVEL
+    np.testing.assert_array_equal(leveled.untextured, labels == 0)
+
+
+def test_a_mesh_without_seams_is_returned_unchanged():
+    mesh = wall()
+    views = [photo((2.2, 1.0, 1.0))]
+    atlas = atlas_of(mesh, np.ones(mesh.face_count, int), views)
+    leveled, report = level_seams(mesh, atlas)
+    np.testing.assert_array_equal(leveled.images[0], atlas.images[0])
+    assert report.seam_edges == 0 and report.seam_vertices == 0
+
+
+def test_a_20k_face_mesh_with_two_patches_is_leveled_quickly():
+    mesh = wall(cells=100)
+    atlas, _ = two_views(lambda p: 0.1, mesh)
+    start = time.perf_counter()
+    leveled, report = level_seams(mesh, atlas)
+    seconds = time.perf_counter() - start
+    assert mesh.face_count == 20000
+    assert seam_colour_jump(mesh, leveled) < LEVEL
+    assert report.seam_vertices == 101
+    assert seconds < 5.0
