@@ -287,3 +287,12 @@ def test_batch_post_texturing_tiles_the_floor_and_inpaints_the_walls(post_textur
     np.testing.assert_allclose(image_pixels(floor), np.broadcast_to((0.25, 0.25, 0.25, 1),
                                                                     (100, 150, 4)), atol=STEP)
     assert (image_pixels(wall)[..., 3] == 1).all()
+
+
+def test_a_sample_cut_over_untextured_pixels_is_tiled_with_a_warning(floor, capfd):
+    result = bpy.ops.roomrecon.apply_sample_mode(
+        plane="RR plane floor", source="PLANE", source_plane="RR plane floor",
+        cut_width_m=0.3, cut_height_m=0.3, width_m=0.3, height_m=0.3)
+    assert result == {"FINISHED"}
+    assert "The sample holds 160 untextured pixels" in capfd.readouterr().out
+    assert (image_pixels(floor)[..., 3] == 1).all()

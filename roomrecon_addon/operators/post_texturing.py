@@ -210,7 +210,11 @@ class ROOMRECON_OT_apply_sample_mode(SampleParameters, bpy.types.Operator):
         def work(progress):
             image = find_plane_image(self.plane)
             progress(0.0, f"Tiling {image.name}")
-            apply_sample(image, self._sample(), self.sample_settings())
+            sample = self._sample()
+            apply_sample(image, sample, self.sample_settings())
+            untextured = int((sample[..., 3] < 0.5).sum())
+            if untextured:
+                self.report({"WARNING"}, f"The sample holds {untextured} untextured pixels")
             return f"{image.name} tiled with {self.width_m:g} x {self.height_m:g} m samples"
 
         return _run(self, context, work)

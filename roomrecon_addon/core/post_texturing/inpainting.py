@@ -3,9 +3,10 @@
 OpenCV's Telea (fast marching) and Navier-Stokes methods are built in. A learned model runs
 through onnxruntime when the user supplies a LaMa-style ONNX file: inputs `image`
 (1, 3, H, W) float32 in 0..1 and `mask` (1, 1, H, W) float32, 1 = fill; output (1, 3, H, W).
-Models with free H and W get the image padded to a multiple of 8 (what LaMa exports need);
-models with a fixed input size get it resized to that size and back. The paper uses ZIT; any
-model with this interface can stand in. Pixels outside the mask are always kept exactly.
+The masked pixels are zeroed before the model sees them, as LaMa does. Models with free H
+and W get the image padded to a multiple of 8 (what LaMa exports need); models with a fixed
+input size get it resized to that size and back. The paper uses ZIT; any model with this
+interface can stand in. Pixels outside the mask are always kept exactly.
 """
 
 from __future__ import annotations
