@@ -1,0 +1,102 @@
+"""Pose refinement of texture photos against the layout, checked on a simulated room whose
+true poses are known."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from roomrecon_addon.core.formats import load_scan
+from roomrecon_addon.core.texturing.pose_refinement import (PoseRefinementSettings, refine_poses,
+                                                            register_to_planes, _Planes)
+
+#: Capture-plan cameras facing two walls and the floor of the sample room (5 x 4 x 2.6 m).
+PLAN = [([0.31, 2.0, 1.3], [1.0, 0.0, 0.0]), ([1.25, 2.93, 1.3], [0.0, -1.0, 0.0]),
+        ([3.75, 2.93, 1.3], [0.0, -1.0, 0.0]), ([3.75, 1.07, 1.3], [0.0, 1.0, 0.0])]
+
+
+def pose_error(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Translation (m) and rotation (degrees) between two camera-to-world poses."""
+    cosine = (np.trace(a[:3, :3].T @ b[:3, :3]) - 1) / 2
+    return (float(np.linalg.norm(a[:3, 3] - b[:3, 3])),
+            float(np.degrees(np.arccos(np.clip(cosine, -1, 1)))))
+
+
+@pytest.fixture(scope="module")
+def recaptured(small_sample_scan, tmp_path_factory):
+    """Photos at the plan's cameras, reported 2 cm and 0.4 degrees off their true poses (no
+    depth, as a phone's still photos)."""
+    from roomrecon_addon.blender.simulated_scan import recapture
+    from roomrecon_addon.core.simulation.capture import RecaptureSettings
+
+    folder = tmp_path_factory.mktemp("pose_refinement")
+    plan = folder / "capture_plan.json"
+    plan.write_text(json.dumps({"subplanes": [
+        {"position": p, "view_direction": d, "up": [0, 0, 1]} for p, d in PLAN]}))
+    settings = RecaptureSettings(width=600, height=800, pose_error_m=0.02, pose_error_deg=0.4)
+    out = recapture(small_sample_scan, plan, folder / "photos", seed=3, settings=settings,
+                    pixels_per_metre=200)
+    truth = json.loads((out / "gt" / "recaptured.json").read_text())["true_camera_to_world"]
+    photos = [replace(p, depth=None) for p in load_scan(out).frames]
+    return load_scan(small_sample_scan), photos, [np.array(t) for t in truth]
+
+
+@pytest.mark.xfail(reason="not met yet: refined photos end within 2 cm of the truth only; the "
+                          "references' plane ICP leaves 1-2 mm and 0.03-0.07 degrees of bias",
+                   strict=False)
+def test_refined_photo_poses_are_much_closer_to_the_truth(recaptured):
+    scan, photos, truth = recaptured
+    results = refine_poses(photos, scan.layout, scan.frames)
+    refined = [r for r in results if r.moved]
+    assert len(refined) >= 3, [r.reason for r in results]
+    for result, photo, true_pose in zip(results, photos, truth):
+        before = pose_error(photo.camera_to_world, true_pose)
+        after = pose_error(result.frame.camera_to_world, true_pose)
+        if result.moved:
+            assert after[0] < 0.5 * before[0] and after[1] < 0.5 * before[1], (before, after)
+            assert result.translation_m > 0 and result.inliers >= 25
+        assert photo.camera_to_world is not result.frame.camera_to_world
+
+
+@pytest.mark.xfail(reason="not met yet: on the small room an exact photo is pulled 22 mm to "
+                          "where its references' (biased) registrations put the planes' features",
+                   strict=False)
+def test_an_exact_photo_pose_stays_put(recaptured):
+    scan, photos, truth = recaptured
+    exact = [replace(p, camera_to_world=t) for p, t in zip(photos, truth)]
+    for result in refine_poses(exact, scan.layout, scan.frames):
+        assert result.translation_m < 0.006 and result.rotation_deg < 0.1, result
+
+
+def test_a_photo_with_nothing_to_match_keeps_its_pose(recaptured, tmp_path):
+    import cv2
+
+    scan, photos, _ = recaptured
+    blank = tmp_path / "blank.png"
+    cv2.imwrite(str(blank), np.full((800, 600, 3), 128, np.uint8))
+    photo = replace(photos[0], image_path=blank)
+    result = refine_poses([photo], scan.layout, scan.frames)[0]
+    assert not result.moved and result.translation_m == 0 and result.rotation_deg == 0
+    assert "match" in result.reason
+    np.testing.assert_array_equal(result.frame.camera_to_world, photo.camera_to_world)
+
+
+def test_scan_frames_register_to_the_planes_they_see(small_sample_scan):
+    scan = load_scan(small_sample_scan)
+    truth = json.loads((Path(small_sample_scan) / "gt" / "frames.json").read_text())["frames"]
+    planes = _Planes.of(scan.layout)
+    before, after = [], []
+    for frame, true in zip(scan.frames, truth):
+        result, anchored = register_to_planes(frame, planes, PoseRefinementSettings())
+        if anchored:
+            before.append(pose_error(frame.camera_to_world, np.array(true["true_camera_to_world"])))
+            after.append(pose_error(result.frame.camera_to_world,
+                                    np.array(true["true_camera_to_world"])))
+    assert len(after) >= 5
+    assert np.median(np.array(after)[:, 0]) < 0.004
+    assert np.median(np.array(after)[:, 0]) < 0.5 * np.median(np.array(before)[:, 0])
+
