@@ -296,3 +296,18 @@ def test_a_sample_cut_over_untextured_pixels_is_tiled_with_a_warning(floor, capf
     assert result == {"FINISHED"}
     assert "The sample holds 160 untextured pixels" in capfd.readouterr().out
     assert (image_pixels(floor)[..., 3] == 1).all()
+
+
+def test_undo_and_redo_bring_back_the_pixels_before_and_after_an_edit(floor):
+    before = image_pixels(floor)
+    window = bpy.context.window_manager.windows[0]
+    with bpy.context.temp_override(window=window, screen=window.screen):
+        bpy.ops.ed.undo_push(message="Plane images made")
+        bpy.ops.roomrecon.inpaint_plane(plane="RR plane floor", method="ns")
+        bpy.ops.ed.undo_push(message="Inpaint")
+        after = image_pixels(bpy.data.images["RR plane floor"])
+        assert not np.array_equal(after, before)
+        bpy.ops.ed.undo()
+        np.testing.assert_array_equal(image_pixels(bpy.data.images["RR plane floor"]), before)
+        bpy.ops.ed.redo()
+        np.testing.assert_array_equal(image_pixels(bpy.data.images["RR plane floor"]), after)

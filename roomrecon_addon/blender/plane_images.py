@@ -17,6 +17,9 @@ from ..core.errors import RoomReconError, ScanFormatError
 from ..core.plane_frames import PIXELS_PER_METRE
 
 PLANE_IMAGE_PREFIX = "RR plane "
+#: The packed-pixels version each image's in-memory buffer holds (runtime only: undo does not
+#: touch it, while it does restore the image's packed file and its `rr_pixels_version`).
+_buffer_versions: dict[str, int] = {}
 
 
 def plane_image_name(plane: str) -> str:
@@ -68,7 +71,8 @@ def image_pixels(image: bpy.types.Image) -> np.ndarray:
 def set_image_pixels(image: bpy.types.Image, pixels: np.ndarray, pack: bool = True) -> None:
     """Write (H, W, 4) pixels, top row first, into an image of that size.
 
-    Packing stores them in the .blend file, so edits of generated images survive a save.
+    Packing stores them in the .blend file, so edits of generated images survive a save and
+    can be undone (see reload_undone_images).
     """
     width, height = image.size
     if pixels.shape != (height, width, 4):
@@ -78,6 +82,23 @@ def set_image_pixels(image: bpy.types.Image, pixels: np.ndarray, pack: bool = Tr
     image.update()
     if pack:
         image.pack()
+        version = int(image.get("rr_pixels_version", 0)) + 1
+        image["rr_pixels_version"] = version
+        _buffer_versions[image.name] = version
+
+
+@bpy.app.handlers.persistent
+def reload_undone_images(*args) -> None:
+    """After an undo or redo, reload the images whose packed pixels it changed.
+
+    Blender's undo restores an image's packed file but keeps the pixel buffer in memory, so
+    without this an undone edit would still show.
+    """
+    for image in bpy.data.images:
+        version = image.get("rr_pixels_version")
+        if version is not None and _buffer_versions.get(image.name, version) != version:
+            image.reload()
+            _buffer_versions[image.name] = version
 
 
 def new_plane_image(plane: str, pixels: np.ndarray,

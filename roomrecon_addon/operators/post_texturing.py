@@ -6,7 +6,8 @@ import bpy
 from bpy_extras.io_utils import ImportHelper
 
 from ..blender.datablocks import undone_on_error
-from ..blender.plane_images import find_plane_image, plane_images, read_image_file
+from ..blender.plane_images import (find_plane_image, plane_images, read_image_file,
+                                    reload_undone_images)
 from ..blender.post_texturing import (apply_sample, inpaint_plane_image, reload_plane_image,
                                       replace_plane_image, sample_from_plane)
 from ..core.errors import RoomReconError
@@ -228,4 +229,20 @@ class ROOMRECON_OT_apply_sample_mode(SampleParameters, bpy.types.Operator):
 classes = (ROOMRECON_OT_replace_plane_image, ROOMRECON_OT_inpaint_plane,
            ROOMRECON_OT_edit_plane_image, ROOMRECON_OT_reload_plane_image,
            ROOMRECON_OT_apply_sample_mode)
-register, unregister = bpy.utils.register_classes_factory(classes)
+_register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
+_UNDO_HANDLERS = (bpy.app.handlers.undo_post, bpy.app.handlers.redo_post)
+
+
+def register() -> None:
+    """Register the operators, and reload plane images whose edits an undo or redo reverts."""
+    _register_classes()
+    for handlers in _UNDO_HANDLERS:
+        handlers.append(reload_undone_images)
+
+
+def unregister() -> None:
+    """Remove the undo handlers and the operators."""
+    for handlers in _UNDO_HANDLERS:
+        if reload_undone_images in handlers:
+            handlers.remove(reload_undone_images)
+    _unregister_classes()
