@@ -4,6 +4,7 @@
     python batch/benchmark.py simulate [--runs 3] [--room sample]
     python batch/benchmark.py mesh [--runs 5] [--fusion-frames 300]
     python batch/benchmark.py capture [--runs 50]
+    python batch/benchmark.py texture [--runs 3] [--methods ours-mvstex,mvstex,...]
 
 Speed figures are medians of several runs, printed beside their targets.
 """
@@ -32,6 +33,11 @@ MESH_COLUMNS = ("layout_parsing", "loop_check", "form_floor_ceiling", "mesh_proc
 SAMPLE_CACHE = REPO / ".cache"
 DIVIDE_TARGET_MS = 5.0
 PAPER_BLUR_S_PER_600_FRAMES = 4.85
+#: Paper, texturing times (s, mean over its rooms, 12-core desktop).
+PAPER_TEXTURING_S = {"colormapopt": 78.50, "mvstex": 8.48, "seamlesstex": 32.62,
+                     "ours-mvstex": 3.23, "ours-seamlesstex": 4.44}
+OURS_MVSTEX_TARGET_S = 3.2
+SPEEDUP_TARGET = 2.5
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -49,6 +55,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     mesh.add_argument("--fusion-frames", type=int, default=300)
     capture = commands.add_parser("capture", help="blur sampling, the divide step, recapture")
     capture.add_argument("--runs", type=int, default=50)
+    texture = commands.add_parser("texture", help="time every texturing method on the sample room")
+    texture.add_argument("--runs", type=int, default=3)
+    texture.add_argument("--methods", default=",".join(PAPER_TEXTURING_S),
+                         help="comma-separated methods (default: all)")
     simulate = commands.add_parser("simulate", help="time the generation of a simulated scan")
     simulate.add_argument("--room", default="sample")
     simulate.add_argument("--runs", type=int, default=3)
@@ -232,13 +242,97 @@ def run_capture(args: argparse.Namespace) -> int:
     return 0
 
 
+def texturing_inputs(scan_dir: Path):
+    """M_combined, C_sampled and C_recaptured (default placement and pose noise, cached in
+    .cache/) of a simulated scan."""
+    from roomrecon_addon.blender.capture_planning import bvh_line_of_sight
+    from roomrecon_addon.blender.mesh_processing import mathutils_cdt
+    from roomrecon_addon.blender.simulated_scan import recapture
+    from roomrecon_addon.core.capture_plan import plan_capture, write_plan
+    from roomrecon_addon.core.formats import load_scan
+    from roomrecon_addon.core.frame_sampling import frame_blurriness, sample_sharp_frames
+    from roomrecon_addon.core.fusion import fused_mesh
+    from roomrecon_addon.core.mesh_processing import MeshProcessingSettings, process_mesh
+    from roomrecon_addon.core.timing import StepClock
+
+    scan = load_scan(scan_dir)
+    processed = process_mesh(scan.layout, fused_mesh(scan.frames), MeshProcessingSettings(),
+                             mathutils_cdt, StepClock())
+    sampled = sample_sharp_frames(scan.frames, [frame_blurriness(f) for f in scan.frames])
+    photos = scan_dir.parent / f"{scan_dir.name}-recaptured"
+    if not (photos / "scan.json").is_file():
+        plan = plan_capture(scan.layout, scan.k_average(),
+                            line_of_sight=bvh_line_of_sight(processed.filtered))
+        with tempfile.TemporaryDirectory() as folder:
+            write_plan(plan, Path(folder) / "capture_plan.json")
+            recapture(scan_dir, Path(folder) / "capture_plan.json", photos, overwrite=True)
+    return scan, processed.combined, sampled, load_scan(photos).frames
+
+
+def wall_psnr(scan, result) -> float:
+    """Mean PSNR of the textured walls against gt/planes (atlas lookup, hidden parts masked)."""
+    import cv2
+    import numpy as np
+
+    from roomrecon_addon.core.metrics import psnr
+    from roomrecon_addon.core.plane_frames import layout_plane_frames
+    from roomrecon_addon.core.texturing.projection import plane_image
+
+    scores = []
+    for index, frame in enumerate(layout_plane_frames(scan.layout)[:len(scan.layout.walls)]):
+        faces = np.nonzero(result.mesh.labels == index)[0]
+        image, seen = plane_image(frame, result.mesh, result.atlas, faces)
+        planes = scan.root / "gt" / "planes"
+        truth = cv2.cvtColor(cv2.imread(str(planes / f"{frame.name}.png")), cv2.COLOR_BGR2RGB)
+        hidden = cv2.imread(str(planes / f"{frame.name}_mask.png"), cv2.IMREAD_GRAYSCALE) > 0
+        scores.append(psnr(image, truth / 255.0, seen & ~hidden))
+    return statistics.mean(scores)
+
+
+def run_texture(args: argparse.Namespace) -> int:
+    """Texturing time of each method on the sample room (ray caster, view selection, chart
+    alignment, atlas, seam leveling, pose refinement where the method has it)."""
+    from roomrecon_addon.core.settings import TexturingSettings
+    from roomrecon_addon.core.texturing.pipeline import method_photos, texture_mesh
+    from roomrecon_addon.core.texturing.views import open3d_ray_blocker
+
+    scan, combined, sampled, recaptured = texturing_inputs(cached_sample_scan("sample-room", 120))
+    references = [scan.frames[i] for i in sampled]
+    print(f"sample room: {combined.face_count} faces, C_sampled {len(sampled)} frames, "
+          f"C_recaptured {len(recaptured)} photos; {args.runs} runs per method")
+    medians = {}
+    for method in args.methods.split(","):
+        settings = TexturingSettings(method=method)
+        photos = method_photos(settings, scan.frames, sampled, recaptured)
+        durations = []
+        for _ in range(args.runs):
+            start = time.perf_counter()
+            result = texture_mesh(combined, photos, settings, scan.layout,
+                                  open3d_ray_blocker(combined), references)
+            durations.append(time.perf_counter() - start)
+        medians[method] = statistics.median(durations)
+        steps = ", ".join(f"{k} {v / 1000:.2f}" for k, v in result.timings_ms.items())
+        print(f"  {method:17s} {len(photos):3d} photos  median {medians[method]:6.2f} s "
+              f"(paper {PAPER_TEXTURING_S.get(method, float('nan')):5.2f} s)  walls "
+              f"{wall_psnr(scan, result):5.2f} dB  [{steps}]", flush=True)
+    if "ours-mvstex" in medians:
+        ours = medians["ours-mvstex"]
+        print(f"ours-mvstex: {ours:.2f} s; target <= {OURS_MVSTEX_TARGET_S} s "
+              f"({'meets' if ours <= OURS_MVSTEX_TARGET_S else 'MISSES'})")
+        if "mvstex" in medians:
+            ratio = medians["mvstex"] / ours
+            print(f"mvstex / ours-mvstex: {ratio:.2f}x; target >= {SPEEDUP_TARGET}x "
+                  f"({'meets' if ratio >= SPEEDUP_TARGET else 'MISSES'}); paper 2.63x")
+    return 0
+
+
 def main(argv: list[str]) -> int:
     args = parse_args(argv)
     from roomrecon_addon.core.errors import RoomReconError
 
     try:
         return {"planes": run_planes, "simulate": run_simulate, "mesh": run_mesh,
-                "capture": run_capture}[args.command](args)
+                "capture": run_capture, "texture": run_texture}[args.command](args)
     except RoomReconError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -7,10 +7,13 @@ from __future__ import annotations
 
 import importlib
 
-# Registration order: properties first (operators and panels read them), panels last.
-_MODULES = ("panels.properties", "operators.import_scan", "operators.generate_sample_room",
-            "operators.process_mesh", "operators.capture_plan", "operators.texturing",
-            "panels.main_panel")
+# Registration order: preferences and properties first (operators and panels read them),
+# then the operators, then the panels in pipeline order (that is their order in the sidebar).
+_MODULES = ("preferences", "panels.properties", "operators.import_scan",
+            "operators.generate_sample_room", "operators.process_mesh", "operators.capture_plan",
+            "operators.texturing", "operators.plane2image", "operators.post_texturing",
+            "operators.export", "panels.main_panel", "panels.plane2image_panel",
+            "panels.post_texturing_panel", "panels.export_panel")
 
 
 def _modules():
