@@ -50,7 +50,8 @@ def write_json_atomically(path: Path, document: dict) -> None:
 
 #: The pipeline's steps in order, named as in the paper's timing table.
 STEPS = ["import", "capture", "layout_parsing", "loop_check", "form_floor_ceiling",
-         "mesh_processing", "blur", "capture_plan", "texturing"]
+         "mesh_processing", "blur", "capture_plan", "texturing", "plane2image",
+         "post_texturing", "export"]
 
 
 def progress_line(name: str, milliseconds: float | None) -> None:
@@ -107,6 +108,34 @@ def capture_summary(result, frame_count: int, blur_ms: float) -> dict:
             "coverage": result.coverage}
 
 
+def finish_room(scene, layout, settings, clock, out: Path) -> dict:
+    """Plane2Image, post-texturing, revert and export; returns the output paths."""
+    from roomrecon_addon.blender.gltf_export import export_room
+    from roomrecon_addon.blender.plane2image import run_plane2image
+    from roomrecon_addon.blender.post_texturing import post_texture_planes
+    from roomrecon_addon.blender.revert import revert_layout, scene_plane_images
+    from roomrecon_addon.core.post_texturing.sample_mode import SampleSettings
+
+    run_plane2image(layout, settings.plane2image.engine, settings.plane2image.pixels_per_metre,
+                    clock, out_dir=out / "plane2image")
+    post = settings.post
+    with clock.step("post_texturing"):
+        samples = {plane: path for plane, path in (("floor", post.floor_sample),
+                                                   ("ceiling", post.ceiling_sample)) if path}
+        post_texture_planes(None if post.inpaint_method == "none" else post.inpaint_method,
+                            post.onnx_model_path or None, post.inpaint_radius, samples,
+                            SampleSettings(post.sample_width_m, post.sample_height_m,
+                                           post.sample_offset_m, post.sample_angle_deg))
+    objects = revert_layout(scene, layout, None, scene_plane_images(layout))
+    with clock.step("export"):
+        exported = export_room(scene, objects, out, settings.export.file_format,
+                               settings.export.image_format, settings.export.include_objects)
+    for warning in exported.warnings:
+        print(f"warning: {warning}", flush=True)
+    return {"room": str(exported.path), "plane2image": str(out / "plane2image"),
+            "planes": {name: str(path) for name, path in exported.plane_images.items()}}
+
+
 def run(args: argparse.Namespace) -> dict:
     """Run every step on a fresh scene and return the report."""
     import bpy
@@ -147,6 +176,8 @@ def run(args: argparse.Namespace) -> dict:
                                      acquisition.sampled, acquisition.recaptured,
                                      settings.texturing, clock)
             report["texturing"] = textured.summary()
+            report["outputs"].update(finish_room(bpy.context.scene, scan.layout, settings,
+                                                 clock, args.out))
     else:
         print("mesh processing skipped: the scan has no depth frames or mesh", flush=True)
     report["counts"] = {"frames": len(scan.frames),

@@ -129,6 +129,25 @@ def test_opencv_inpainting_fills_every_untextured_pixel_and_keeps_the_rest(metho
     assert np.abs(result[holes, :3] - gradient[holes]).max() < 0.08
 
 
+def test_a_hole_too_large_for_one_pass_is_filled_coarse_to_fine():
+    """A floor no photo saw: 600 x 700 of 800 x 800 pixels missing (past the single-pass
+    limit) is still filled everywhere, smoothly, and the known pixels are kept."""
+    rows, columns = np.mgrid[0:800, 0:800] / 800
+    gradient = np.dstack([0.2 + 0.5 * columns, 0.3 + 0.4 * rows, 0.6 - 0.3 * columns,
+                          np.ones_like(rows)]).astype(np.float32)
+    image = gradient.copy()
+    image[100:700, 50:750] = 0.0
+    holes = untextured_mask(image)
+    assert holes.sum() > 400_000
+    result = inpaint(image, method="telea")
+    assert (result[..., 3] == 1).all()
+    np.testing.assert_array_equal(result[~holes], image[~holes])
+    assert np.abs(result[holes, :3] - gradient[holes, :3]).mean() < 0.08
+    band_edge = 100 + 12  # the fine pass redoes the 12 px along the known pixels
+    step = np.abs(result[band_edge + 1, 300:500, :3] - result[band_edge - 1, 300:500, :3])
+    assert step.max() < 0.01, "no visible seam where the coarse fill meets the fine band"
+
+
 def test_an_rgb_image_with_an_explicit_mask_is_filled_only_there():
     image = plane_with_holes()[..., :3].copy()
     mask = np.zeros(image.shape[:2], bool)

@@ -147,6 +147,42 @@ class TexturingSettings:
 
 
 @dataclass
+class Plane2ImageSettings:
+    """Plane2Image (section 3.7): how each plane of M_textured becomes one image."""
+
+    engine: str = setting("WORKBENCH", "Orthographic Workbench render, Cycles EMIT bake or "
+                                       "EEVEE render", ("WORKBENCH", "CYCLES_BAKE", "EEVEE"))
+    pixels_per_metre: float = setting(500.0, "Plane image resolution (pixels per metre)")
+
+
+@dataclass
+class PostTexturingSettings:
+    """Post-texturing (section 3.8): inpainting and SampleMode."""
+
+    inpaint_method: str = setting("telea", "Fill untextured pixels: OpenCV Telea or NS, a "
+                                           "LaMa-style ONNX model, or none",
+                                  ("telea", "ns", "onnx", "none"))
+    inpaint_radius: float = setting(3.0, "OpenCV inpainting radius (pixels)")
+    onnx_model_path: str = setting("", "LaMa-style ONNX model for the onnx method")
+    floor_sample: str = setting("", "Image tiled over the floor (SampleMode); empty keeps it")
+    ceiling_sample: str = setting("", "Image tiled over the ceiling; empty keeps it")
+    sample_width_m: float = setting(0.5, "Sample width (m)")
+    sample_height_m: float = setting(0.5, "Sample height (m)")
+    sample_offset_m: float = setting(0.0, "Spacing between samples (m)")
+    sample_angle_deg: float = setting(0.0, "Sample angle from MBB_align (degrees)")
+
+
+@dataclass
+class ExportSettings:
+    """Export: the glTF file and its textures."""
+
+    file_format: str = setting("GLB", "One .glb, or a .gltf with separate files",
+                               ("GLB", "GLTF_SEPARATE"))
+    image_format: str = setting("PNG", "Texture image format", ("PNG", "JPEG"))
+    include_objects: bool = setting(False, "Also export the object mesh (furniture)")
+
+
+@dataclass
 class Settings:
     """Every step's settings."""
 
@@ -154,9 +190,13 @@ class Settings:
     mesh: MeshSettings = field(default_factory=MeshSettings)
     capture: AcquisitionSettings = field(default_factory=AcquisitionSettings)
     texturing: TexturingSettings = field(default_factory=TexturingSettings)
+    plane2image: Plane2ImageSettings = field(default_factory=Plane2ImageSettings)
+    post: PostTexturingSettings = field(default_factory=PostTexturingSettings)
+    export: ExportSettings = field(default_factory=ExportSettings)
 
     SECTIONS = {"import": "import_", "mesh": "mesh", "capture": "capture",
-                "texturing": "texturing"}
+                "texturing": "texturing", "plane2image": "plane2image", "post": "post",
+                "export": "export"}
 
     def to_document(self) -> dict:
         """The settings as a JSON-ready dict keyed by section name."""

@@ -19,6 +19,8 @@ def _blender_property(field: dataclasses.Field):
         return bpy.props.BoolProperty(name=label, default=field.default, description=help_text)
     if field.type in (int, "int"):
         return bpy.props.IntProperty(name=label, default=field.default, description=help_text)
+    if field.type in (str, "str"):
+        return bpy.props.StringProperty(name=label, default=field.default, description=help_text)
     return bpy.props.FloatProperty(name=label, default=field.default, description=help_text,
                                    precision=3)
 

@@ -20,6 +20,10 @@ from ..errors import MissingDependencyError, RoomReconError
 INPAINT_METHODS = ("telea", "ns", "onnx")
 #: LaMa exports downsample by 8, so free input sizes are padded to a multiple of this.
 _MODEL_MULTIPLE = 8
+#: Holes larger than this many pixels are inpainted coarse to fine.
+_COARSE_PIXELS = 250_000
+#: Width of the band along the known pixels that the fine pass inpaints again (pixels).
+_BAND_PX = 12
 
 
 def untextured_mask(image: np.ndarray) -> np.ndarray:
@@ -65,9 +69,32 @@ def inpaint(image: np.ndarray, mask: np.ndarray | None = None, method: str = "te
 
 def _opencv_inpaint(rgb: np.ndarray, fill: np.ndarray, method: str, radius: float
                     ) -> np.ndarray:
-    """Telea or Navier-Stokes, channel by channel in 16 bits (OpenCV takes 16-bit images one
-    channel at a time, and its float32 Telea path returns garbage on smooth gradients)."""
+    """Telea or Navier-Stokes. A large hole (a floor no photo saw) is filled coarse to fine:
+    inpainted on a smaller copy, scaled up, and only the band along the known pixels is
+    inpainted again at full resolution, so the cost stays bounded."""
     cv2 = _import("cv2", "OpenCV inpainting", "opencv-python-headless")
+    scale = np.sqrt(_COARSE_PIXELS / max(1, int(fill.sum())))
+    if scale >= 0.5:
+        return _opencv_levels(cv2, rgb, fill, method, radius)
+    height, width = fill.shape
+    size = (max(1, round(width * scale)), max(1, round(height * scale)))
+    known = (~fill).astype(np.float32)
+    share = cv2.resize(known, size, interpolation=cv2.INTER_AREA)
+    summed = cv2.resize(rgb * known[..., None], size, interpolation=cv2.INTER_AREA)
+    small_fill = share < 0.999
+    small = np.where(small_fill[..., None], 0.0, summed / np.maximum(share, 1e-6)[..., None])
+    small = _opencv_levels(cv2, small.astype(np.float32), small_fill, method, radius)
+    coarse = cv2.resize(small, (width, height), interpolation=cv2.INTER_LINEAR)
+    composed = np.where(fill[..., None], coarse, rgb)
+    distance = cv2.distanceTransform(fill.astype(np.uint8), cv2.DIST_L2, 3)
+    band = fill & (distance <= _BAND_PX)
+    return _opencv_levels(cv2, composed, band, method, radius)
+
+
+def _opencv_levels(cv2, rgb: np.ndarray, fill: np.ndarray, method: str, radius: float
+                   ) -> np.ndarray:
+    """One OpenCV pass, channel by channel in 16 bits (OpenCV takes 16-bit images one
+    channel at a time, and its float32 Telea path returns garbage on smooth gradients)."""
     flag = cv2.INPAINT_TELEA if method == "telea" else cv2.INPAINT_NS
     mask = fill.astype(np.uint8)
     levels = np.round(np.clip(rgb, 0.0, 1.0) * 65535).astype(np.uint16)
