@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 BLENDER_EXT := $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py
 SYSTEM_LIBS_STAMP := $(VENV)/.system-libs
 
-.PHONY: venv system-libs demo test extension clean
+.PHONY: venv system-libs demo test extension clean gltf-validator
 
 venv: $(STAMP) $(SYSTEM_LIBS_STAMP)
 
@@ -35,11 +35,20 @@ $(SYSTEM_LIBS_STAMP): $(STAMP)
 	touch $(SYSTEM_LIBS_STAMP)
 
 SAMPLE_SCAN := .cache/sample-room
+RECAPTURED := .cache/sample-room-recaptured
 
-# The sample room is simulated once (deterministic by seed) and cached in .cache/.
+# The sample room is simulated once (deterministic by seed) and cached in .cache/, and so
+# are the photos a user would take along its capture plan (the plan comes from a first run
+# that stops after planning).
 demo: venv
 	@test -f $(SAMPLE_SCAN)/scan.json || $(PY) batch/simulate.py generate --room sample --seed 0 --out $(SAMPLE_SCAN) --overwrite
-	$(PY) batch/run.py --scan $(SAMPLE_SCAN) --out out/demo
+	@test -f $(RECAPTURED)/scan.json || { \
+		$(PY) batch/run.py --scan $(SAMPLE_SCAN) --out .cache/sample-room-plan --stop-after capture_plan && \
+		$(PY) batch/simulate.py recapture --scan $(SAMPLE_SCAN) --plan .cache/sample-room-plan/capture_plan.json --out $(RECAPTURED) --overwrite; }
+	$(PY) batch/run.py --scan $(SAMPLE_SCAN) --recaptured $(RECAPTURED) --out out/demo
+
+gltf-validator:
+	sh batch/install_gltf_validator.sh
 
 test: venv
 	$(PY) -m pytest -q tests

@@ -35,6 +35,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         help="photos taken along the capture plan (a scan folder of any format)")
     parser.add_argument("--method", choices=TEXTURING_METHODS,
                         help="texturing method (default: the settings', ours-mvstex)")
+    parser.add_argument("--stop-after", choices=("capture_plan", "texturing", "export"),
+                        default="export",
+                        help="end the run after this step, e.g. capture_plan to take photos "
+                             "along the plan before texturing (default: run every step)")
     parser.add_argument("--debug", action="store_true", help="print tracebacks of failures")
     return parser.parse_args(argv)
 
@@ -108,6 +112,11 @@ def capture_summary(result, frame_count: int, blur_ms: float) -> dict:
             "coverage": result.coverage}
 
 
+def _reaches(args: argparse.Namespace, step: str) -> bool:
+    """Whether the run goes as far as `step` (see --stop-after)."""
+    return STEPS.index(step) <= STEPS.index(args.stop_after)
+
+
 def finish_room(scene, layout, settings, clock, out: Path) -> dict:
     """Plane2Image, post-texturing, revert and export; returns the output paths."""
     from roomrecon_addon.blender.gltf_export import export_room
@@ -171,13 +180,14 @@ def run(args: argparse.Namespace) -> dict:
         report["capture"] = capture_summary(acquisition, len(scan.frames),
                                             clock.timings_ms["blur"])
         report["outputs"] = {"capture_plan": str(args.out / "capture_plan.json")}
-        if scan.frames:
+        if scan.frames and _reaches(args, "texturing"):
             textured = run_texturing(bpy.context.scene, scan.layout, mesh.combined, scan.frames,
                                      acquisition.sampled, acquisition.recaptured,
                                      settings.texturing, clock)
             report["texturing"] = textured.summary()
-            report["outputs"].update(finish_room(bpy.context.scene, scan.layout, settings,
-                                                 clock, args.out))
+            if _reaches(args, "plane2image"):
+                report["outputs"].update(finish_room(bpy.context.scene, scan.layout, settings,
+                                                     clock, args.out))
     else:
         print("mesh processing skipped: the scan has no depth frames or mesh", flush=True)
     report["counts"] = {"frames": len(scan.frames),

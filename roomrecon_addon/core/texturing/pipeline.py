@@ -102,15 +102,17 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
             shifts = align_charts(mesh, selection.labels, photos, images,
                                   settings.chart_search_px)
         atlas = build_atlas(mesh, selection.labels, photos, images, shifts)
+    leveling = {}
     if settings.global_leveling or settings.local_leveling:
         progress(0.85, "Leveling seams")
         with clock.step("seam_leveling"):
             from .seam_leveling import level_seams
 
-            atlas, leveling = level_seams(mesh, atlas, global_leveling=settings.global_leveling,
-                                          local_leveling=settings.local_leveling)
+            atlas, report = level_seams(mesh, atlas, global_leveling=settings.global_leveling,
+                                        local_leveling=settings.local_leveling)
+            leveling = asdict(report)
     return TexturingResult(settings.method, mesh, atlas, photos, selection, pose_changes,
-                           clock.timings_ms, asdict(leveling))
+                           clock.timings_ms, leveling)
 
 
 def _chosen_images(photos: list[Frame], labels: np.ndarray) -> list[np.ndarray | None]:
