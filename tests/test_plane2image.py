@@ -261,11 +261,19 @@ def test_plane_images_are_stored_and_written_and_the_scene_is_left_as_it_was(roo
 
 
 def test_operator_cancels_and_reports_without_a_textured_mesh(addon):
-    from roomrecon_addon.operators import plane2image
+    with pytest.raises(RuntimeError, match="no textured mesh"):
+        addon.ops.roomrecon.plane_to_image(engine="WORKBENCH")
+    assert not [i for i in addon.data.images if i.name.startswith("RR plane")]
 
-    plane2image.register()
-    try:
-        with pytest.raises(RuntimeError, match="no textured mesh"):
-            addon.ops.roomrecon.plane_to_image(engine="WORKBENCH")
-    finally:
-        plane2image.unregister()
+
+def test_operator_makes_the_plane_images_of_the_imported_scan(addon, small_sample_scan):
+    bpy = addon
+    bpy.context.scene.roomrecon.scan_path = str(small_sample_scan)
+    frames = layout_plane_frames(load_scan(small_sample_scan).layout)
+    _ground_truth_textured(bpy, small_sample_scan, frames)
+    result = bpy.ops.roomrecon.plane_to_image(engine="WORKBENCH", pixels_per_metre=50.0)
+    assert result == {"FINISHED"}
+    for frame in frames:
+        image = bpy.data.images[f"RR plane {frame.name}"]
+        assert tuple(image.size) == frame.image_size(50.0)
+        assert image["rr_pixels_per_metre"] == 50.0

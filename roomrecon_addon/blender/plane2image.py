@@ -66,10 +66,10 @@ class TexturedFaces:
     @classmethod
     def read(cls, obj: bpy.types.Object) -> "TexturedFaces":
         """Read a textured mesh object; it needs the rr_semantic attribute and UV map UVMap."""
-        mesh = obj.data
-        if obj.type != "MESH" or "rr_semantic" not in mesh.attributes:
+        if obj.type != "MESH" or "rr_semantic" not in obj.data.attributes:
             raise RoomReconError(f"{obj.name!r} has no rr_semantic face labels to find its "
                                  f"planes by")
+        mesh = obj.data
         if UV_MAP not in mesh.uv_layers:
             raise RoomReconError(f"{obj.name!r} has no UV map {UV_MAP!r}")
         vertices = _array(mesh.vertices, "co", np.float32, 3)
@@ -231,7 +231,8 @@ def _target_quad(frame: PlaneFrame, pixels_per_metre: float,
 
 def _plane_pixels(scene: bpy.types.Scene, engine: str, faces: TexturedFaces, label: int,
                   frame: PlaneFrame, pixels_per_metre: float, scratch: Path) -> np.ndarray:
-    """One plane's image: sRGB RGB and the textured mask as alpha (all 0 without faces)."""
+    """One plane's image: sRGB RGB and the textured mask as alpha (all 0 without faces).
+    Where nothing covers a pixel the render's (premultiplied) or the bake's colour is 0."""
     width, height = frame.image_size(pixels_per_metre)
     mesh = plane_mesh(faces, label, f"{SCENE_NAME} {frame.name}")
     if mesh is None:
@@ -246,10 +247,9 @@ def _plane_pixels(scene: bpy.types.Scene, engine: str, faces: TexturedFaces, lab
     finally:
         bpy.data.objects.remove(source)
         bpy.data.meshes.remove(mesh)
-    alpha = (linear[..., 3] > 0.5).astype(np.float32)
-    rgba = np.empty_like(linear)
-    rgba[..., :3] = srgb_from_linear(linear[..., :3]) * alpha[..., None]
-    rgba[..., 3] = alpha
+    rgba = linear
+    rgba[..., :3] = srgb_from_linear(linear[..., :3])
+    rgba[..., 3] = linear[..., 3] > 0.5
     return rgba
 
 
@@ -322,10 +322,12 @@ def textured_object() -> bpy.types.Object:
 def run_plane2image(layout: Layout, engine: str = "WORKBENCH",
                     pixels_per_metre: float = PIXELS_PER_METRE,
                     clock: StepClock | None = None, progress: Progress = _no_progress,
-                    out_dir: Path | None = None) -> dict[str, np.ndarray]:
-    """Plane2Image of M_textured over the layout's planes (floor and ceiling aligned to
-    its MBB), timed as the step `plane2image`."""
+                    out_dir: Path | None = None,
+                    textured: bpy.types.Object | None = None) -> dict[str, np.ndarray]:
+    """Plane2Image of M_textured (default: the `RoomRecon Textured` object) over the
+    layout's planes, floor and ceiling aligned to its MBB, timed as the step `plane2image`."""
+    textured = textured or textured_object()
     clock = clock or StepClock()
     with clock.step("plane2image"):
-        return render_plane_images(textured_object(), layout_plane_frames(layout), engine,
+        return render_plane_images(textured, layout_plane_frames(layout), engine,
                                    pixels_per_metre, progress, out_dir)

@@ -74,6 +74,10 @@ def plane_labels(frames: list[PlaneFrame]) -> dict[str, int]:
 
 def srgb_from_linear(linear: np.ndarray) -> np.ndarray:
     """Scene-linear colour to sRGB 0..1 (the Standard view transform), clipped to 0..1."""
-    linear = np.clip(np.asarray(linear, np.float32), 0.0, 1.0)
-    curve = np.float32(1.055) * np.power(linear, np.float32(1 / 2.4)) - np.float32(0.055)
-    return np.where(linear <= 0.0031308, np.float32(12.92) * linear, curve)
+    linear = np.minimum(np.maximum(np.asarray(linear, np.float32), 0.0), 1.0)
+    srgb = np.power(linear, np.float32(1 / 2.4))
+    srgb *= np.float32(1.055)
+    srgb -= np.float32(0.055)
+    dark = linear <= np.float32(0.0031308)
+    srgb[dark] = linear[dark] * np.float32(12.92)
+    return srgb

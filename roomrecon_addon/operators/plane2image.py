@@ -35,14 +35,14 @@ class ROOMRECON_OT_plane_to_image(bpy.types.Operator):
         props = context.scene.roomrecon
 
         def work(progress):
-            textured_object()
+            textured = textured_object()
             if not props.scan_path:
                 raise RoomReconError("Plane2Image needs the scan's layout: import a scan first")
             scan = read_scan(Path(props.scan_path), props.import_settings())
             if scan.layout is None:
                 raise RoomReconError(f"{props.scan_path}: the scan has no layout")
             return run_plane2image(scan.layout, self.engine, self.pixels_per_metre,
-                                   progress=progress)
+                                   progress=progress, textured=textured)
 
         images = run_step(self, context, work)
         if images is None:
