@@ -4,6 +4,7 @@ brightness differs from the true texture by known offsets."""
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -160,6 +161,43 @@ def test_untextured_faces_keep_their_borders_and_nothing_outside_patches_changes
     np.testing.assert_array_equal(leveled.images[0][~covered], atlas.images[0][~covered])
     assert seam_colour_jump(mesh, leveled) < LEVEL
     np.testing.assert_array_equal(leveled.untextured, labels == 0)
+
+
+def split_atlas(atlas: TextureAtlas) -> TextureAtlas:
+    """The same atlas with its second patch moved into an image of its own."""
+    patch = atlas.patches[1]
+    (width, height), (x, y) = patch.size, patch.offset
+    side = atlas.images[0].shape[0]
+    first, second = atlas.images[0].copy(), np.zeros_like(atlas.images[0])
+    second[:height, :width] = first[y:y + height, x:x + width]
+    first[y:y + height, x:x + width] = 0
+    uvs, face_atlas = atlas.uvs.copy(), atlas.face_atlas.copy()
+    uvs[patch.faces, :, 0] -= x / side
+    uvs[patch.faces, :, 1] += y / side
+    face_atlas[patch.faces] = 1
+    return TextureAtlas([first, second], face_atlas, uvs,
+                        [atlas.patches[0], replace(patch, atlas=1, offset=(0, 0))])
+
+
+def test_patches_in_different_atlas_images_are_leveled_alike():
+    mesh = wall()
+    atlas, _ = two_views(lambda p: 0.1 + 0.05 * np.sin(2 * np.pi * p[..., 2] / 0.2), mesh)
+    together, _ = level_seams(mesh, atlas)
+    apart, _ = level_seams(mesh, split_atlas(atlas))
+    for index, patch in enumerate(atlas.patches):
+        (width, height), (x, y) = patch.size, patch.offset
+        expected = together.images[0][y:y + height, x:x + width]
+        x, y = (0, 0) if index == 1 else (x, y)
+        np.testing.assert_allclose(apart.images[index][y:y + height, x:x + width], expected,
+                                   atol=1e-4)
+
+
+def test_an_untextured_mesh_passes_through():
+    mesh = wall()
+    atlas = atlas_of(mesh, np.zeros(mesh.face_count, int), [photo((2.2, 1.0, 1.0))])
+    leveled, report = level_seams(mesh, atlas)
+    assert leveled.images == [] and leveled.untextured.all()
+    assert report.seam_edges == 0 and seam_colour_jump(mesh, leveled) == 0.0
 
 
 def test_a_mesh_without_seams_is_returned_unchanged():

@@ -352,7 +352,10 @@ def _solve_corrections(count: int, first: np.ndarray, second: np.ndarray, jump: 
     rhs = np.zeros((count, 3))
     np.add.at(rhs, first, jump)
     np.add.at(rhs, second, -jump)
-    return splu(normal, permc_spec="MMD_AT_PLUS_A").solve(rhs)
+    # Symmetric positive definite: no pivoting, so the fill-reducing ordering holds.
+    factor = splu(normal, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                  options={"SymmetricMode": True})
+    return factor.solve(rhs)
 
 
 def _add_corrections(patch: _PatchTexels, region: np.ndarray, unknown: np.ndarray,
