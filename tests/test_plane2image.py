@@ -26,7 +26,7 @@ def _tilted_frame() -> PlaneFrame:
     normal = np.array([0.6, -0.8, 0.0])
     up = np.array([0.0, 0.0, 1.0])
     return PlaneFrame("wall_00", np.array([1.0, 2.0, 1.3]), np.cross(-normal, up), up, normal,
-                      2.345, 1.5)
+                      2.3456, 1.5017)
 
 
 def test_orthographic_camera_sees_pixel_centres_where_the_convention_puts_them():

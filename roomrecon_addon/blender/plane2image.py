@@ -247,9 +247,9 @@ def _plane_pixels(scene: bpy.types.Scene, engine: str, faces: TexturedFaces, lab
     finally:
         bpy.data.objects.remove(source)
         bpy.data.meshes.remove(mesh)
-    rgba = linear
-    rgba[..., :3] = srgb_from_linear(linear[..., :3])
-    rgba[..., 3] = linear[..., 3] > 0.5
+    textured = linear[..., 3] > 0.5
+    rgba = srgb_from_linear(linear)
+    rgba[..., 3] = textured
     return rgba
 
 
