@@ -117,8 +117,9 @@ def _reaches(args: argparse.Namespace, step: str) -> bool:
     return STEPS.index(step) <= STEPS.index(args.stop_after)
 
 
-def finish_room(scene, layout, settings, clock, out: Path) -> dict:
-    """Plane2Image, post-texturing, revert and export; returns the output paths."""
+def finish_room(scene, layout, settings, clock, out: Path) -> tuple[dict, dict]:
+    """Plane2Image, post-texturing, revert and export; returns the output paths and what
+    post-texturing did to each plane image."""
     from roomrecon_addon.blender.gltf_export import export_room
     from roomrecon_addon.blender.plane2image import run_plane2image
     from roomrecon_addon.blender.post_texturing import post_texture_planes
@@ -131,7 +132,7 @@ def finish_room(scene, layout, settings, clock, out: Path) -> dict:
     with clock.step("post_texturing"):
         samples = {plane: path for plane, path in (("floor", post.floor_sample),
                                                    ("ceiling", post.ceiling_sample)) if path}
-        post_texture_planes(None if post.inpaint_method == "none" else post.inpaint_method,
+        notes = post_texture_planes(None if post.inpaint_method == "none" else post.inpaint_method,
                             post.onnx_model_path or None, post.inpaint_radius, samples,
                             SampleSettings(post.sample_width_m, post.sample_height_m,
                                            post.sample_offset_m, post.sample_angle_deg))
@@ -141,8 +142,9 @@ def finish_room(scene, layout, settings, clock, out: Path) -> dict:
                                settings.export.image_format, settings.export.include_objects)
     for warning in exported.warnings:
         print(f"warning: {warning}", flush=True)
-    return {"room": str(exported.path), "plane2image": str(out / "plane2image"),
-            "planes": {name: str(path) for name, path in exported.plane_images.items()}}
+    outputs = {"room": str(exported.path), "plane2image": str(out / "plane2image"),
+               "planes": {name: str(path) for name, path in exported.plane_images.items()}}
+    return outputs, notes
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -186,8 +188,9 @@ def run(args: argparse.Namespace) -> dict:
                                      settings.texturing, clock)
             report["texturing"] = textured.summary()
             if _reaches(args, "plane2image"):
-                report["outputs"].update(finish_room(bpy.context.scene, scan.layout, settings,
-                                                     clock, args.out))
+                outputs, report["post_texturing"] = finish_room(
+                    bpy.context.scene, scan.layout, settings, clock, args.out)
+                report["outputs"].update(outputs)
     else:
         print("mesh processing skipped: the scan has no depth frames or mesh", flush=True)
     report["counts"] = {"frames": len(scan.frames),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -18,12 +19,19 @@ def run_batch(*args: str) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, cwd=REPO, timeout=300)
 
 
-def test_real_scan_runs_and_writes_the_report(tmp_path):
+def test_real_scan_runs_end_to_end_and_writes_the_room_and_the_report(tmp_path):
+    from roomrecon_addon.core.gltf_check import summarize
+
     out = tmp_path / "real"
-    result = run_batch("--scan", str(realdata_path("roomscanalpha")), "--out", str(out))
+    config = tmp_path / "settings.json"
+    config.write_text(json.dumps({"plane2image": {"pixels_per_metre": 150.0},
+                                  "texturing": {"pose_refinement": "off"}}))
+    result = run_batch("--scan", str(realdata_path("roomscanalpha")), "--out", str(out),
+                       "--config", str(config))
     assert result.returncode == 0, result.stderr
     steps = ["import", "capture", "layout_parsing", "loop_check", "form_floor_ceiling",
-             "mesh_processing", "blur", "capture_plan"]
+             "mesh_processing", "blur", "capture_plan", "texturing", "plane2image",
+             "post_texturing", "export"]
     for number, step in enumerate(steps, start=1):
         assert f"[{number}/{len(steps)}] {step} done in" in result.stdout
     report = json.loads((out / "report.json").read_text())
@@ -44,6 +52,15 @@ def test_real_scan_runs_and_writes_the_report(tmp_path):
     assert all(p["covered"] == p["total"] for p in capture["coverage"].values())
     plan = json.loads((out / "capture_plan.json").read_text())
     assert len(plan["subplanes"]) == capture["subplanes"]
+    texturing = report["texturing"]
+    assert texturing["method"] == "ours-mvstex" and texturing["views_used"] > 0
+    assert 0.2 < texturing["textured_share"] <= 1.0
+    room = summarize(out / "room.glb")
+    assert room.mesh_count == 8 and len(room.images) == 8
+    planes = {Path(path).stem for path in report["outputs"]["planes"].values()}
+    assert planes == {f"wall_{i:02d}" for i in range(6)} | {"floor", "ceiling"}
+    assert all((out / "planes" / f"{name}.png").is_file() for name in planes)
+    assert all((out / "plane2image" / f"{name}.png").is_file() for name in planes)
 
 
 def test_runs_the_way_blender_runs_it(tmp_path):

@@ -93,7 +93,8 @@ def post_texture_planes(inpaint_method: str | None = "telea", model_path: str | 
                         radius: float = 3.0, samples: dict[str, str | Path] | None = None,
                         sample_settings: SampleSettings = SampleSettings()) -> dict[str, str]:
     """Batch post-texturing: tile each sample file over its plane (by PlaneFrame name, e.g.
-    floor, ceiling), then inpaint every plane image's remaining untextured pixels."""
+    floor, ceiling), then inpaint every plane image's remaining untextured pixels. A plane
+    no photo textured at all is left as it is and said so."""
     done = {}
     for plane, path in (samples or {}).items():
         image = find_plane_image(plane_image_name(plane))
@@ -101,6 +102,9 @@ def post_texture_planes(inpaint_method: str | None = "telea", model_path: str | 
         done[image.name] = f"tiled with {Path(path).name}"
     if inpaint_method:
         for image in plane_images():
+            if untextured_mask(image_pixels(image)).all():
+                done[image.name] = "no texture to inpaint from: give it a sample (SampleMode)"
+                continue
             filled = inpaint_plane_image(image, inpaint_method, model_path, radius)
             if filled:
                 done[image.name] = f"{filled} pixels inpainted ({inpaint_method})"

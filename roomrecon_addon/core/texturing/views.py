@@ -3,8 +3,8 @@
 A view is a candidate for a face when all three vertices project inside the image (with a
 margin), the face is front-facing and seen within the angle threshold (45 degrees in the
 paper; MVS-Texturing uses 75), no surface of the mesh blocks the rays from the vertices (and
-the centroid) to the camera centre, and the face agrees with the frame's depth map where there is one. The
-data term is MVS-Texturing's gradient magnitude integral (mean Sobel magnitude over the
+the centroid) to the camera centre, and nothing in the frame's depth map stands in front of
+the face. The data term is MVS-Texturing's gradient magnitude integral (mean Sobel magnitude over the
 projected face times its projected area) or the area alone, normalised to costs in 0..1.
 """
 
@@ -37,7 +37,7 @@ class ViewSettings:
 
     max_angle_deg: float = 45.0
     margin_px: float = 2.0
-    depth_tolerance_m: float = 0.05
+    depth_tolerance_m: float = 0.25
     depth_tolerance_ratio: float = 0.03
     data_term: str = "gmi"
     occlusion_offset_m: float = 0.01
@@ -180,7 +180,12 @@ def _unoccluded(mesh: TriangleMesh, faces: np.ndarray, frame: Frame, blocked: Ra
 
 
 def _depth_consistent(frame: Frame, centroids: np.ndarray, settings: ViewSettings) -> np.ndarray:
-    """Faces whose centroid depth matches the depth map (or where the map has no depth)."""
+    """Faces that nothing in the depth map stands in front of (or where it has no depth).
+
+    The test is one-sided: it catches what the mesh lacks (a thin table top between the
+    camera and a wall), while a layout plane that lies a little in front of or behind the
+    measured wall, as annotated layouts do, keeps its views.
+    """
     depth = frame.load_depth()
     camera = frame.depth_camera()
     local = (centroids - frame.camera_center) @ frame.camera_to_world[:3, :3]
@@ -190,7 +195,7 @@ def _depth_consistent(frame: Frame, centroids: np.ndarray, settings: ViewSetting
     measured = np.zeros(len(centroids))
     measured[inside] = depth[v[inside], u[inside]]
     tolerance = settings.depth_tolerance_m + settings.depth_tolerance_ratio * local[:, 2]
-    return (measured <= 0) | (np.abs(measured - local[:, 2]) <= tolerance)
+    return (measured <= 0) | (measured >= local[:, 2] - tolerance)
 
 
 def remove_photometric_outliers(candidates: Candidates, sigma: float = 0.1,
