@@ -31,6 +31,10 @@ class ROOMRECON_OT_plane_to_image(bpy.types.Operator):
                                               description="Resolution of the plane images",
                                               default=PIXELS_PER_METRE, min=10.0, max=2000.0)
 
+    @classmethod
+    def poll(cls, context):
+        return context.mode == "OBJECT"
+
     def execute(self, context):
         props = context.scene.roomrecon
 
