@@ -130,9 +130,13 @@ def level_seams(mesh: TriangleMesh, atlas: TextureAtlas, global_leveling: bool =
         global_unknowns = _level_globally(mesh, seams, texels, images, smoothness)
     if local_leveling and len(seams.pairs):
         local_unknowns = _level_locally(seams, texels, images, strip_px)
+    for patch in texels.values():
+        region = patch.region(images[patch.atlas])
+        np.clip(region, 0.0, 1.0, out=region)
     report = SeamLevelingReport(len(seams.pairs), _seam_vertex_count(mesh, seams),
                                 global_unknowns, local_unknowns)
-    return _with_images(atlas, images), report
+    leveled = TextureAtlas(images, atlas.face_atlas.copy(), atlas.uvs.copy(), list(atlas.patches))
+    return leveled, report
 
 
 def global_seam_leveling(mesh: TriangleMesh, atlas: TextureAtlas,
@@ -158,11 +162,6 @@ def seam_colour_jump(mesh: TriangleMesh, atlas: TextureAtlas) -> float:
                              / _LOCAL_SAMPLE_SPACING_PX)
     own, other = (seams.colours(atlas.images, seams.pairs[edges, side], t) for side in (0, 1))
     return float(np.abs(own - other).mean())
-
-
-def _with_images(atlas: TextureAtlas, images: list[np.ndarray]) -> TextureAtlas:
-    clipped = [np.clip(image, 0.0, 1.0, out=image) for image in images]
-    return TextureAtlas(clipped, atlas.face_atlas.copy(), atlas.uvs.copy(), list(atlas.patches))
 
 
 def _seams(mesh: TriangleMesh, atlas: TextureAtlas) -> _Seams:
@@ -216,10 +215,12 @@ def _edge_samples(counts: np.ndarray, most: int | None = None) -> tuple[np.ndarr
     return edges, t
 
 
-def _patch_texels(atlas: TextureAtlas, seams: _Seams) -> list[_PatchTexels]:
-    """Rasterise every patch's triangles in its atlas rectangle."""
-    result = []
-    for patch in atlas.patches:
+def _patch_texels(atlas: TextureAtlas, seams: _Seams) -> dict[int, _PatchTexels]:
+    """Rasterise the triangles of every patch on a seam (the others stay as they are) in its
+    atlas rectangle, by patch index."""
+    result = {}
+    for index in np.unique(seams.face_patch[seams.face[seams.pairs]]).tolist():
+        patch = atlas.patches[index]
         width, height = patch.size
         x, y = patch.offset
         corners = seams.corners[patch.faces] - np.array([x, y], float)
@@ -230,8 +231,8 @@ def _patch_texels(atlas: TextureAtlas, seams: _Seams) -> list[_PatchTexels]:
         entry = np.zeros(inside.size, np.int64)
         entry[texels] = np.arange(len(texels))
         chosen = entry[nearest]
-        result.append(_PatchTexels(patch.atlas, x, y, patch.faces, inside, nearest,
-                                   faces[chosen], weights[chosen]))
+        result[index] = _PatchTexels(patch.atlas, x, y, patch.faces, inside, nearest,
+                                     faces[chosen], weights[chosen])
     return result
 
 
@@ -286,19 +287,19 @@ def _scanline_span(triangles: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray,
     return left, right
 
 
-def _level_globally(mesh: TriangleMesh, seams: _Seams, texels: list[_PatchTexels],
+def _level_globally(mesh: TriangleMesh, seams: _Seams, texels: dict[int, _PatchTexels],
                     images: list[np.ndarray], smoothness: float) -> int:
-    """Solve the per-(vertex, patch) corrections and add them to the atlas images; returns
-    the number of (vertex, patch) unknowns."""
-    textured = seams.face_patch >= 0
-    keys = mesh.faces[textured] * (len(texels) + 1) + seams.face_patch[textured, None]
+    """Solve the per-(vertex, patch) corrections of the patches on seams and add them to the
+    atlas images; returns the number of (vertex, patch) unknowns."""
+    textured = np.isin(seams.face_patch, list(texels))
+    keys = mesh.faces[textured] * (seams.face_patch.max() + 1) + seams.face_patch[textured, None]
     distinct, inverse = np.unique(keys, return_inverse=True)
     unknown = np.full(mesh.faces.shape, -1)
     unknown[textured] = inverse.reshape(-1, 3)
     first, second, jump = _seam_constraints(seams, unknown, images)
     corrections = _solve_corrections(len(distinct), first, second, jump,
                                      _patch_edges(unknown[textured]), smoothness)
-    for patch in texels:
+    for patch in texels.values():
         _add_corrections(patch, patch.region(images[patch.atlas]), unknown, corrections)
     return len(distinct)
 
@@ -378,7 +379,7 @@ def _seam_vertex_count(mesh: TriangleMesh, seams: _Seams) -> int:
     return len(np.unique(mesh.faces[np.tile(seams.face[half], 2), corners]))
 
 
-def _level_locally(seams: _Seams, texels: list[_PatchTexels], images: list[np.ndarray],
+def _level_locally(seams: _Seams, texels: dict[int, _PatchTexels], images: list[np.ndarray],
                    strip_px: int) -> int:
     """Poisson-edit a strip along each patch's seams towards the mean of both sides; returns
     the number of texels solved."""
@@ -392,11 +393,11 @@ def _level_locally(seams: _Seams, texels: list[_PatchTexels], images: list[np.nd
     points = seams.points(own, t)
     patch_of = seams.face_patch[seams.face[own]]
     order = np.argsort(patch_of, kind="stable")
-    bounds = np.searchsorted(patch_of[order], np.arange(len(texels) + 1))
     solved = 0
-    for index, patch in enumerate(texels):
-        chosen = order[bounds[index]:bounds[index + 1]]
-        if seam[chosen].any() and patch.inside.any():
+    for index, patch in texels.items():
+        chosen = order[np.searchsorted(patch_of[order], index):
+                       np.searchsorted(patch_of[order], index, side="right")]
+        if patch.inside.any():
             solved += _edit_patch(patch, patch.region(images[patch.atlas]), points[chosen],
                                   seam[chosen], change[chosen], strip_px)
     return solved
