@@ -9,10 +9,11 @@ folder and moved into place at the end: an export is written whole or not at all
 
 from __future__ import annotations
 
+import io
 import os
 import shutil
 import tempfile
-from contextlib import ExitStack, contextmanager
+from contextlib import ExitStack, contextmanager, redirect_stdout
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -140,8 +141,10 @@ def _file_bytes(image: bpy.types.Image) -> bytes | None:
 
 def _run_exporter(scene: bpy.types.Scene, objects: list[bpy.types.Object],
                   planes: dict[str, Path], path: Path, file_format: str) -> None:
-    """Blender's glTF exporter on exactly `objects`, their textures read from `planes`."""
+    """Blender's glTF exporter on exactly `objects`, their textures read from `planes`; its
+    progress lines (INFO, on stdout) are dropped, its errors still reach stderr."""
     with ExitStack() as stack:
+        stack.enter_context(redirect_stdout(io.StringIO()))
         stack.enter_context(_textures_from_files(objects, planes, file_format))
         stack.enter_context(_selection(scene, objects))
         with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
