@@ -219,3 +219,25 @@ def test_a_20k_face_mesh_with_two_patches_is_leveled_quickly():
     assert seam_colour_jump(mesh, leveled) < LEVEL
     assert report.seam_vertices == 101
     assert seconds < 5.0
+
+
+def test_rasterised_texels_are_those_whose_centres_lie_in_each_triangle():
+    from roomrecon_addon.core.texturing.seam_leveling import _rasterise
+
+    rng = np.random.default_rng(7)
+    width, height = 40, 30
+    corners = rng.uniform([-5, -5], [width + 5, height + 5], size=(60, 3, 2))
+    corners[:20] = corners[:20, :1] + rng.uniform(-4, 4, size=(20, 3, 2))  # small ones
+    texels, triangles, weights = _rasterise(corners, width, height)
+    rows, columns = np.divmod(np.arange(width * height), width)
+    centres = np.column_stack([columns, rows]).astype(float)
+    expected = set()
+    for index, (a, b, c) in enumerate(corners):
+        matrix = np.column_stack([b - a, c - a])
+        w = np.linalg.solve(matrix, (centres - a).T).T
+        inside = (w >= 0).all(axis=1) & (w.sum(axis=1) <= 1)
+        expected |= {(int(t), index) for t in np.nonzero(inside)[0]}
+    assert set(zip(texels.tolist(), triangles.tolist())) == expected
+    a, b, c = (corners[triangles, k] for k in range(3))
+    rebuilt = a + weights[:, :1] * (b - a) + weights[:, 1:] * (c - a)
+    np.testing.assert_allclose(rebuilt, centres[texels], atol=1e-3)

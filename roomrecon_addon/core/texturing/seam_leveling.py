@@ -99,18 +99,19 @@ class _Seams:
 
 @dataclass
 class _PatchTexels:
-    """One patch's rectangle in its atlas and the texels its triangles cover. Per texel of
-    the rectangle (flat): the nearest covered texel, the patch face there and its barycentric
-    weights of corners 1 and 2 (empty when no texel centre is covered)."""
+    """One patch's rectangle in its atlas, its faces and the texels they cover. Per texel of
+    the rectangle (flat): the nearest covered texel, which of the patch's faces covers that
+    one and with which barycentric weights of its corners 1 and 2 (all empty when no texel
+    centre is covered)."""
 
     atlas: int
     x: int
     y: int
-    members: np.ndarray
+    faces: np.ndarray
     inside: np.ndarray
     nearest: np.ndarray
-    faces: np.ndarray
-    weights: np.ndarray
+    texel_faces: np.ndarray
+    texel_weights: np.ndarray
 
     def region(self, image: np.ndarray) -> np.ndarray:
         """The patch's rectangle as a view into an atlas image."""
@@ -164,9 +165,9 @@ def seam_colour_jump(mesh: TriangleMesh, atlas: TextureAtlas) -> float:
     return float(np.abs(own - other).mean())
 
 
-def _seams(mesh: TriangleMesh, atlas: TextureAtlas) -> _Seams:
-    """Half-edges of the mesh classified by the patches on their two sides."""
-    faces = mesh.faces
+def _half_edges(faces: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Each face's three edges as (face, start corner, end corner), the start corner holding
+    the lower vertex, and the pairs of half-edges that join two faces."""
     count = len(faces)
     face = np.tile(np.arange(count), 3)
     first = np.repeat(np.arange(3), count)
@@ -177,7 +178,13 @@ def _seams(mesh: TriangleMesh, atlas: TextureAtlas) -> _Seams:
     low, high = np.minimum(a, b), np.maximum(a, b)
     order = np.lexsort((high, low))
     same = (low[order][1:] == low[order][:-1]) & (high[order][1:] == high[order][:-1])
-    pairs = np.column_stack([order[:-1][same], order[1:][same]])
+    return face, start, end, np.column_stack([order[:-1][same], order[1:][same]])
+
+
+def _seams(mesh: TriangleMesh, atlas: TextureAtlas) -> _Seams:
+    """Half-edges of the mesh classified by the patches on their two sides."""
+    count = mesh.face_count
+    face, start, end, pairs = _half_edges(mesh.faces)
     face_patch = np.full(count, -1)
     for index, patch in enumerate(atlas.patches):
         face_patch[patch.faces] = index
@@ -362,12 +369,12 @@ def _solve_corrections(count: int, first: np.ndarray, second: np.ndarray, jump: 
 def _add_corrections(patch: _PatchTexels, region: np.ndarray, unknown: np.ndarray,
                      corrections: np.ndarray) -> None:
     """Interpolate the corner corrections over each triangle; the padding takes the nearest."""
-    corner = corrections[unknown[patch.members]].astype(np.float32)
+    corner = corrections[unknown[patch.faces]].astype(np.float32)
     if not len(patch.nearest):
         region += corner.mean(axis=(0, 1))
         return
     base, along_1, along_2 = corner[:, 0], corner[:, 1] - corner[:, 0], corner[:, 2] - corner[:, 0]
-    face, weights = patch.faces, patch.weights
+    face, weights = patch.texel_faces, patch.texel_weights
     change = base[face] + weights[:, :1] * along_1[face] + weights[:, 1:] * along_2[face]
     region += change.reshape(region.shape)
 
@@ -383,7 +390,9 @@ def _level_locally(seams: _Seams, texels: dict[int, _PatchTexels], images: list[
                    strip_px: int) -> int:
     """Poisson-edit a strip along each patch's seams towards the mean of both sides; returns
     the number of texels solved."""
-    own, other = seams.borders[:, 0], seams.borders[:, 1]
+    borders = seams.borders[np.isin(seams.face_patch[seams.face[seams.borders[:, 0]]],
+                                    list(texels))]
+    own, other = borders[:, 0], borders[:, 1]
     edges, t = _edge_samples(seams.length_px(own) / _LOCAL_SAMPLE_SPACING_PX)
     own, other = own[edges], other[edges]
     seam = other >= 0
