@@ -5,6 +5,8 @@
     python batch/benchmark.py mesh [--runs 5] [--fusion-frames 300]
     python batch/benchmark.py capture [--runs 50]
     python batch/benchmark.py texture [--runs 3] [--methods ours-mvstex,mvstex,...]
+    python batch/benchmark.py plane2image [--runs 3] [--engines WORKBENCH,CYCLES_BAKE,EEVEE]
+    python batch/benchmark.py export [--runs 3]
 
 Speed figures are medians of several runs, printed beside their targets.
 """
@@ -38,6 +40,8 @@ PAPER_TEXTURING_S = {"colormapopt": 78.50, "mvstex": 8.48, "seamlesstex": 32.62,
                      "ours-mvstex": 3.23, "ours-seamlesstex": 4.44}
 OURS_MVSTEX_TARGET_S = 3.2
 SPEEDUP_TARGET = 2.5
+PLANE2IMAGE_TARGET_S = 4.0
+EXPORT_TARGET_S = 1.0
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -59,6 +63,11 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     texture.add_argument("--runs", type=int, default=3)
     texture.add_argument("--methods", default=",".join(PAPER_TEXTURING_S),
                          help="comma-separated methods (default: all)")
+    plane2image = commands.add_parser("plane2image", help="time Plane2Image of the sample room")
+    plane2image.add_argument("--runs", type=int, default=3)
+    plane2image.add_argument("--engines", default="WORKBENCH,CYCLES_BAKE")
+    export = commands.add_parser("export", help="time the glTF export of the sample room")
+    export.add_argument("--runs", type=int, default=3)
     simulate = commands.add_parser("simulate", help="time the generation of a simulated scan")
     simulate.add_argument("--room", default="sample")
     simulate.add_argument("--runs", type=int, default=3)
@@ -326,13 +335,90 @@ def run_texture(args: argparse.Namespace) -> int:
     return 0
 
 
+def _verdict(value: float, target: float) -> str:
+    return f"target <= {target} s ({'meets' if value <= target else 'MISSES'})"
+
+
+def run_plane2image(args: argparse.Namespace) -> int:
+    """Plane2Image of the sample room's M_textured (ours-mvstex) with each engine, and how
+    closely the engines agree."""
+    import bpy
+
+    from roomrecon_addon.blender.plane2image import render_plane_images
+    from roomrecon_addon.blender.scene_building import new_collection
+    from roomrecon_addon.blender.texturing import TEXTURED_COLLECTION, ray_blocker, textured_object
+    from roomrecon_addon.core.metrics import psnr
+    from roomrecon_addon.core.plane_frames import layout_plane_frames
+    from roomrecon_addon.core.settings import TexturingSettings
+    from roomrecon_addon.core.texturing.pipeline import texture_mesh
+
+    scan, combined, sampled, recaptured = texturing_inputs(cached_sample_scan("sample-room", 120))
+    textured = texture_mesh(combined, recaptured, TexturingSettings(pose_refinement="off"),
+                            scan.layout, ray_blocker(combined))
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    obj = textured_object(textured.mesh, textured.atlas,
+                          new_collection(bpy.context.scene, TEXTURED_COLLECTION),
+                          len(scan.layout.walls))
+    frames = layout_plane_frames(scan.layout)
+    results = {}
+    for engine in args.engines.split(","):
+        durations = []
+        for _ in range(args.runs if engine != "EEVEE" else 1):
+            start = time.perf_counter()
+            results[engine] = render_plane_images(obj, frames, engine)
+            durations.append(time.perf_counter() - start)
+        median = statistics.median(durations)
+        print(f"  {engine:12s} 6 planes at 500 px/m: median {median:.2f} s of {len(durations)}; "
+              f"{_verdict(median, PLANE2IMAGE_TARGET_S)}; paper 3.93 s (iPhone)", flush=True)
+    engines = list(results)
+    for first, second in zip(engines, engines[1:]):
+        scores = [psnr(results[first][name][..., :3], results[second][name][..., :3],
+                       (results[first][name][..., 3] > 0.5) & (results[second][name][..., 3] > 0.5))
+                  for name in results[first]]
+        print(f"  {first} against {second}: min PSNR {min(scores):.1f} dB over the planes "
+              f"(target >= 40 dB)")
+    return 0
+
+
+def run_export(args: argparse.Namespace) -> int:
+    """Revert and glTF export of the sample room with its 500 px/m plane images (packed, as
+    Plane2Image and post-texturing leave them)."""
+    import bpy
+
+    from roomrecon_addon.blender.gltf_export import export_room
+    from roomrecon_addon.blender.revert import load_plane_images, revert_layout
+    from roomrecon_addon.core.formats import load_scan
+
+    root = cached_sample_scan("sample-room", 120)
+    scan = load_scan(root)
+    files = {p.stem: p for p in sorted((root / "gt" / "planes").glob("*.png"))
+             if not p.stem.endswith(("_mask", "_shadow"))}
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    images = load_plane_images(files, 500.0)
+    for image in images.values():
+        image.pack()
+    objects = revert_layout(bpy.context.scene, scan.layout, None, images)
+    durations = []
+    with tempfile.TemporaryDirectory() as folder:
+        for run in range(args.runs):
+            start = time.perf_counter()
+            result = export_room(bpy.context.scene, objects, Path(folder) / f"run{run}")
+            durations.append(time.perf_counter() - start)
+        size_mb = result.path.stat().st_size / 1e6
+    median = statistics.median(durations)
+    print(f"export of {len(objects)} planes ({size_mb:.1f} MB room.glb): median {median:.3f} s "
+          f"of {args.runs}; {_verdict(median, EXPORT_TARGET_S)}")
+    return 0
+
+
 def main(argv: list[str]) -> int:
     args = parse_args(argv)
     from roomrecon_addon.core.errors import RoomReconError
 
     try:
         return {"planes": run_planes, "simulate": run_simulate, "mesh": run_mesh,
-                "capture": run_capture, "texture": run_texture}[args.command](args)
+                "capture": run_capture, "texture": run_texture,
+                "plane2image": run_plane2image, "export": run_export}[args.command](args)
     except RoomReconError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
