@@ -360,8 +360,9 @@ def _solve_corrections(count: int, first: np.ndarray, second: np.ndarray, jump: 
     rhs = np.zeros((count, 3))
     np.add.at(rhs, first, jump)
     np.add.at(rhs, second, -jump)
-    # Symmetric positive definite: no pivoting, so the fill-reducing ordering holds.
-    factor = splu(normal, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+    # Symmetric positive definite: no pivoting, so the fill-reducing ordering holds. COLAMD:
+    # SuperLU's minimum degree took 10 s (COLAMD 2 s) on 176k unknowns in 1000 patches.
+    factor = splu(normal, permc_spec="COLAMD", diag_pivot_thresh=0.0,
                   options={"SymmetricMode": True})
     return factor.solve(rhs)
 
@@ -402,10 +403,11 @@ def _level_locally(seams: _Seams, texels: dict[int, _PatchTexels], images: list[
     points = seams.points(own, t)
     patch_of = seams.face_patch[seams.face[own]]
     order = np.argsort(patch_of, kind="stable")
+    sorted_patches = patch_of[order]
     solved = 0
     for index, patch in texels.items():
-        chosen = order[np.searchsorted(patch_of[order], index):
-                       np.searchsorted(patch_of[order], index, side="right")]
+        chosen = order[np.searchsorted(sorted_patches, index):
+                       np.searchsorted(sorted_patches, index, side="right")]
         if patch.inside.any():
             solved += _edit_patch(patch, patch.region(images[patch.atlas]), points[chosen],
                                   seam[chosen], change[chosen], strip_px)
