@@ -1,6 +1,8 @@
 """RoomRecon's headless pipeline: the same steps as the operators, through the same code.
 
-    python batch/run.py --scan DIR --out DIR [--config settings.json]
+    python batch/run.py --scan DIR --out DIR [--method M] [--recaptured DIR] [--layout FILE]
+                        [--config settings.json] [--save-blend]
+    python batch/run.py --scans DIR DIR ... --out DIR [--jobs N] [same options]
     blender -b -P batch/run.py -- --scan DIR --out DIR
 
 Writes OUT/report.json. The scan folder is only read. Exit code 0 on success, 2 on bad
@@ -27,12 +29,21 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     argv = script_arguments(argv)
     parser = argparse.ArgumentParser(
         prog="batch/run.py", description="Run the RoomRecon pipeline on a scan, headless.")
-    parser.add_argument("--scan", required=True, type=Path,
-                        help="scan folder, or a RoomPlan .json/.usdz layout file")
+    scans = parser.add_mutually_exclusive_group(required=True)
+    scans.add_argument("--scan", type=Path,
+                       help="scan folder, or a RoomPlan .json/.usdz layout file")
+    scans.add_argument("--scans", type=Path, nargs="+",
+                       help="several scans, each in its own worker process; results go to "
+                            "OUT/<scan name>/")
+    parser.add_argument("--jobs", type=int, default=2, help="worker processes for --scans")
+    parser.add_argument("--save-blend", action="store_true",
+                        help="also keep the Blender scene as OUT/room.blend")
     parser.add_argument("--out", required=True, type=Path, help="output folder")
     parser.add_argument("--config", type=Path, help="settings.json (any subset of the settings)")
     parser.add_argument("--recaptured", type=Path,
                         help="photos taken along the capture plan (a scan folder of any format)")
+    parser.add_argument("--layout", type=Path,
+                        help="take the layout from this file (RoomPlan JSON/USDZ, layout.json)")
     parser.add_argument("--method", choices=TEXTURING_METHODS,
                         help="texturing method (default: the settings', ours-mvstex)")
     parser.add_argument("--stop-after", choices=("capture_plan", "texturing", "export"),
@@ -164,6 +175,8 @@ def run(args: argparse.Namespace) -> dict:
     settings = load_settings(args.config)
     if args.method:
         settings.texturing.method = args.method
+    if args.layout:
+        settings.import_.layout_path = str(args.layout)
     args.out.mkdir(parents=True, exist_ok=True)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     clock = StepClock(progress_line)
@@ -198,12 +211,65 @@ def run(args: argparse.Namespace) -> dict:
                         "recaptured": report.get("capture", {}).get("recaptured", 0),
                         "faces": report.get("mesh", {}).get("combined_faces", 0)}
     report["timings_ms"] = dict(clock.timings_ms, total=round(sum(clock.timings_ms.values()), 3))
+    if args.save_blend:
+        blend = args.out / "room.blend"
+        bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True, compress=True)
+        report.setdefault("outputs", {})["blend"] = str(blend)
     return report
+
+
+def worker_command(argv: list[str], scan: Path, out: Path) -> list[str]:
+    """The command line that runs one scan of a --scans batch in its own process: the same
+    options, with --scan and --out in place of --scans, --out and --jobs."""
+    own, skip = [], False
+    for argument in script_arguments(argv):
+        if skip and not argument.startswith("--"):
+            continue
+        skip = argument in ("--scans", "--out", "--jobs")
+        if not skip:
+            own.append(argument)
+    bpy = sys.modules.get("bpy")  # preloaded when Blender runs this script, never imported here
+    blender = bpy.app.binary_path if bpy is not None else ""
+    runner = [blender, "-b", "-P", __file__, "--"] if blender else [sys.executable, __file__]
+    return runner + ["--scan", str(scan), "--out", str(out)] + own
+
+
+def run_many(args: argparse.Namespace, argv: list[str]) -> int:
+    """Process every scan of --scans in parallel worker processes; a line per finished scan,
+    OUT/summary.json, and a non-zero exit code when any scan failed."""
+    import subprocess
+    from concurrent.futures import ThreadPoolExecutor
+
+    names = [scan.resolve().name for scan in args.scans]
+    if len(set(names)) != len(names):
+        print("error: --scans needs scans with distinct folder names", file=sys.stderr)
+        return 2
+
+    commands = [worker_command(argv, scan, args.out / name)
+                for scan, name in zip(args.scans, names)]
+
+    def one(scan: Path, name: str, command: list[str]) -> dict:
+        result = subprocess.run(command, capture_output=True, text=True)
+        error = result.stderr.strip().splitlines()[-1] if result.returncode else ""
+        print(f"{name}: {'done' if result.returncode == 0 else 'FAILED: ' + error}",
+              flush=True)
+        return {"scan": str(scan), "out": str(args.out / name), "exit_code": result.returncode,
+                "error": error}
+
+    with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        results = list(pool.map(one, args.scans, names, commands))
+    write_json_atomically(args.out / "summary.json", {"scans": results})
+    failed = [r for r in results if r["exit_code"]]
+    print(f"{len(results) - len(failed)} of {len(results)} scans done; "
+          f"summary: {args.out / 'summary.json'}", flush=True)
+    return max((r["exit_code"] for r in failed), default=0)
 
 
 def main(argv: list[str]) -> int:
     """Entry point; returns the process exit code."""
     args = parse_args(argv)
+    if args.scans:
+        return run_many(args, argv)
     from roomrecon_addon.core.errors import RoomReconError
 
     try:

@@ -111,3 +111,31 @@ def test_config_file_settings_reach_the_report(tmp_path):
     result = run_batch("--scan", str(realdata_path("roomplan", "libroom")), "--out",
                        str(tmp_path / "out2"), "--config", str(config))
     assert result.returncode == 2 and "unknown setting import.no_such_setting" in result.stderr
+
+
+def test_many_scans_run_in_parallel_workers_and_a_failure_is_reported(tmp_path):
+    bad = tmp_path / "broken"
+    bad.mkdir()
+    (bad / "scan.json").write_text('{"format": "roomrecon-scan", "frames": [{}]}')
+    json_file = realdata_path("roomplan", "libroom", "Room.json")
+    usdz_file = realdata_path("roomplan", "libroom", "Room.usdz")
+    result = run_batch("--scans", str(json_file), str(usdz_file), str(bad), "--jobs", "2",
+                       "--out", str(tmp_path / "out"), "--save-blend")
+    assert result.returncode == 2
+    assert "Room.json: done" in result.stdout and "broken: FAILED: error: " in result.stdout
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert [s["exit_code"] for s in summary["scans"]] == [0, 0, 2]
+    for name in ("Room.json", "Room.usdz"):
+        report = json.loads((tmp_path / "out" / name / "report.json").read_text())
+        assert report["scan"]["walls"] == 7
+        assert (tmp_path / "out" / name / "room.blend").is_file()
+
+
+def test_a_layout_file_replaces_the_scans_own_layout(tmp_path):
+    result = run_batch("--scan", str(realdata_path("roomplan", "libroom", "Room.usdz")),
+                       "--layout", str(realdata_path("roomplan", "libroom", "Room.json")),
+                       "--out", str(tmp_path), "--stop-after", "capture_plan")
+    assert result.returncode == 0, result.stderr
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["settings"]["import"]["layout_path"].endswith("Room.json")
+    assert any("layout taken from" in w for w in report["scan"]["warnings"])

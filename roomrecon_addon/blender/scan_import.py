@@ -11,6 +11,7 @@ from typing import Callable
 
 import bpy
 
+from ..core.errors import ScanFormatError
 from ..core.formats import ImportOptions, load_scan
 from ..core.scan import Scan
 from ..core.settings import ImportSettings
@@ -39,9 +40,19 @@ def resolve_scan_path(path: str | Path) -> Path:
 
 
 def read_scan(path: Path, settings: ImportSettings) -> Scan:
-    """Read any supported scan, with Blender's USD importer available for RoomPlan USDZ."""
+    """Read any supported scan, with Blender's USD importer available for RoomPlan USDZ; its
+    layout replaced by the one in `settings.layout_path` when that is set."""
     story = None if settings.story < 0 else settings.story
-    return load_scan(path, ImportOptions(story=story, usdz_reader=read_usdz_meshes))
+    options = ImportOptions(story=story, usdz_reader=read_usdz_meshes)
+    scan = load_scan(path, options)
+    if settings.layout_path:
+        layout_path = Path(settings.layout_path)
+        layout = load_scan(layout_path, options).layout
+        if layout is None:
+            raise ScanFormatError(layout_path, "holds no room layout")
+        scan.layout = layout
+        scan.warnings.append(f"layout taken from {layout_path}")
+    return scan
 
 
 def import_scan(scene: bpy.types.Scene, path: str | Path, settings: ImportSettings,

@@ -30,6 +30,8 @@ class ImportSettings:
     story: int = setting(-1, "RoomPlan story to import; -1 takes the lowest")
     create_cameras: bool = setting(False, "Add a camera object per frame")
     import_mesh: bool = setting(True, "Add the scan's own mesh when it has one")
+    layout_path: str = setting("", "Take the layout from this file instead (RoomPlan JSON or "
+                                   "USDZ, or a RoomRecon layout.json); empty: the scan's own")
 
 
 @dataclass

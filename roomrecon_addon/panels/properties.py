@@ -57,14 +57,20 @@ class ImportSettingsProperties:
     import_mesh: bpy.props.BoolProperty(name="Scan Mesh", default=True,
                                         description="Add the scan's own mesh when it has one")
 
+    layout_path: bpy.props.StringProperty(
+        name="Layout", subtype="FILE_PATH",
+        description="Take the layout from this file instead (RoomPlan JSON or USDZ, or a "
+                    "RoomRecon layout.json); empty: the scan's own")
+
     def import_settings(self) -> ImportSettings:
         """These properties as core settings."""
-        return ImportSettings(self.story, self.create_cameras, self.import_mesh)
+        return ImportSettings(self.story, self.create_cameras, self.import_mesh,
+                              bpy.path.abspath(self.layout_path) if self.layout_path else "")
 
     def set_import_settings(self, settings: ImportSettings) -> None:
         """Copy core settings into these properties."""
         self.story, self.create_cameras = settings.story, settings.create_cameras
-        self.import_mesh = settings.import_mesh
+        self.import_mesh, self.layout_path = settings.import_mesh, settings.layout_path
 
 
 class RoomReconSceneProperties(ImportSettingsProperties, bpy.types.PropertyGroup):
