@@ -11,13 +11,15 @@ import pytest
 from roomrecon_addon.core.errors import RoomReconError
 from roomrecon_addon.core.formats import load_scan
 from roomrecon_addon.core.metrics import psnr
-from roomrecon_addon.core.plane2image import bake_quad, orthographic_view, plane_labels
+from roomrecon_addon.core.plane2image import (bake_quad, orthographic_view, plane_labels,
+                                               srgb_from_linear)
 from roomrecon_addon.core.plane_frames import PlaneFrame, layout_plane_frames
 from roomrecon_addon.core.plane_geometry import plane_uvs
 
 #: The small sample scan's ground truth resolution.
 PIXELS_PER_METRE = 100.0
 GRID = (5, 3)
+#: The plane and triangle of the grid whose material is `RR untextured`.
 UNTEXTURED = ("wall_00", 7)
 ENGINES = ("WORKBENCH", "CYCLES_BAKE", "EEVEE")
 
@@ -57,6 +59,12 @@ def test_bake_quad_uvs_put_pixel_centres_on_the_plane_convention():
     np.testing.assert_allclose(uvs, [[0, 1], [0, 0], [1, 0], [1, 1]], atol=1e-9)
     facing = np.cross(corners[1] - corners[0], corners[2] - corners[0])
     assert facing @ frame.normal > 0
+
+
+def test_renders_are_encoded_like_the_standard_view_transform():
+    linear = np.array([-0.1, 0.0, 0.0031308, 0.2140411, 0.5, 1.0, 1.5])
+    expected = [0.0, 0.0, 0.04045, 0.5, 0.7353570, 1.0, 1.0]
+    np.testing.assert_allclose(srgb_from_linear(linear), expected, atol=2e-6)
 
 
 def test_plane_labels_follow_the_semantic_convention_and_need_the_whole_layout(
@@ -113,9 +121,10 @@ def _ground_truth_textured(bpy, scan_path, frames: list[PlaneFrame]):
         uvs += [plane_uvs(frame, points[t], size, PIXELS_PER_METRE) for t in triangles]
         vertices.append(points)
         labels += [label] * len(triangles)
-        slots += [label] * len(triangles)
-    wall, triangle = UNTEXTURED
-    slots[triangle] = len(frames)
+        plane_slots = [label] * len(triangles)
+        if frame.name == UNTEXTURED[0]:
+            plane_slots[UNTEXTURED[1]] = len(frames)
+        slots += plane_slots
     mesh = bpy.data.meshes.new("RoomRecon Textured")
     mesh.from_pydata(np.concatenate(vertices).tolist(), [], faces)
     mesh.uv_layers.new(name="UVMap").data.foreach_set(
