@@ -7,11 +7,14 @@ lambda * (g_i - g_j)^2 over the edges inside each patch keeps the correction smo
 three corner corrections are interpolated over its triangle in the atlas (and carried into the
 padding around it).
 
-Local leveling then Poisson-edits a strip along each patch's seams: the border texels take the
-mean of the two sides' colours at the same point of the seam, the strip keeps the patch's own
-gradients and its inner edge keeps its value. Borders against untextured faces or the mesh
-boundary keep their own colour. The edit is solved as the change of the texture, which is
-harmonic in the strip: the same system as the guided Poisson equation.
+Local leveling then Poisson-edits a strip along each patch's seams: the border texels move by
+half the jump to the other side's colour at the same point of the seam (so both sides meet at
+their mean), the strip keeps the patch's own gradients and its inner edge keeps its value.
+Borders against untextured faces or the mesh boundary keep their own colour. The edit is solved
+as the change of the texture, which is harmonic in the strip: the same system as the guided
+Poisson equation.
+
+Only patches on a seam are touched; every step is vectorised per patch.
 """
 
 from __future__ import annotations
@@ -46,7 +49,8 @@ _CROSS = ndimage.generate_binary_structure(2, 1)
 
 @dataclass(frozen=True)
 class SeamLevelingReport:
-    """How much seam leveling solved: seam edges and vertices, unknowns of each step."""
+    """How much seam leveling solved: mesh edges and vertices on seams, the (vertex, patch)
+    unknowns of the global step (three channels each) and the texels of the local strips."""
 
     seam_edges: int = 0
     seam_vertices: int = 0
@@ -469,7 +473,7 @@ def _harmonic(free: np.ndarray, fixed: np.ndarray, width: int, guess: np.ndarray
               ) -> np.ndarray:
     """Solve the 5-point Laplace equation at the free texels (flat indices, none on the
     rectangle's edge) with the other texels' values of `fixed` as Dirichlet conditions, by
-    conjugate gradients from `guess`."""
+    conjugate gradients from `guess` (in float32: the tolerance is far above its precision)."""
     index = np.full(len(fixed), -1)
     index[free] = np.arange(len(free))
     rows, columns = [np.arange(len(free))], [np.arange(len(free))]
@@ -483,6 +487,7 @@ def _harmonic(free: np.ndarray, fixed: np.ndarray, width: int, guess: np.ndarray
         values.append(np.full(inner.sum(), -1.0))
         rhs += fixed[neighbour]
     matrix = coo_matrix((np.concatenate(values), (np.concatenate(rows), np.concatenate(columns))),
-                        shape=(len(free), len(free))).tocsr()
+                        shape=(len(free), len(free)), dtype=np.float32).tocsr()
+    rhs, guess = rhs.astype(np.float32), guess.astype(np.float32)
     return np.column_stack([cg(matrix, rhs[:, c], x0=guess[:, c], rtol=_POISSON_TOLERANCE)[0]
                             for c in range(3)])
