@@ -39,8 +39,10 @@ from .texturing import TEXTURED_OBJECT, UNTEXTURED_MATERIAL
 Progress = Callable[[float, str], None]
 SCENE_NAME = "RoomRecon Plane2Image"
 UV_MAP = "UVMap"
-BLENDER_ENGINES = {"WORKBENCH": "BLENDER_WORKBENCH", "EEVEE": "BLENDER_EEVEE",
-                   "CYCLES_BAKE": "CYCLES"}
+#: Blender's engine names (EEVEE was BLENDER_EEVEE_NEXT in 4.2-4.5).
+BLENDER_ENGINES = {"WORKBENCH": "BLENDER_WORKBENCH", "CYCLES_BAKE": "CYCLES",
+                   "EEVEE": "BLENDER_EEVEE" if bpy.app.version >= (5, 0, 0)
+                   else "BLENDER_EEVEE_NEXT"}
 #: The bake casts rays from this far in front of the target quad, up to twice as far.
 BAKE_CAGE_EXTRUSION = 0.01
 
@@ -222,6 +224,7 @@ def _target_quad(frame: PlaneFrame, pixels_per_metre: float,
     mesh.from_pydata([tuple(c) for c in corners], [], [[0, 1, 2, 3]])
     mesh.uv_layers.new(name=UV_MAP).data.foreach_set("uv", uvs.astype(np.float32).ravel())
     material = bpy.data.materials.new(image.name)
+    material.use_nodes = True
     node = material.node_tree.nodes.new("ShaderNodeTexImage")
     node.image = image
     material.node_tree.nodes.active = node
