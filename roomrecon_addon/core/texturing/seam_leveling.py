@@ -42,8 +42,9 @@ _MAX_EDGE_SAMPLES = 32
 _LOCAL_SAMPLE_SPACING_PX = 0.5
 #: Texel centres this close (in pixels) to a triangle's edge count as inside it.
 _EDGE_TOLERANCE = 1e-6
-#: Relative residual at which the Poisson strips are solved (errors about 0.02/255).
-_POISSON_TOLERANCE = 1e-2
+#: Relative residual at which the Poisson strips are solved: the largest error measured was
+#: 0.05/255 for jumps of 0.1, well below one step of an 8-bit texture.
+_POISSON_TOLERANCE = 3e-2
 _CROSS = ndimage.generate_binary_structure(2, 1)
 
 
