@@ -20,11 +20,11 @@ was kept when there was too little to match.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Callable
 
 import cv2
 import numpy as np
-from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from ..layout import Layout
@@ -42,15 +42,13 @@ class PoseRefinementSettings:
     """How far poses may be off, how features are matched and when a pose is trusted."""
 
     #: Registration of reference frames to the planes by their depth maps.
-    depth_step: int = 3
+    depth_step: int = 2
     icp_iterations: int = 12
     icp_start_distance_m: float = 0.10
     icp_final_distance_m: float = 0.03
     #: Depth noise: sigma = depth_sigma_m + depth_sigma_per_m2 * depth^2 (phone LiDAR-like).
     depth_sigma_m: float = 0.005
     depth_sigma_per_m2: float = 0.002
-    #: Depth points whose surface normal is further than this from the plane's are not used.
-    normal_agreement_deg: float = 25.0
     #: How much more the posterior spread is trusted to be than the independent-noise one.
     spread_inflation: float = 3.0
     #: The tracked poses' expected error: the prior that holds unconstrained directions.
@@ -59,19 +57,29 @@ class PoseRefinementSettings:
     #: A reference is anchored when its pose's posterior spread is below these.
     anchored_translation_m: float = 0.008
     anchored_rotation_deg: float = 0.15
-    #: Features: SIFT on images scaled to at most this many pixels on their long side.
+    #: Photos are matched at most this many pixels on their long side.
     feature_long_side_px: int = 960
-    sift_contrast: float = 0.005
-    ratio_test: float = 0.85
-    #: Guided matching radii in full-resolution photo pixels: first pass, then after a solve.
-    search_radius_px: float = 30.0
-    final_radius_px: float = 8.0
-    max_references: int = 8
+    #: Corners of the photo (Shi-Tomasi) tracked into plane-warped references (Lucas-Kanade).
+    max_corners: int = 3000
+    corner_tiles: int = 6
+    corner_quality: float = 0.01
+    corner_spacing_px: float = 8.0
+    track_window_px: int = 21
+    track_consistency_px: float = 1.0
+    rounds: int = 2
+    max_references: int = 14
+    footprint_samples: int = 16
+    min_reference_overlap: float = 0.03
+    max_range_m: float = 5.0
     depth_agreement_m: float = 0.04
     robust_px: float = 1.0
     min_matches: int = 25
     #: A solve whose median reprojection error is above this is not trusted (wrong matches).
     max_median_residual_px: float = 1.4
+    #: The photos' expected pose error: a weak prior that keeps the joint solve well posed.
+    photo_prior_translation_m: float = 0.05
+    photo_prior_rotation_deg: float = 2.0
+    solve_iterations: int = 8
     #: A change larger than this is refused (the matches are more likely wrong than the pose).
     max_translation_m: float = 0.15
     max_rotation_deg: float = 3.0
@@ -151,16 +159,46 @@ class _Planes:
         return np.where(np.isfinite(nearest)[:, None], hit, np.nan), index
 
 
-@dataclass
 class _Reference:
-    """A reference frame registered to the planes, with its features placed on them."""
+    """A reference frame with depth, registered to the planes when first needed."""
 
-    frame: Frame
-    anchored: bool
-    refinement: PoseRefinement
-    points: np.ndarray | None = None
-    descriptors: np.ndarray | None = None
-    pixels: np.ndarray | None = None
+    def __init__(self, tracked: Frame, planes: "_Planes", settings: "PoseRefinementSettings"):
+        self.tracked = tracked
+        self._planes, self._settings = planes, settings
+        self._registration: tuple[PoseRefinement, bool, np.ndarray] | None = None
+
+    def _registered(self) -> tuple[PoseRefinement, bool, np.ndarray]:
+        if self._registration is None:
+            self._registration = _register(self.tracked, self._planes, self._settings)
+        return self._registration
+
+    @property
+    def refinement(self) -> PoseRefinement:
+        """The registration to the planes (its frame carries the registered pose)."""
+        return self._registered()[0]
+
+    @property
+    def frame(self) -> Frame:
+        return self.refinement.frame
+
+    @property
+    def anchored(self) -> bool:
+        return self._registered()[1]
+
+    @cached_property
+    def depth(self) -> np.ndarray:
+        """The depth map in metres (0 = none)."""
+        return self.tracked.load_depth()
+
+    @cached_property
+    def grey(self) -> np.ndarray:
+        """The image in grey, full resolution."""
+        return _grey(self.tracked, 10 ** 6)[0]
+
+    @property
+    def information(self) -> np.ndarray:
+        """6x6 information (inverse covariance) of the registered rotation and translation."""
+        return self._registered()[2]
 
 
 def _rotation_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -190,27 +228,32 @@ def _kept(frame: Frame, reason: str, **details) -> PoseRefinement:
     return _result(frame, frame.camera_to_world, KEPT, reason=reason, **details)
 
 
-def _depth_points(frame: Frame, step: int) -> tuple[np.ndarray, np.ndarray]:
-    """Camera-space points of every `step`-th depth pixel and their surface normals.
-
-    Normals come from neighbouring pixels; pixels without a well-defined normal (holes,
-    depth edges) are left out, so furniture edges cannot pass for a plane.
-    """
+def _depth_points(frame: Frame, step: int) -> np.ndarray:
+    """Camera-space points of every `step`-th depth pixel that has depth."""
     depth = frame.load_depth()
     camera = frame.depth_camera()
     rows, columns = np.mgrid[0:depth.shape[0]:step, 0:depth.shape[1]:step]
     z = depth[rows, columns]
-    grid = np.stack([(columns - camera.cx) / camera.fx * z,
-                     (rows - camera.cy) / camera.fy * z, z], axis=-1)
-    across = grid[1:-1, 2:] - grid[1:-1, :-2]
-    down = grid[2:, 1:-1] - grid[:-2, 1:-1]
-    normals = np.cross(across, down)
-    length = np.linalg.norm(normals, axis=-1)
-    inner = z[1:-1, 1:-1]
-    neighbours = np.stack([z[1:-1, 2:], z[1:-1, :-2], z[2:, 1:-1], z[:-2, 1:-1]])
-    smooth = (inner > 0) & np.all(neighbours > 0, axis=0) & \
-        np.all(np.abs(neighbours - inner) < 0.05 + 0.05 * inner, axis=0) & (length > 0)
-    return grid[1:-1, 1:-1][smooth], normals[smooth] / length[smooth][:, None]
+    valid = z > 0
+    z, rows, columns = z[valid], rows[valid], columns[valid]
+    return np.column_stack([(columns - camera.cx) / camera.fx * z,
+                            (rows - camera.cy) / camera.fy * z, z])
+
+
+def _residual_sigma(local: np.ndarray, pose: np.ndarray, planes: _Planes, index: np.ndarray,
+                    settings: PoseRefinementSettings) -> np.ndarray:
+    """Expected spread of each point's distance to its plane, from the depth noise model.
+
+    The noise is evaluated at the depth the plane predicts, not the measured one: weighting
+    by the measured depth would favour points whose noise brought them closer (a bias).
+    """
+    rays = (local / local[:, 2:]) @ pose[:3, :3].T
+    along = np.einsum("ij,ij->i", rays, planes.normals[index])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        depth = (planes.offsets[index] - planes.normals[index] @ pose[:3, 3]) / along
+    depth = np.where(np.isfinite(depth) & (depth > 0), depth, local[:, 2])
+    sigma_z = settings.depth_sigma_m + settings.depth_sigma_per_m2 * depth ** 2
+    return np.maximum(sigma_z * np.abs(along), 1e-4)
 
 
 def register_to_planes(frame: Frame, planes: _Planes, settings: PoseRefinementSettings
@@ -220,11 +263,23 @@ def register_to_planes(frame: Frame, planes: _Planes, settings: PoseRefinementSe
     Returns the refinement and whether the pose is anchored (every direction constrained).
     A Gaussian prior at the tracked pose holds directions the seen planes leave free.
     """
-    local, local_normals = _depth_points(frame, settings.depth_step)
+    refinement, anchored, _ = _register(frame, planes, settings)
+    return refinement, anchored
+
+
+def _prior(settings: PoseRefinementSettings) -> np.ndarray:
+    """The information of a tracked pose: its expected rotation and translation error."""
+    return np.diag([1 / np.radians(settings.prior_rotation_deg) ** 2] * 3
+                   + [1 / settings.prior_translation_m ** 2] * 3)
+
+
+def _register(frame: Frame, planes: _Planes, settings: PoseRefinementSettings
+              ) -> tuple[PoseRefinement, bool, np.ndarray]:
+    """register_to_planes, also returning the registered pose's information matrix."""
+    prior = _prior(settings)
+    local = _depth_points(frame, settings.depth_step)
     if len(local) < 100:
-        return _kept(frame, "too little depth to register to the planes"), False
-    prior = np.diag([1 / np.radians(settings.prior_rotation_deg) ** 2] * 3
-                    + [1 / settings.prior_translation_m ** 2] * 3)
+        return _kept(frame, "too little depth to register to the planes"), False, prior
     pose, offset = frame.camera_to_world.copy(), np.zeros(6)
     decay = (settings.icp_final_distance_m / settings.icp_start_distance_m) ** (
         1 / max(1, settings.icp_iterations - 1))
@@ -232,21 +287,21 @@ def register_to_planes(frame: Frame, planes: _Planes, settings: PoseRefinementSe
         threshold = settings.icp_start_distance_m * decay ** iteration
         world = local @ pose[:3, :3].T + pose[:3, 3]
         index, distance = planes.nearest(world, 0.1)
-        facing = np.einsum("ij,ij->i", local_normals @ pose[:3, :3].T, planes.normals[index])
-        agreeing = np.abs(facing) > np.cos(np.radians(settings.normal_agreement_deg))
-        used = (distance < threshold) & agreeing
+        sigma = _residual_sigma(local, pose, planes, index, settings)
+        used = distance < np.maximum(threshold, 2.5 * sigma)
         if used.sum() < 100:
-            return _kept(frame, f"only {int(used.sum())} depth points near a layout plane"), False
-        points, normals = world[used], planes.normals[index[used]]
+            return (_kept(frame, f"only {int(used.sum())} depth points near a layout plane"),
+                    False, prior)
+        points, normals, sigma = world[used], planes.normals[index[used]], sigma[used]
         residual = np.einsum("ij,ij->i", points, normals) - planes.offsets[index[used]]
         jacobian = np.column_stack([np.cross(points - pose[:3, 3], normals), normals])
-        sigma = settings.depth_sigma_m + settings.depth_sigma_per_m2 * local[used, 2] ** 2
         weights = np.minimum(1.0, 1.5 * sigma / np.maximum(np.abs(residual), 1e-12)) / sigma ** 2
         hessian = jacobian.T @ (jacobian * weights[:, None]) + prior
         gradient = jacobian.T @ (weights * residual) + prior @ offset
         step = -np.linalg.solve(hessian, gradient)
         pose, offset = _applied(pose, step), offset + step
-    covariance = np.linalg.inv(hessian) * settings.spread_inflation ** 2
+    information = (hessian - prior) / settings.spread_inflation ** 2 + prior
+    covariance = np.linalg.inv(information)
     spread_m = float(np.sqrt(np.linalg.eigvalsh(covariance[3:, 3:]).max()))
     spread_deg = float(np.degrees(np.sqrt(np.linalg.eigvalsh(covariance[:3, :3]).max())))
     seen = [planes.names[i] for i in np.unique(index[used])
@@ -255,11 +310,13 @@ def register_to_planes(frame: Frame, planes: _Planes, settings: PoseRefinementSe
         spread_deg <= settings.anchored_rotation_deg
     result = _result(frame, pose, REFINED, inliers=int(used.sum()), references=seen,
                      reason="" if anchored else
-                     f"registered to {', '.join(seen)}; {spread_m * 1000:.0f} mm unconstrained")
+                     f"registered to {', '.join(seen)}; {spread_m * 1000:.1f} mm, "
+                     f"{spread_deg:.3f} degrees unconstrained")
     if result.translation_m > settings.max_translation_m or \
             result.rotation_deg > settings.max_rotation_deg:
-        return _kept(frame, "registration to the planes moved the pose implausibly far"), False
-    return result, anchored
+        return (_kept(frame, "registration to the planes moved the pose implausibly far"),
+                False, prior)
+    return result, anchored, information
 
 
 def _grey(frame: Frame, long_side: int) -> tuple[np.ndarray, float]:
@@ -271,17 +328,6 @@ def _grey(frame: Frame, long_side: int) -> tuple[np.ndarray, float]:
     if scale < 1.0:
         image = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
     return image, scale
-
-
-def _features(frame: Frame, settings: PoseRefinementSettings) -> tuple[np.ndarray, np.ndarray]:
-    """SIFT keypoints (full-resolution pixel coordinates) and descriptors of a frame."""
-    image, scale = _grey(frame, settings.feature_long_side_px)
-    keypoints, descriptors = cv2.SIFT_create(0, 3, settings.sift_contrast).detectAndCompute(
-        image, None)
-    if not keypoints:
-        return np.zeros((0, 2)), np.zeros((0, 128), np.float32)
-    pixels = np.array([k.pt for k in keypoints]) / scale + (1 / scale - 1) / 2
-    return pixels, descriptors
 
 
 def _rays(frame: Frame, pixels: np.ndarray) -> np.ndarray:
@@ -307,26 +353,9 @@ def _project(frame: Frame, pose: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.where(camera[:, 2:] > 0.05, pixels, np.nan)
 
 
-def _place_features(reference: _Reference, planes: _Planes, settings: PoseRefinementSettings
-                    ) -> None:
-    """Detect the reference's features and put each on the layout plane its ray meets.
-
-    Features whose depth disagrees with the plane (furniture, clutter) are dropped.
-    """
-    frame = reference.frame
-    pixels, descriptors = _features(frame, settings)
-    points, _ = planes.first_hit(frame.camera_center, _rays(frame, pixels)) if len(pixels) \
-        else (np.zeros((0, 3)), None)
-    keep = np.all(np.isfinite(points), axis=1)
-    if frame.depth is not None and len(pixels):
-        keep &= _agrees_with_depth(frame, points, settings.depth_agreement_m)
-    reference.pixels, reference.points = pixels[keep], points[keep]
-    reference.descriptors = descriptors[keep]
-
-
-def _agrees_with_depth(frame: Frame, points: np.ndarray, tolerance: float) -> np.ndarray:
+def _agrees_with_depth(frame: Frame, points: np.ndarray, tolerance: float,
+                       depth: np.ndarray) -> np.ndarray:
     """Points whose depth matches the frame's depth map (or where the map has none)."""
-    depth = frame.load_depth()
     camera = frame.depth_camera()
     local = _camera_points(frame.camera_to_world, np.nan_to_num(points))
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -349,126 +378,294 @@ def _footprint(photo: Frame, planes: _Planes, samples: int = 12) -> np.ndarray:
     return points[np.all(np.isfinite(points), axis=1)]
 
 
-def _overlap(reference: Frame, points: np.ndarray) -> int:
-    """How many of the points fall inside the reference's image, in front of it."""
+def _sees(candidate: _Reference, points: np.ndarray, planes: _Planes,
+          settings: PoseRefinementSettings) -> np.ndarray:
+    """Which layout points the reference sees from its tracked pose: in its image, in range,
+    not behind another plane, and not hidden by furniture in its depth."""
+    reference = candidate.tracked
     pixels = _project(reference, reference.camera_to_world, points)
     k = reference.intrinsics
-    inside = (pixels[:, 0] >= 0) & (pixels[:, 0] < k.width) & (pixels[:, 1] >= 0) & \
+    seen = (pixels[:, 0] >= 0) & (pixels[:, 0] < k.width) & (pixels[:, 1] >= 0) & \
         (pixels[:, 1] < k.height)
-    near = np.linalg.norm(points - reference.camera_center, axis=1) < 5.0
-    return int(np.sum(inside & near))
+    seen &= np.linalg.norm(points - reference.camera_center, axis=1) < settings.max_range_m
+    if not seen.any():
+        return seen
+    hits, _ = planes.first_hit(reference.camera_center, points[seen] - reference.camera_center)
+    seen[seen] = np.linalg.norm(np.nan_to_num(hits, nan=1e9) - points[seen], axis=1) < 0.02
+    if seen.any():
+        seen[seen] = _agrees_with_depth(reference, points[seen], settings.depth_agreement_m,
+                                        candidate.depth)
+    return seen
 
 
 def _choose_references(photo: Frame, references: list[_Reference], planes: _Planes,
                        settings: PoseRefinementSettings) -> list[_Reference]:
-    """The anchored references that see most of what the photo sees."""
-    footprint = _footprint(photo, planes)
-    if not len(footprint):
+    """Registered references that together see what the photo sees, each part twice if
+    possible: picked greedily by the footprint points they add least covered so far."""
+    footprint = _footprint(photo, planes, settings.footprint_samples)
+    if not len(footprint) or not references:
         return []
-    scored = [(_overlap(r.frame, footprint), i) for i, r in enumerate(references) if r.anchored]
-    scored = sorted((s for s in scored if s[0] >= 0.1 * len(footprint)), reverse=True)
-    return [references[i] for _, i in scored[:settings.max_references]]
-
-
-def _guided_matches(photo_pixels: np.ndarray, photo_descriptors: np.ndarray,
-                    predicted: np.ndarray, descriptors: np.ndarray, radius: float,
-                    ratio: float) -> tuple[np.ndarray, np.ndarray]:
-    """Pairs (photo feature, reference feature) whose descriptors match best near the
-    predicted position, passing the ratio test against other features in the radius."""
-    valid = np.nonzero(np.all(np.isfinite(predicted), axis=1))[0]
-    if not len(valid) or not len(photo_pixels):
-        return np.zeros(0, int), np.zeros(0, int)
-    near = cKDTree(photo_pixels).query_ball_point(predicted[valid], radius)
-    photo_index, reference_index = [], []
-    for reference, candidates in zip(valid, near):
-        if not candidates:
-            continue
-        distance = np.linalg.norm(photo_descriptors[candidates] - descriptors[reference], axis=1)
-        order = np.argsort(distance)
-        if len(order) > 1 and distance[order[0]] > ratio * distance[order[1]]:
-            continue
-        photo_index.append(candidates[order[0]])
-        reference_index.append(reference)
-    photo_index, reference_index = np.array(photo_index, int), np.array(reference_index, int)
-    unique = np.unique(photo_index, return_counts=True)
-    single = np.isin(photo_index, unique[0][unique[1] == 1])
-    return photo_index[single], reference_index[single]
-
-
-def _solve_pose(photo: Frame, pose: np.ndarray, pixels: np.ndarray, points: np.ndarray,
-                robust_px: float, iterations: int = 10) -> tuple[np.ndarray, np.ndarray]:
-    """Robust Gauss-Newton (Huber) on the photo's 6-DoF pose; also the final residuals (px)."""
-    k = photo.intrinsics
-    for _ in range(iterations):
-        camera = _camera_points(pose, points)
-        x, y, z = camera.T
-        residual = np.column_stack([k.fx * x / z + k.cx, k.fy * y / z + k.cy]) - pixels
-        rotation_t = pose[:3, :3].T
-        arm = points - pose[:3, 3]
-        d_du = np.column_stack([k.fx / z, np.zeros_like(z), -k.fx * x / z ** 2])
-        d_dv = np.column_stack([np.zeros_like(z), k.fy / z, -k.fy * y / z ** 2])
-        skew = np.zeros((len(points), 3, 3))
-        skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -arm[:, 2], arm[:, 1], -arm[:, 0]
-        skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = arm[:, 2], -arm[:, 1], arm[:, 0]
-        d_rotation = rotation_t[None] @ skew
-        jacobian = np.concatenate([
-            np.concatenate([np.einsum("nk,nkj->nj", d, d_rotation), -d @ rotation_t], axis=1)
-            for d in (d_du, d_dv)])
-        flat = np.concatenate([residual[:, 0], residual[:, 1]])
-        norm = np.tile(np.linalg.norm(residual, axis=1), 2)
-        weights = np.minimum(1.0, robust_px / np.maximum(norm, 1e-12))
-        hessian = jacobian.T @ (jacobian * weights[:, None])
-        step = -np.linalg.solve(hessian + 1e-9 * np.eye(6), jacobian.T @ (weights * flat))
-        pose = _applied(pose, step)
-        if np.abs(step).max() < 1e-9:
+    candidates = references
+    seen = np.array([_sees(r, footprint, planes, settings) for r in candidates])
+    coverage, chosen = np.zeros(len(footprint)), []
+    for _ in range(settings.max_references):
+        gain = (seen * (0.5 ** coverage)).sum(axis=1)
+        gain[chosen] = 0
+        best = int(np.argmax(gain))
+        if gain[best] < settings.min_reference_overlap * len(footprint):
             break
-    final = _project(photo, pose, points) - pixels
-    return pose, np.linalg.norm(final, axis=1)
+        chosen.append(best)
+        if candidates[best].refinement.moved:
+            coverage += seen[best]
+    return [candidates[i] for i in chosen if candidates[i].refinement.moved]
 
 
-def _match_all(photo: Frame, pose: np.ndarray, photo_features, chosen: list[_Reference],
-               radius: float, settings: PoseRefinementSettings) -> tuple[np.ndarray, np.ndarray]:
-    """Photo pixels and layout points of the guided matches with every chosen reference."""
-    pixels, descriptors = photo_features
-    matched_pixels, matched_points = [], []
-    for reference in chosen:
-        predicted = _project(photo, pose, reference.points)
-        mine, theirs = _guided_matches(pixels, descriptors, predicted, reference.descriptors,
-                                       radius, settings.ratio_test)
-        matched_pixels.append(pixels[mine])
-        matched_points.append(reference.points[theirs])
-    if not chosen:
-        return np.zeros((0, 2)), np.zeros((0, 3))
-    return np.concatenate(matched_pixels), np.concatenate(matched_points)
+def _on_planes(frame: Frame, pose: np.ndarray, pixels: np.ndarray, normals: np.ndarray,
+               offsets: np.ndarray) -> np.ndarray:
+    """Where the rays through `pixels` of a frame at `pose` meet the given planes."""
+    k = frame.intrinsics
+    rays = np.column_stack([(pixels[:, 0] - k.cx) / k.fx, (pixels[:, 1] - k.cy) / k.fy,
+                            np.ones(len(pixels))]) @ pose[:3, :3].T
+    depth = (offsets - normals @ pose[:3, 3]) / np.einsum("ij,ij->i", normals, rays)
+    return pose[:3, 3] + depth[:, None] * rays
+
+
+@dataclass
+class _Matches:
+    """Guided matches of a photo with one reference: photo pixels, reference pixels, planes."""
+
+    reference: _Reference
+    photo_pixels: np.ndarray
+    reference_pixels: np.ndarray
+    normals: np.ndarray
+    offsets: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.photo_pixels)
+
+    def subset(self, keep: np.ndarray) -> "_Matches":
+        return _Matches(self.reference, self.photo_pixels[keep], self.reference_pixels[keep],
+                        self.normals[keep], self.offsets[keep])
+
+    def residuals(self, photo: Frame, photo_pose: np.ndarray, reference_pose: np.ndarray
+                  ) -> np.ndarray:
+        """(N, 2) reprojection errors (px) of the reference's plane points in the photo."""
+        points = _on_planes(self.reference.frame, reference_pose, self.reference_pixels,
+                            self.normals, self.offsets)
+        return _project(photo, photo_pose, points) - self.photo_pixels
+
+
+def _solve_jointly(photo: Frame, matches: list[_Matches], settings: PoseRefinementSettings
+                   ) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The photo's pose and its references' poses that best explain the matches.
+
+    Gauss-Newton over all of them: each reference keeps its registration to the planes as a
+    Gaussian prior (its information matrix), so a reference pins the photo only in the
+    directions its planes constrain, and the photo in turn corrects a reference along a
+    direction its planes leave free. Matches are weighted by Huber IRLS, and those beyond 3
+    robust widths are dropped after the first iteration. Returns the photo pose and each
+    reference's final reprojection errors (px).
+    """
+    count = len(matches)
+    photo_prior = np.diag(np.concatenate([
+        np.full(3, np.radians(settings.photo_prior_rotation_deg) ** -2),
+        np.full(3, settings.photo_prior_translation_m ** -2)]))
+    pose = photo.camera_to_world
+    references = [m.reference.frame.camera_to_world for m in matches]
+    offsets = np.zeros((1 + count, 6))
+    for iteration in range(settings.solve_iterations):
+        hessian = np.zeros((6 * (1 + count),) * 2)
+        gradient = np.zeros(6 * (1 + count))
+        hessian[:6, :6] += photo_prior
+        gradient[:6] += photo_prior @ offsets[0]
+        for number, match in enumerate(matches):
+            block = slice(6 + 6 * number, 12 + 6 * number)
+            error, jacobian = _linearised(photo, pose, match, references[number])
+            norm = np.linalg.norm(error.reshape(-1, 2), axis=1)
+            weight = np.minimum(1.0, settings.robust_px / np.maximum(norm, 1e-12))
+            if iteration:
+                weight[norm > 3 * settings.robust_px] = 0.0
+            weight = np.repeat(weight, 2) / settings.robust_px ** 2
+            both = np.r_[0:6, 6 + 6 * number:12 + 6 * number]
+            hessian[np.ix_(both, both)] += jacobian.T @ (jacobian * weight[:, None])
+            gradient[both] += jacobian.T @ (weight * error)
+            information = match.reference.information
+            hessian[block, block] += information
+            gradient[block] += information @ offsets[1 + number]
+        step = -np.linalg.solve(hessian, gradient).reshape(-1, 6)
+        offsets += step
+        pose = _applied(pose, step[0])
+        references = [_applied(r, d) for r, d in zip(references, step[1:])]
+        if np.abs(step).max() < 1e-8:
+            break
+    errors = [m.residuals(photo, pose, r) for m, r in zip(matches, references)]
+    return pose, [np.nan_to_num(e, nan=1e3) for e in errors]
+
+
+def _linearised(photo: Frame, pose: np.ndarray, match: _Matches, reference: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Reprojection errors (flattened) and their Jacobian (2N x 12) with respect to steps of
+    the photo's and the reference's poses, by forward differences."""
+    epsilon = 1e-6
+    error = match.residuals(photo, pose, reference).ravel()
+    columns = []
+    for which in range(12):
+        step = np.zeros(6)
+        step[which % 6] = epsilon
+        if which < 6:
+            moved = match.residuals(photo, _applied(pose, step), reference)
+        else:
+            moved = match.residuals(photo, pose, _applied(reference, step))
+        columns.append((moved.ravel() - error) / epsilon)
+    return np.nan_to_num(error, nan=0.0), np.nan_to_num(np.column_stack(columns), nan=0.0)
+
+
+@dataclass
+class _PhotoImage:
+    """A photo in grey at the matching scale, its corners and the plane each corner shows."""
+
+    grey: np.ndarray
+    scale: float
+    corners: np.ndarray
+    #: Matching-scale pixel -> full-resolution pixel.
+    to_full: np.ndarray
+
+
+def _tiled_corners(grey: np.ndarray, settings: PoseRefinementSettings) -> np.ndarray:
+    """Shi-Tomasi corners picked per tile, so faint texture (paint) away from strong edges
+    (furniture, doors) gets its share."""
+    tiles = settings.corner_tiles
+    height, width = grey.shape
+    found = []
+    for row in range(tiles):
+        for column in range(tiles):
+            top, left = row * height // tiles, column * width // tiles
+            tile = grey[top:(row + 1) * height // tiles, left:(column + 1) * width // tiles]
+            corners = cv2.goodFeaturesToTrack(tile, settings.max_corners // tiles ** 2,
+                                              settings.corner_quality,
+                                              settings.corner_spacing_px)
+            if corners is not None:
+                found.append(corners.reshape(-1, 2) + [left, top])
+    return np.concatenate(found).astype(float) if found else np.zeros((0, 2))
+
+
+def _photo_image(photo: Frame, settings: PoseRefinementSettings) -> _PhotoImage:
+    """Load the photo at the matching scale and pick its trackable corners."""
+    grey, scale = _grey(photo, settings.feature_long_side_px)
+    corners = _tiled_corners(grey, settings)
+    shift = (1 / scale - 1) / 2
+    to_full = np.array([[1 / scale, 0, shift], [0, 1 / scale, shift], [0, 0, 1]])
+    return _PhotoImage(grey, scale, corners, to_full)
+
+
+def _plane_homography(photo: Frame, photo_pose: np.ndarray, reference: Frame,
+                      reference_pose: np.ndarray, normal: np.ndarray, offset: float,
+                      to_full: np.ndarray) -> np.ndarray:
+    """The homography from matching-scale photo pixels to reference pixels induced by a plane."""
+    height = offset - normal @ photo_pose[:3, 3]
+    transfer = np.eye(3) + np.outer(photo_pose[:3, 3] - reference_pose[:3, 3], normal) / height
+    return (reference.K @ reference_pose[:3, :3].T @ transfer @ photo_pose[:3, :3]
+            @ np.linalg.inv(photo.K) @ to_full)
+
+
+def _apply_homography(homography: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    """Pixels mapped through a 3x3 homography."""
+    mapped = np.column_stack([pixels, np.ones(len(pixels))]) @ homography.T
+    return mapped[:, :2] / mapped[:, 2:]
+
+
+def _corner_planes(photo: Frame, pose: np.ndarray, image: _PhotoImage, planes: _Planes
+                   ) -> np.ndarray:
+    """The plane each corner of the photo shows (-1 where it sees none)."""
+    if not len(image.corners):
+        return np.zeros(0, int)
+    full = _apply_homography(image.to_full, image.corners)
+    moved = replace(photo, camera_to_world=pose)
+    points, index = planes.first_hit(pose[:3, 3], _rays(moved, full))
+    return np.where(np.all(np.isfinite(points), axis=1), index, -1)
+
+
+def _tracked_matches(photo: Frame, pose: np.ndarray, image: _PhotoImage, labels: np.ndarray,
+                     reference: _Reference, planes: _Planes, settings: PoseRefinementSettings
+                     ) -> _Matches | None:
+    """Corners of the photo found in the reference by Lucas-Kanade tracking.
+
+    Per plane, the reference is warped into the photo's view by the homography the plane
+    induces, so the remaining motion is the small pose error, whatever the viewing angles
+    and however repetitive the texture. Tracks must survive a backward check; reference points
+    whose depth disagrees with the plane (furniture) are dropped.
+    """
+    frame = reference.frame
+    window, margin = settings.track_window_px, 2 * settings.track_window_px
+    height, width = image.grey.shape
+    found = []
+    for plane in np.unique(labels[labels >= 0]):
+        homography = _plane_homography(photo, pose, frame, frame.camera_to_world,
+                                       planes.normals[plane], planes.offsets[plane],
+                                       image.to_full)
+        corners = image.corners[labels == plane]
+        in_reference = _apply_homography(homography, corners)
+        k = frame.intrinsics
+        corners = corners[(in_reference[:, 0] >= window) & (in_reference[:, 1] >= window)
+                          & (in_reference[:, 0] < k.width - window)
+                          & (in_reference[:, 1] < k.height - window)]
+        if len(corners) < 4:
+            continue
+        left, top = np.maximum(0, np.floor(corners.min(axis=0)).astype(int) - margin)
+        right, bottom = np.minimum([width, height], np.ceil(corners.max(axis=0)).astype(int)
+                                   + margin)
+        shift = np.array([[1.0, 0, left], [0, 1, top], [0, 0, 1]])
+        warped = cv2.warpPerspective(reference.grey, homography @ shift,
+                                     (right - left, bottom - top),
+                                     flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+        crop = image.grey[top:bottom, left:right]
+        start = (corners - [left, top]).astype(np.float32)
+        tracked, ok, _ = cv2.calcOpticalFlowPyrLK(crop, warped, start, None,
+                                                  winSize=(window, window), maxLevel=3)
+        back, ok_back, _ = cv2.calcOpticalFlowPyrLK(warped, crop, tracked, None,
+                                                    winSize=(window, window), maxLevel=3)
+        good = (ok.ravel() > 0) & (ok_back.ravel() > 0) & \
+            (np.linalg.norm(back - start, axis=1) < settings.track_consistency_px)
+        reference_pixels = _apply_homography(homography @ shift, tracked[good].astype(float))
+        photo_pixels = _apply_homography(image.to_full, corners[good])
+        normals = np.repeat(planes.normals[plane][None], good.sum(), axis=0)
+        offsets = np.full(good.sum(), planes.offsets[plane])
+        points = _on_planes(frame, frame.camera_to_world, reference_pixels, normals, offsets)
+        keep = _agrees_with_depth(frame, points, settings.depth_agreement_m, reference.depth)
+        found.append((photo_pixels[keep], reference_pixels[keep], normals[keep], offsets[keep]))
+    if not found:
+        return None
+    return _Matches(reference, *(np.concatenate(part) for part in zip(*found)))
 
 
 def refine_photo(photo: Frame, references: list[_Reference], planes: _Planes,
                  settings: PoseRefinementSettings) -> PoseRefinement:
-    """Refine one photo (no depth needed) by guided feature matches on the layout planes."""
+    """Refine one photo (no depth needed) by corners tracked into references on the planes."""
     chosen = _choose_references(photo, references, planes, settings)
     if not chosen:
-        return _kept(photo, "no anchored reference frame sees what this photo sees")
-    for reference in chosen:
-        if reference.points is None:
-            _place_features(reference, planes, settings)
-    features = _features(photo, settings)
+        return _kept(photo, "no registered reference frame sees what this photo sees")
+    image = _photo_image(photo, settings)
     names = [r.frame.name for r in chosen]
     pose = photo.camera_to_world
-    for radius in (settings.search_radius_px, settings.final_radius_px):
-        pixels, points = _match_all(photo, pose, features, chosen, radius, settings)
-        if len(pixels) < settings.min_matches:
-            return _kept(photo, f"only {len(pixels)} feature matches on the layout planes "
-                                f"(need {settings.min_matches})", inliers=len(pixels),
+    for _ in range(settings.rounds):
+        labels = _corner_planes(photo, pose, image, planes)
+        matches = [m for m in (_tracked_matches(photo, pose, image, labels, r, planes, settings)
+                               for r in chosen) if m is not None and len(m)]
+        count = sum(len(m) for m in matches)
+        if count < settings.min_matches:
+            return _kept(photo, f"only {count} matches on the layout planes "
+                                f"(need {settings.min_matches})", inliers=count,
                          references=names)
-        pose, residual = _solve_pose(photo, pose, pixels, points, settings.robust_px)
-        inliers = residual < 3 * settings.robust_px
-        if inliers.sum() < settings.min_matches:
-            return _kept(photo, f"only {int(inliers.sum())} consistent matches",
-                         inliers=int(inliers.sum()), references=names)
-        pose, residual = _solve_pose(photo, pose, pixels[inliers], points[inliers],
-                                     settings.robust_px)
-    result = _result(photo, pose, REFINED, inliers=int(len(residual)),
-                     residual_px=float(np.median(residual)), references=names)
+        pose, errors = _solve_jointly(photo, matches, settings)
+        norms = np.concatenate([np.linalg.norm(e, axis=1) for e in errors])
+        inliers = int(np.sum(norms < 3 * settings.robust_px))
+        if inliers < settings.min_matches:
+            return _kept(photo, f"only {inliers} consistent matches", inliers=inliers,
+                         references=names)
+    names = [m.reference.frame.name for m in matches]
+    result = _result(photo, pose, REFINED, inliers=inliers,
+                     residual_px=float(np.median(norms[norms < 3 * settings.robust_px])),
+                     references=names)
     if result.residual_px > settings.max_median_residual_px:
         return _kept(photo, f"refused: matches disagree ({result.residual_px:.1f} px median "
                             "reprojection error)", inliers=result.inliers, references=names)
@@ -505,14 +702,11 @@ def refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
     Scan frames may be passed as photos too (C_sampled): they have depth.
     """
     planes = _Planes.of(layout)
-    registered = []
-    for number, frame in enumerate(r for r in references if r.depth is not None):
-        progress(0.5 * number / max(1, len(references)), f"Registering {frame.name} to the layout")
-        refinement, anchored = register_to_planes(frame, planes, settings)
-        registered.append(_Reference(refinement.frame, anchored, refinement))
+    registered = [_Reference(frame, planes, settings) for frame in references
+                  if frame.depth is not None]
     results = []
     for number, photo in enumerate(photos):
-        progress(0.5 + 0.5 * number / max(1, len(photos)), f"Refining the pose of {photo.name}")
+        progress(number / max(1, len(photos)), f"Refining the pose of {photo.name}")
         results.append(_refine_one(photo, registered, planes, settings))
     progress(1.0, "Poses refined")
     return results
