@@ -29,7 +29,7 @@ from scipy.sparse.linalg import cg, splu
 
 from ..image_sampling import sample_bilinear
 from ..triangle_mesh import TriangleMesh
-from .atlas import TextureAtlas
+from .atlas import PADDING_PX, TextureAtlas
 
 #: MVS-Texturing's weight of the smoothness term inside patches.
 SMOOTHNESS = 0.1
@@ -40,6 +40,10 @@ _REGULARISER = 1e-8
 #: Most seam samples per edge for the global colours, and their spacing for the local step.
 _MAX_EDGE_SAMPLES = 32
 _LOCAL_SAMPLE_SPACING_PX = 0.5
+#: How far (pixels) an outline texel may be from the border sample that fixes its change.
+_OUTLINE_REACH_PX = 2.0
+#: Margin (pixels) beyond the strip that holds the outline's reach and the atlas padding.
+_WINDOW_MARGIN_PX = int(_OUTLINE_REACH_PX) + 2 * PADDING_PX + 2
 #: Texel centres this close (in pixels) to a triangle's edge count as inside it.
 _EDGE_TOLERANCE = 1e-6
 #: Relative residual at which the Poisson strips are solved: the largest error measured was
@@ -422,11 +426,24 @@ def _level_locally(seams: _Seams, texels: dict[int, _PatchTexels], images: list[
 def _edit_patch(patch: _PatchTexels, region: np.ndarray, points: np.ndarray, seam: np.ndarray,
                 change: np.ndarray, strip_px: int) -> int:
     """Fix the patch's outline texels (half the jump across seams, none elsewhere), let the
-    change be harmonic in the strip, and add it; returns the number of texels solved."""
-    height, width = patch.inside.shape
-    eroded = ndimage.binary_erosion(patch.inside, _CROSS, border_value=0)
-    outline = np.flatnonzero(patch.inside & ~eroded)
-    fixed, on_seam = _outline_changes(patch, outline, points, seam, change)
+    change be harmonic in the strip, and add it; returns the number of texels solved.
+
+    The work is done in a window around the patch's seams: the strip, plus the outline's
+    reach and the atlas padding around the strip (texels of the rectangle farther from the
+    patch's triangles, which no lookup reaches, may keep their colour).
+    """
+    full_height, full_width = patch.inside.shape
+    texels = np.rint(points - [patch.x, patch.y]).astype(np.int64)
+    texels = np.clip(texels, 0, [full_width - 1, full_height - 1])
+    rows, columns = _seam_window(patch.inside.shape, texels[seam], strip_px + _WINDOW_MARGIN_PX)
+    inside = patch.inside[rows, columns]
+    height, width = inside.shape
+    texels -= [columns.start, rows.start]
+    within = ((texels >= 0) & (texels < [width, height])).all(axis=1)
+    eroded = ndimage.binary_erosion(inside, _CROSS, border_value=0)
+    outline = np.flatnonzero(inside & ~eroded)
+    fixed, on_seam = _outline_changes(inside, outline, texels[within], seam[within],
+                                      change[within])
     if not len(on_seam):
         return 0
     seam_outline = np.zeros((height, width), bool)
@@ -436,28 +453,49 @@ def _edit_patch(patch: _PatchTexels, region: np.ndarray, points: np.ndarray, sea
     if len(free):
         falloff = np.clip(1.0 - distance[free] / (strip_px + 1), 0.0, 1.0)
         fixed[free] = _harmonic(free, fixed, width, fixed[nearest[free]] * falloff[:, None])
-    edited = np.zeros(patch.inside.size, bool)
+    edited = np.zeros(inside.size + 1, bool)
     edited[on_seam] = edited[free] = True
-    touched = np.flatnonzero(edited[patch.nearest])
-    region[touched // width, touched % width] += fixed[patch.nearest[touched]].astype(np.float32)
+    source = _window_index(patch, rows, columns)
+    touched = np.flatnonzero(edited[source])
+    region[rows, columns][touched // width, touched % width] += \
+        fixed[source[touched]].astype(np.float32)
     return len(free)
 
 
-def _outline_changes(patch: _PatchTexels, outline: np.ndarray, points: np.ndarray,
+def _seam_window(shape: tuple[int, int], texels: np.ndarray, margin: int
+                 ) -> tuple[slice, slice]:
+    """Rows and columns of the rectangle within `margin` of the seam samples' texels (x, y)."""
+    low = np.maximum(texels.min(axis=0) - margin, 0)
+    high = np.minimum(texels.max(axis=0) + margin + 1, shape[::-1])
+    return slice(int(low[1]), int(high[1])), slice(int(low[0]), int(high[0]))
+
+
+def _window_index(patch: _PatchTexels, rows: slice, columns: slice) -> np.ndarray:
+    """Per texel of the window (flat), its nearest covered texel's flat index in the window,
+    or the window's size when that texel lies outside it."""
+    full_width = patch.inside.shape[1]
+    nearest = patch.nearest.reshape(patch.inside.shape)[rows, columns].ravel()
+    near_row, near_column = nearest // full_width - rows.start, nearest % full_width - columns.start
+    height, width = rows.stop - rows.start, columns.stop - columns.start
+    inside = (near_row >= 0) & (near_row < height) & (near_column >= 0) & (near_column < width)
+    return np.where(inside, near_row * width + near_column, height * width)
+
+
+def _outline_changes(inside: np.ndarray, outline: np.ndarray, texels: np.ndarray,
                      seam: np.ndarray, change: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per texel of the rectangle, the change fixed at the outline texels (the nearest border
-    sample's: half the jump on a seam, zero elsewhere), and the outline texels on a seam."""
-    height, width = patch.inside.shape
-    columns = np.clip(np.rint(points[:, 0] - patch.x), 0, width - 1).astype(np.int64)
-    rows = np.clip(np.rint(points[:, 1] - patch.y), 0, height - 1).astype(np.int64)
-    texel = rows * width + columns
-    seam_hits = np.bincount(texel[seam], minlength=patch.inside.size)
-    other_hits = np.bincount(texel[~seam], minlength=patch.inside.size)
+    """Per texel of the window, the change fixed at the outline texels (the nearest border
+    sample's, when one is within reach: half the jump on a seam, zero elsewhere), and the
+    outline texels on a seam; border samples are given by their texels (x, y)."""
+    height, width = inside.shape
+    texel = texels[:, 1] * width + texels[:, 0]
+    seam_hits = np.bincount(texel[seam], minlength=inside.size)
+    other_hits = np.bincount(texel[~seam], minlength=inside.size)
     sums = np.column_stack([np.bincount(texel[seam], weights=change[seam, c],
-                                        minlength=patch.inside.size) for c in range(3)])
-    source = _nearest((seam_hits + other_hits > 0).reshape(height, width))[0][outline]
-    on_seam = seam_hits[source] > other_hits[source]
-    fixed = np.zeros((patch.inside.size, 3))
+                                        minlength=inside.size) for c in range(3)])
+    source, distance = (part[outline] for part in
+                        _nearest((seam_hits + other_hits > 0).reshape(height, width)))
+    on_seam = (seam_hits[source] > other_hits[source]) & (distance <= _OUTLINE_REACH_PX)
+    fixed = np.zeros((inside.size + 1, 3))
     fixed[outline[on_seam]] = sums[source[on_seam]] / seam_hits[source[on_seam], None]
     return fixed, outline[on_seam]
 
