@@ -12,7 +12,7 @@ import importlib
 _MODULES = ("preferences", "panels.properties", "operators.import_scan",
             "operators.generate_sample_room", "operators.process_mesh", "operators.capture_plan",
             "operators.texturing", "operators.plane2image", "operators.post_texturing",
-            "operators.export", "panels.main_panel", "panels.plane2image_panel",
+            "operators.export", "operators.run_all", "panels.main_panel", "panels.plane2image_panel",
             "panels.post_texturing_panel", "panels.export_panel")
 
 

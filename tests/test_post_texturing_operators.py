@@ -7,6 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from recording_layout import RecordingLayout
+
 bpy = pytest.importorskip("bpy")
 cv2 = pytest.importorskip("cv2")
 
@@ -210,37 +212,6 @@ def test_changing_a_sample_parameter_re_tiles_the_plane_live(floor, tmp_path):
     np.testing.assert_allclose(image_pixels(floor)[..., :3], expected, atol=2 * STEP)
 
 
-ICONS = {i.identifier for i in
-         bpy.types.UILayout.bl_rna.functions["label"].parameters["icon"].enum_items}
-
-
-class FakeLayout:
-    """Stands in for a UILayout: checks each drawn property, operator and icon exists."""
-
-    def __init__(self, drawn: list):
-        self.drawn = drawn
-
-    def prop(self, data, name, **options):
-        assert name in data.bl_rna.properties, name
-        self.drawn.append(name)
-
-    def operator(self, idname, icon="NONE", **options):
-        group, name = idname.split(".")
-        assert hasattr(getattr(bpy.ops, group), name), idname
-        assert icon in ICONS, icon
-        self.drawn.append(idname)
-        return type("OperatorProperties", (), {})()
-
-    def label(self, text="", icon="NONE"):
-        assert icon in ICONS, icon
-        self.drawn.append(text)
-
-    def box(self):
-        return self
-
-    row = column = lambda self, **options: self
-
-
 @pytest.mark.parametrize("source", ["FILE", "PLANE"])
 def test_the_panel_draws_both_modes_under_the_roomrecon_tab(floor, source):
     from roomrecon_addon.panels.post_texturing_panel import ROOMRECON_PT_post_texturing
@@ -248,7 +219,7 @@ def test_the_panel_draws_both_modes_under_the_roomrecon_tab(floor, source):
     settings = bpy.context.scene.roomrecon_post_texturing
     settings.plane, settings.sample_source, settings.sample_plane = floor, source, floor
     drawn = []
-    panel = type("Panel", (), {"layout": FakeLayout(drawn)})()
+    panel = type("Panel", (), {"layout": RecordingLayout(drawn)})()
     ROOMRECON_PT_post_texturing.draw(panel, bpy.context)
     assert ROOMRECON_PT_post_texturing.bl_parent_id == "ROOMRECON_PT_main"
     assert {"roomrecon.replace_plane_image", "roomrecon.inpaint_plane",

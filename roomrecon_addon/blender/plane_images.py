@@ -103,13 +103,17 @@ def reload_undone_images(*args) -> None:
 
 def new_plane_image(plane: str, pixels: np.ndarray,
                     pixels_per_metre: float = PIXELS_PER_METRE) -> bpy.types.Image:
-    """The plane's image holding `pixels` (H, W, 4), created or replaced, with its properties."""
+    """The plane's image holding `pixels` (H, W, 4), with its properties. An existing image
+    of that name is replaced everywhere it is used, so the materials of reverted planes
+    show the new one."""
     name = plane_image_name(plane)
     height, width = pixels.shape[:2]
     existing = bpy.data.images.get(name)
-    if existing is not None:
-        bpy.data.images.remove(existing)
     image = bpy.data.images.new(name, width, height, alpha=True)
+    if existing is not None:
+        existing.user_remap(image)
+        bpy.data.images.remove(existing)
+        image.name = name
     image.alpha_mode = "STRAIGHT"
     image["rr_plane"] = plane
     image["rr_pixels_per_metre"] = float(pixels_per_metre)

@@ -84,6 +84,8 @@ class ROOMRECON_OT_export_room(bpy.types.Operator, ExportHelper):
             return {"CANCELLED"}
         for warning in result.warnings:
             self.report({"WARNING"}, warning)
+        context.scene.roomrecon.export_status = (f"{result.path.name}: "
+                                                 f"{len(result.plane_images)} plane images")
         self.report({"INFO"}, f"Exported {result.path} with {len(result.plane_images)} "
                               f"plane images")
         return {"FINISHED"}

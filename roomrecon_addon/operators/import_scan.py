@@ -19,7 +19,12 @@ class ROOMRECON_OT_import_scan(ImportSettingsProperties, bpy.types.Operator, Imp
     filter_glob: bpy.props.StringProperty(default="*.json;*.usdz", options={"HIDDEN"})
     filter_folder: bpy.props.BoolProperty(default=True, options={"HIDDEN"})
 
+    def invoke(self, context, event):
+        self._take_scene_settings(context.scene.roomrecon)
+        return ImportHelper.invoke(self, context, event)
+
     def execute(self, context):
+        self._take_scene_settings(context.scene.roomrecon)
         settings = self.import_settings()
         result = run_step(self, context, lambda progress: import_scan(
             context.scene, self.filepath, settings, progress))
@@ -30,6 +35,12 @@ class ROOMRECON_OT_import_scan(ImportSettingsProperties, bpy.types.Operator, Imp
             self.report({"WARNING"}, warning)
         self.report({"INFO"}, context.scene.roomrecon.import_status)
         return {"FINISHED"}
+
+    def _take_scene_settings(self, props) -> None:
+        """Import settings not given to the operator come from the scene (the panel's)."""
+        for name in ("story", "create_cameras", "import_mesh", "layout_path"):
+            if not self.properties.is_property_set(name):
+                setattr(self, name, getattr(props, name))
 
     def _store(self, props, scan, settings: ImportSettings) -> None:
         """Remember the scan and its figures on the scene for the panel and later steps."""

@@ -20,7 +20,8 @@ ENGINE_ITEMS = (
 
 
 class ROOMRECON_OT_plane_to_image(bpy.types.Operator):
-    """Render or bake each wall, the floor and the ceiling of the textured room to an image"""
+    """Render or bake each wall, the floor and the ceiling of the textured room to an image
+    (engine and resolution from the panel unless given)"""
 
     bl_idname = "roomrecon.plane_to_image"
     bl_label = "Plane2Image"
@@ -37,6 +38,9 @@ class ROOMRECON_OT_plane_to_image(bpy.types.Operator):
 
     def execute(self, context):
         props = context.scene.roomrecon
+        for name in ("engine", "pixels_per_metre"):
+            if not self.properties.is_property_set(name):
+                setattr(self, name, getattr(props.plane2image, name))
 
         def work(progress):
             textured = textured_object()
@@ -51,8 +55,9 @@ class ROOMRECON_OT_plane_to_image(bpy.types.Operator):
         images = run_step(self, context, work)
         if images is None:
             return {"CANCELLED"}
-        self.report({"INFO"}, f"{len(images)} plane images at {self.pixels_per_metre:g} px/m "
-                              f"({self.engine})")
+        props.plane2image_status = (f"{len(images)} plane images at "
+                                    f"{self.pixels_per_metre:g} px/m ({self.engine})")
+        self.report({"INFO"}, props.plane2image_status)
         return {"FINISHED"}
 
 

@@ -8,8 +8,9 @@ from bpy_extras.io_utils import ImportHelper
 from ..blender.datablocks import undone_on_error
 from ..blender.plane_images import (find_plane_image, plane_images, read_image_file,
                                     reload_undone_images)
-from ..blender.post_texturing import (apply_sample, inpaint_plane_image, reload_plane_image,
-                                      replace_plane_image, sample_from_plane)
+from ..blender.post_texturing import (apply_sample, inpaint_plane_image, post_texture_planes,
+                                      reload_plane_image, replace_plane_image,
+                                      sample_from_plane)
 from ..core.errors import RoomReconError
 from ..core.post_texturing.sample_mode import SampleSettings
 from ..preferences import onnx_model_path
@@ -95,6 +96,31 @@ class ROOMRECON_OT_inpaint_plane(bpy.types.Operator):
             progress(0.0, f"Inpainting {image.name}")
             filled = inpaint_plane_image(image, self.method, model or None, self.radius)
             return f"{image.name}: {filled} untextured pixels filled ({self.method})"
+
+        return _run(self, context, work)
+
+
+class ROOMRECON_OT_inpaint_all_planes(bpy.types.Operator):
+    """Fill the untextured pixels of every plane image (planes with no texture at all are
+    left for SampleMode)"""
+
+    bl_idname = "roomrecon.inpaint_all_planes"
+    bl_label = "Inpaint All"
+    bl_options = {"REGISTER", "UNDO"}
+
+    method: bpy.props.EnumProperty(name="Method", default="telea", items=INPAINT_METHODS)
+
+    @classmethod
+    def poll(cls, context):
+        return bool(plane_images())
+
+    def execute(self, context):
+        model = onnx_model_path(context)
+
+        def work(progress):
+            progress(0.0, "Inpainting the plane images")
+            done = post_texture_planes(self.method, model or None)
+            return f"{len(done)} plane images post-textured ({self.method})"
 
         return _run(self, context, work)
 
@@ -227,7 +253,7 @@ class ROOMRECON_OT_apply_sample_mode(SampleParameters, bpy.types.Operator):
 
 
 classes = (ROOMRECON_OT_replace_plane_image, ROOMRECON_OT_inpaint_plane,
-           ROOMRECON_OT_edit_plane_image, ROOMRECON_OT_reload_plane_image,
+           ROOMRECON_OT_inpaint_all_planes, ROOMRECON_OT_edit_plane_image, ROOMRECON_OT_reload_plane_image,
            ROOMRECON_OT_apply_sample_mode)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
 _UNDO_HANDLERS = (bpy.app.handlers.undo_post, bpy.app.handlers.redo_post)

@@ -3,7 +3,7 @@
 import bpy
 
 from ..blender.revert import PLANES_COLLECTION, plane_image_node
-from .main_panel import RoomReconSidebar
+from .main_panel import RoomReconSidebar, draw_step_status
 
 
 class ROOMRECON_PT_export(RoomReconSidebar, bpy.types.Panel):
@@ -24,6 +24,7 @@ class ROOMRECON_PT_export(RoomReconSidebar, bpy.types.Panel):
         row = layout.row()
         row.enabled = bool(planes)
         row.operator("roomrecon.export_room", icon="EXPORT")
+        draw_step_status(layout, context, "export", context.scene.roomrecon.export_status)
 
 
 classes = (ROOMRECON_PT_export,)

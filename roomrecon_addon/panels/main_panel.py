@@ -2,6 +2,24 @@
 
 import bpy
 
+from ..core.pipeline_steps import DONE, FAILED, STALE
+
+_STATE_LOOK = {DONE: ("Done", "CHECKMARK"), STALE: ("Stale: an earlier step or a setting "
+                                                    "changed", "TIME"),
+               FAILED: ("Failed", "CANCEL")}
+
+
+def draw_step_status(layout, context, step: str, figures: str = "") -> None:
+    """A step's state and, when it has run, its result figures."""
+    state = getattr(context.scene.roomrecon.steps, step)
+    if state not in _STATE_LOOK:
+        layout.label(text="Not run yet", icon="DOT")
+        return
+    text, icon = _STATE_LOOK[state]
+    layout.label(text=text, icon=icon)
+    if figures and state != FAILED:
+        layout.label(text=figures)
+
 
 class RoomReconSidebar:
     """Where every RoomRecon panel lives: the 3D Viewport's sidebar, tab RoomRecon."""
@@ -19,7 +37,11 @@ class ROOMRECON_PT_main(RoomReconSidebar, bpy.types.Panel):
 
     def draw(self, context):
         props = context.scene.roomrecon
-        self.layout.label(text=props.scan_path or "No scan imported", icon="FILE_FOLDER")
+        layout = self.layout
+        layout.label(text=props.scan_path or "No scan imported", icon="FILE_FOLDER")
+        row = layout.row(align=True)
+        row.operator("roomrecon.run_all", icon="PLAY")
+        row.prop(props, "export_path", text="")
 
 
 class ROOMRECON_PT_import(RoomReconSidebar, bpy.types.Panel):
@@ -35,10 +57,11 @@ class ROOMRECON_PT_import(RoomReconSidebar, bpy.types.Panel):
         row = layout.row(align=True)
         row.operator("roomrecon.import_scan", icon="IMPORT")
         row.operator("roomrecon.generate_sample_room", text="Sample Room", icon="HOME")
+        layout.prop(props, "layout_path")
+        draw_step_status(layout, context, "import", props.import_status)
         if not props.scan_format:
             return
         column = layout.column(align=True)
-        column.label(text=props.import_status)
         if props.wall_count:
             row = column.row(align=True)
             row.prop(props, "floor_height", emboss=False)
@@ -69,8 +92,7 @@ class ROOMRECON_PT_mesh_processing(RoomReconSidebar, bpy.types.Panel):
         for name in ("wall_points_per_metre", "floor_grid", "separate_objects"):
             column.prop(settings, name)
         layout.operator("roomrecon.process_mesh", icon="MOD_REMESH")
-        if props.mesh_status:
-            layout.label(text=props.mesh_status)
+        draw_step_status(layout, context, "mesh", props.mesh_status)
 
 
 class ROOMRECON_PT_capture_plan(RoomReconSidebar, bpy.types.Panel):
@@ -96,8 +118,7 @@ class ROOMRECON_PT_capture_plan(RoomReconSidebar, bpy.types.Panel):
         row.operator("roomrecon.toggle_capture_guides", icon="HIDE_OFF")
         row.operator("roomrecon.mark_captured", icon="CHECKMARK")
         layout.operator("roomrecon.assign_photos", icon="IMAGE_DATA")
-        if props.capture_status:
-            layout.label(text=props.capture_status)
+        draw_step_status(layout, context, "capture", props.capture_status)
 
 
 class ROOMRECON_PT_texturing(RoomReconSidebar, bpy.types.Panel):
@@ -125,8 +146,7 @@ class ROOMRECON_PT_texturing(RoomReconSidebar, bpy.types.Panel):
             column.prop(settings, "colormap_iterations")
             column.prop(settings, "colormap_edge_m")
         layout.operator("roomrecon.texture", icon="TEXTURE")
-        if props.texturing_status:
-            layout.label(text=props.texturing_status)
+        draw_step_status(layout, context, "texturing", props.texturing_status)
 
 
 classes = (ROOMRECON_PT_main, ROOMRECON_PT_import, ROOMRECON_PT_mesh_processing,

@@ -3,7 +3,7 @@
 import bpy
 
 from ..blender.plane_images import plane_images
-from .main_panel import RoomReconSidebar
+from .main_panel import RoomReconSidebar, draw_step_status
 
 
 class ROOMRECON_PT_plane2image(RoomReconSidebar, bpy.types.Panel):
@@ -15,7 +15,12 @@ class ROOMRECON_PT_plane2image(RoomReconSidebar, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        layout.operator_menu_enum("roomrecon.plane_to_image", "engine", icon="RENDER_STILL")
+        props = context.scene.roomrecon
+        column = layout.column(align=True)
+        column.prop(props.plane2image, "engine")
+        column.prop(props.plane2image, "pixels_per_metre")
+        layout.operator("roomrecon.plane_to_image", icon="RENDER_STILL")
+        draw_step_status(layout, context, "plane2image", props.plane2image_status)
         images = plane_images()
         if not images:
             layout.label(text="No plane images yet")

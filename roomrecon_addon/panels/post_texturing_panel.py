@@ -7,7 +7,7 @@ from ..blender.plane_images import is_plane_image
 from ..blender.post_texturing import kept_sample, preview_sample
 from ..core.errors import RoomReconError
 from ..operators.post_texturing import INPAINT_METHODS, SAMPLE_SOURCES, SampleParameters
-from .main_panel import RoomReconSidebar
+from .main_panel import RoomReconSidebar, draw_step_status
 
 _PREVIEWED = ("width_m", "height_m", "offset_m", "angle_deg", "gap_colour")
 
@@ -64,6 +64,10 @@ class ROOMRECON_PT_post_texturing(RoomReconSidebar, bpy.types.Panel):
     def draw(self, context):
         settings = context.scene.roomrecon_post_texturing
         layout = self.layout
+        row = layout.row(align=True)
+        row.operator("roomrecon.inpaint_all_planes", icon="BRUSH_DATA").method = \
+            settings.inpaint_method
+        draw_step_status(layout, context, "post_texturing")
         layout.prop(settings, "plane")
         if settings.plane is None:
             layout.label(text="Choose a plane image (RR plane ...)", icon="INFO")

@@ -4,30 +4,36 @@ import dataclasses
 
 import bpy
 
-from ..core.settings import AcquisitionSettings, ImportSettings, MeshSettings, TexturingSettings
+from ..blender.step_status import mark_settings_changed
+from ..core.pipeline_steps import STATES, STEPS
+from ..core.settings import (AcquisitionSettings, ImportSettings, MeshSettings,
+                             Plane2ImageSettings, TexturingSettings)
 
 
-def _blender_property(field: dataclasses.Field):
+def _blender_property(field: dataclasses.Field, update):
     """A bpy property mirroring one settings field: its type, default and help."""
     label = field.name.replace("_deg", "").replace("_", " ").title()
-    help_text = field.metadata.get("help", "")
+    common = {"name": label, "default": field.default,
+              "description": field.metadata.get("help", ""), "update": update}
     if field.metadata.get("choices"):
         items = [(choice, choice, "") for choice in field.metadata["choices"]]
-        return bpy.props.EnumProperty(name=label, items=items, default=field.default,
-                                      description=help_text)
+        return bpy.props.EnumProperty(items=items, **common)
     if field.type in (bool, "bool"):
-        return bpy.props.BoolProperty(name=label, default=field.default, description=help_text)
+        return bpy.props.BoolProperty(**common)
     if field.type in (int, "int"):
-        return bpy.props.IntProperty(name=label, default=field.default, description=help_text)
+        return bpy.props.IntProperty(**common)
     if field.type in (str, "str"):
-        return bpy.props.StringProperty(name=label, default=field.default, description=help_text)
-    return bpy.props.FloatProperty(name=label, default=field.default, description=help_text,
-                                   precision=3)
+        return bpy.props.StringProperty(**common)
+    return bpy.props.FloatProperty(precision=3, **common)
 
 
-def settings_group(settings_type: type, name: str) -> type:
-    """A PropertyGroup with one property per field of a core settings dataclass."""
+def settings_group(settings_type: type, name: str, step: str) -> type:
+    """A PropertyGroup with one property per field of a core settings dataclass; changing
+    one makes `step` and the later steps stale."""
     fields = dataclasses.fields(settings_type)
+
+    def changed(self, context) -> None:
+        mark_settings_changed(context.scene, step)
 
     def to_settings(self):
         return settings_type(**{f.name: getattr(self, f.name) for f in fields})
@@ -37,14 +43,23 @@ def settings_group(settings_type: type, name: str) -> type:
             setattr(self, f.name, getattr(settings, f.name))
 
     return type(name, (bpy.types.PropertyGroup,), {
-        "__annotations__": {f.name: _blender_property(f) for f in fields},
+        "__annotations__": {f.name: _blender_property(f, changed) for f in fields},
         "__doc__": settings_type.__doc__, "to_settings": to_settings,
         "from_settings": from_settings})
 
 
-RoomReconMeshSettings = settings_group(MeshSettings, "RoomReconMeshSettings")
-RoomReconCaptureSettings = settings_group(AcquisitionSettings, "RoomReconCaptureSettings")
-RoomReconTexturingSettings = settings_group(TexturingSettings, "RoomReconTexturingSettings")
+RoomReconMeshSettings = settings_group(MeshSettings, "RoomReconMeshSettings", "mesh")
+RoomReconCaptureSettings = settings_group(AcquisitionSettings, "RoomReconCaptureSettings",
+                                          "capture")
+RoomReconTexturingSettings = settings_group(TexturingSettings, "RoomReconTexturingSettings",
+                                            "texturing")
+RoomReconPlane2ImageSettings = settings_group(Plane2ImageSettings,
+                                              "RoomReconPlane2ImageSettings", "plane2image")
+_STATE_ITEMS = [(state, state.title(), "") for state in STATES]
+RoomReconStepStates = type("RoomReconStepStates", (bpy.types.PropertyGroup,), {
+    "__doc__": "Each pipeline step's state: not run, done, stale or failed.",
+    "__annotations__": {step: bpy.props.EnumProperty(name=label, items=_STATE_ITEMS)
+                        for step, label in STEPS.items()}})
 
 
 class ImportSettingsProperties:
@@ -92,11 +107,19 @@ class RoomReconSceneProperties(ImportSettingsProperties, bpy.types.PropertyGroup
     recaptured_path: bpy.props.StringProperty(name="Photos", subtype="DIR_PATH",
                                               description="Folder of photos taken along the plan")
     texturing: bpy.props.PointerProperty(type=RoomReconTexturingSettings)
+    plane2image: bpy.props.PointerProperty(type=RoomReconPlane2ImageSettings)
+    plane2image_status: bpy.props.StringProperty(name="Plane2Image Status")
+    steps: bpy.props.PointerProperty(type=RoomReconStepStates)
+    export_status: bpy.props.StringProperty(name="Export Status")
+    export_path: bpy.props.StringProperty(
+        name="Export To", subtype="FILE_PATH",
+        description="The .glb Run All exports to; empty: <scan>_roomrecon/room.glb beside the "
+                    "scan")
     texturing_status: bpy.props.StringProperty(name="Texturing Status")
 
 
 classes = (RoomReconMeshSettings, RoomReconCaptureSettings, RoomReconTexturingSettings,
-           RoomReconSceneProperties)
+           RoomReconPlane2ImageSettings, RoomReconStepStates, RoomReconSceneProperties)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
 
 

@@ -1,0 +1,104 @@
+"""roomrecon.run_all: run the steps that are not done yet, in order, each through its own
+operator. In the UI it is modal: one step per timer tick, progress in the status bar, and Esc
+cancels after the step that is running. In background mode it runs straight through."""
+
+from pathlib import Path
+
+import bpy
+
+from ..blender.step_status import step_states
+from ..core.pipeline_steps import STEPS, to_run
+
+#: The operators that make up each step when run in order.
+STEP_OPERATORS = {"import": ("import_scan",), "mesh": ("process_mesh",),
+                  "capture": ("plan_capture",), "texturing": ("texture",),
+                  "plane2image": ("plane_to_image",), "post_texturing": ("inpaint_all_planes",),
+                  "export": ("revert_planes", "export_room")}
+
+
+def default_export_path(scan_path: str) -> Path:
+    """Where Run All exports when no path is set: beside the scan, never inside it."""
+    scan = Path(bpy.path.abspath(scan_path))
+    folder = scan if scan.is_dir() else scan.parent
+    return folder.parent / f"{folder.name}_roomrecon" / "room.glb"
+
+
+def run_step_operators(context, step: str) -> bool:
+    """Run one step's operators; False when one of them did not finish."""
+    props = context.scene.roomrecon
+    for name in STEP_OPERATORS[step]:
+        operator = getattr(bpy.ops.roomrecon, name)
+        arguments = {}
+        if name == "import_scan":
+            arguments["filepath"] = bpy.path.abspath(props.scan_path)
+        elif name == "export_room":
+            arguments["filepath"] = bpy.path.abspath(props.export_path) if props.export_path \
+                else str(default_export_path(props.scan_path))
+        try:
+            if operator(**arguments) != {"FINISHED"}:
+                return False
+        except RuntimeError:
+            return False
+    return True
+
+
+class ROOMRECON_OT_run_all(bpy.types.Operator):
+    """Run every step that is not done yet (stale, failed or never run), in pipeline order"""
+
+    bl_idname = "roomrecon.run_all"
+    bl_label = "Run All"
+
+    @classmethod
+    def poll(cls, context):
+        return bool(context.scene.roomrecon.scan_path)
+
+    def execute(self, context):
+        for step in to_run(step_states(context.scene)):
+            if not run_step_operators(context, step):
+                self.report({"ERROR"}, f"Run All stopped: {STEPS[step]} failed")
+                return {"CANCELLED"}
+        self.report({"INFO"}, "Run All: every step is done")
+        return {"FINISHED"}
+
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        self._steps = to_run(step_states(context.scene))
+        self._total = max(1, len(self._steps))
+        window_manager = context.window_manager
+        self._timer = window_manager.event_timer_add(0.1, window=context.window)
+        window_manager.modal_handler_add(self)
+        window_manager.progress_begin(0, 100)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._finish(context)
+            self.report({"WARNING"}, "Run All cancelled")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        if not self._steps:
+            self._finish(context)
+            self.report({"INFO"}, "Run All: every step is done")
+            return {"FINISHED"}
+        step = self._steps.pop(0)
+        done = self._total - len(self._steps) - 1
+        context.window_manager.progress_update(int(100 * done / self._total))
+        context.workspace.status_text_set(f"RoomRecon Run All: {STEPS[step]} "
+                                          f"({done + 1} of {self._total}; Esc cancels)")
+        if not run_step_operators(context, step):
+            self._finish(context)
+            self.report({"ERROR"}, f"Run All stopped: {STEPS[step]} failed")
+            return {"CANCELLED"}
+        return {"RUNNING_MODAL"}
+
+    def _finish(self, context) -> None:
+        window_manager = context.window_manager
+        window_manager.event_timer_remove(self._timer)
+        window_manager.progress_end()
+        context.workspace.status_text_set(None)
+
+
+classes = (ROOMRECON_OT_run_all,)
+register, unregister = bpy.utils.register_classes_factory(classes)

@@ -1,0 +1,64 @@
+"""The N-panel: one sub-panel per step in pipeline order, each with its state; settings that
+make later steps stale; and Run All, which runs the remaining steps through their operators."""
+
+from __future__ import annotations
+
+import pytest
+
+bpy = pytest.importorskip("bpy")
+pytest.importorskip("open3d")
+
+from recording_layout import draw  # noqa: E402
+
+
+def sub_panels() -> list:
+    """The registered RoomRecon sub-panels, in registration (= sidebar) order."""
+    return [cls for cls in bpy.types.Panel.__subclasses__()
+            if getattr(cls, "bl_parent_id", "") == "ROOMRECON_PT_main"]
+
+
+def test_one_sub_panel_per_step_in_pipeline_order(addon):
+    from roomrecon_addon.core.pipeline_steps import STEPS
+
+    assert [panel.bl_label for panel in sub_panels()] == list(STEPS.values())
+    main = draw(bpy.types.ROOMRECON_PT_main, bpy.context)
+    assert "roomrecon.run_all" in main and "export_path" in main
+    for panel in sub_panels():
+        assert "Not run yet" in draw(panel, bpy.context), panel.bl_label
+
+
+def test_states_follow_runs_failures_and_setting_changes(addon, small_sample_scan):
+    steps = bpy.context.scene.roomrecon.steps
+    assert bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan)) == {"FINISHED"}
+    assert (getattr(steps, "import"), steps.mesh) == ("DONE", "NONE")
+    with pytest.raises(RuntimeError, match="Process Mesh first"):
+        bpy.ops.roomrecon.texture()
+    assert steps.texturing == "FAILED"
+    assert "Failed" in draw(bpy.types.ROOMRECON_PT_texturing, bpy.context)
+    assert bpy.ops.roomrecon.process_mesh() == {"FINISHED"}
+    assert steps.mesh == "DONE" and steps.texturing == "FAILED"
+    drawn = draw(bpy.types.ROOMRECON_PT_mesh_processing, bpy.context)
+    assert "Done" in drawn and any("kept" in text for text in drawn)
+    bpy.context.scene.roomrecon.mesh.voxel_size = 0.03
+    assert steps.mesh == "STALE" and getattr(steps, "import") == "DONE"
+
+
+def test_run_all_runs_the_remaining_steps_and_exports_the_room(addon, small_sample_scan,
+                                                                tmp_path):
+    from roomrecon_addon.core.gltf_check import summarize
+
+    props = bpy.context.scene.roomrecon
+    assert bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan)) == {"FINISHED"}
+    props.plane2image.pixels_per_metre = 100.0
+    props.texturing.pose_refinement = "off"
+    props.export_path = str(tmp_path / "out" / "room.glb")
+    assert bpy.ops.roomrecon.run_all() == {"FINISHED"}
+    assert {getattr(props.steps, step) for step in
+            ("import", "mesh", "capture", "texturing", "plane2image", "post_texturing",
+             "export")} == {"DONE"}
+    assert summarize(tmp_path / "out" / "room.glb").mesh_count == 6
+    props.texturing.smoothness = 0.5
+    assert (props.steps.capture, props.steps.texturing, props.steps.export) == \
+        ("DONE", "STALE", "STALE")
+    drawn = draw(bpy.types.ROOMRECON_PT_texturing, bpy.context)
+    assert any(text.startswith("Stale") for text in drawn)
