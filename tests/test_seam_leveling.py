@@ -163,6 +163,26 @@ def test_untextured_faces_keep_their_borders_and_nothing_outside_patches_changes
     np.testing.assert_array_equal(leveled.untextured, labels == 0)
 
 
+def test_borders_against_untextured_faces_keep_their_colour_inside_the_strip():
+    """The top of the wall is untextured; 26 px beside the seam, inside a 40 px strip, the
+    texture moves except where it meets the untextured faces."""
+    mesh = wall()
+    centroids = mesh.face_centroids()
+    labels = np.where(centroids[:, 1] < 1.0, 1, 2)
+    labels[centroids[:, 2] > 1.5] = 0
+    views = [photo((2.2, 0.8, 1.0)), photo((2.2, 1.2, 1.0), lambda p: 0.1)]
+    atlas = atlas_of(mesh, labels, views)
+    leveled, _ = local_seam_leveling(mesh, atlas, strip_px=40)
+    change = np.abs(vertex_colours(mesh, leveled)[0] - vertex_colours(mesh, atlas)[0]).max(axis=1)
+    corners = mesh.vertices[mesh.faces[~atlas.untextured]].reshape(-1, 3)
+    beside_seam = np.isclose(np.abs(corners[:, 1] - 1.0), 0.25)
+    on_border = beside_seam & np.isclose(corners[:, 2], 1.5)
+    inside = beside_seam & np.isclose(corners[:, 2], 1.0)
+    assert on_border.any() and inside.any()
+    assert change[on_border].max() < 0.1 * LEVEL
+    assert change[inside].min() > 2 * LEVEL
+
+
 def split_atlas(atlas: TextureAtlas) -> TextureAtlas:
     """The same atlas with its second patch moved into an image of its own."""
     patch = atlas.patches[1]
