@@ -4,17 +4,21 @@ A centimetre of pose error erases the advantage of sharp photos, so every photo'
 refined (6-DoF, small) against what the exact layout planes predict:
 
 1. Reference frames with depth (the scan's frames) are registered to the layout planes by a
-   robust point-to-plane ICP; furniture and clutter are rejected by distance. Directions the
-   planes do not constrain (along a wall when no second wall is seen) stay at the tracked pose
-   through a prior, and a reference counts as anchored only when its posterior spread is small.
-2. A photo's SIFT features are matched to the anchored references' features near where the
-   layout predicts them (guided matching: repetitive tiles and planks stay unambiguous). Each
-   reference feature is a 3-D point on a layout plane (ray-plane intersection, checked against
-   the reference's depth so furniture is dropped), so the photo's pose follows from a robust
-   Gauss-Newton PnP over those points, re-matched once with a tight radius.
+   robust point-to-plane ICP (furniture and clutter rejected by distance, noise weighted by
+   the depth the plane predicts). Directions the seen planes leave free (along a wall when no
+   second wall is seen) stay at the tracked pose through a prior; the result is a pose and its
+   information matrix.
+2. A photo's corners (Shi-Tomasi, per tile) are tracked by Lucas-Kanade into references that
+   are warped into the photo's view by the homography each layout plane induces, so only the
+   small pose error is left to find, at any viewing angle and on repetitive tiles or planks.
+   References are picked greedily to cover what the photo sees; tracks must pass a backward
+   check, and reference points whose depth disagrees with the plane (furniture) are dropped.
+3. One Gauss-Newton over the photo's pose and its references' poses (each held by its
+   registration's information) minimises the reprojection of the references' plane points
+   in the photo, with Huber weights; it is tracked and solved twice.
 
 The refinement never mutates its inputs; each result says how far the pose moved and why a pose
-was kept when there was too little to match.
+was kept (too few matches, matches that disagree, or an implausibly large change).
 """
 
 from __future__ import annotations
@@ -403,9 +407,9 @@ def _choose_references(photo: Frame, references: list[_Reference], planes: _Plan
     """Registered references that together see what the photo sees, each part twice if
     possible: picked greedily by the footprint points they add least covered so far."""
     footprint = _footprint(photo, planes, settings.footprint_samples)
-    if not len(footprint) or not references:
+    candidates = [r for r in references if r.tracked.image_path != photo.image_path]
+    if not len(footprint) or not candidates:
         return []
-    candidates = references
     seen = np.array([_sees(r, footprint, planes, settings) for r in candidates])
     coverage, chosen = np.zeros(len(footprint)), []
     for _ in range(settings.max_references):
@@ -455,21 +459,19 @@ class _Matches:
         return _project(photo, photo_pose, points) - self.photo_pixels
 
 
-def _solve_jointly(photo: Frame, matches: list[_Matches], settings: PoseRefinementSettings
-                   ) -> tuple[np.ndarray, list[np.ndarray]]:
+def _solve_jointly(photo: Frame, matches: list[_Matches], photo_prior: np.ndarray,
+                   settings: PoseRefinementSettings) -> tuple[np.ndarray, list[np.ndarray]]:
     """The photo's pose and its references' poses that best explain the matches.
 
     Gauss-Newton over all of them: each reference keeps its registration to the planes as a
     Gaussian prior (its information matrix), so a reference pins the photo only in the
     directions its planes constrain, and the photo in turn corrects a reference along a
     direction its planes leave free. Matches are weighted by Huber IRLS, and those beyond 3
-    robust widths are dropped after the first iteration. Returns the photo pose and each
-    reference's final reprojection errors (px).
+    robust widths are dropped after the first iteration. `photo_prior` is the information of
+    the photo's starting pose. Returns the photo pose and each reference's final reprojection
+    errors (px).
     """
     count = len(matches)
-    photo_prior = np.diag(np.concatenate([
-        np.full(3, np.radians(settings.photo_prior_rotation_deg) ** -2),
-        np.full(3, settings.photo_prior_translation_m ** -2)]))
     pose = photo.camera_to_world
     references = [m.reference.frame.camera_to_world for m in matches]
     offsets = np.zeros((1 + count, 6))
@@ -638,15 +640,28 @@ def _tracked_matches(photo: Frame, pose: np.ndarray, image: _PhotoImage, labels:
     return _Matches(reference, *(np.concatenate(part) for part in zip(*found)))
 
 
+def _photo_prior(settings: PoseRefinementSettings) -> np.ndarray:
+    """The information of a photo's reported pose: its expected rotation and translation error."""
+    return np.diag(np.concatenate([np.full(3, np.radians(settings.photo_prior_rotation_deg) ** -2),
+                                   np.full(3, settings.photo_prior_translation_m ** -2)]))
+
+
 def refine_photo(photo: Frame, references: list[_Reference], planes: _Planes,
-                 settings: PoseRefinementSettings) -> PoseRefinement:
-    """Refine one photo (no depth needed) by corners tracked into references on the planes."""
+                 settings: PoseRefinementSettings, start: Frame | None = None,
+                 prior: np.ndarray | None = None) -> PoseRefinement:
+    """Refine one photo (no depth needed) by corners tracked into references on the planes.
+
+    The solve starts from `start` (the photo itself by default) held by `prior` (by default
+    the photo's expected error); the change is reported from the photo's own pose.
+    """
+    start = start or photo
+    prior = _photo_prior(settings) if prior is None else prior
     chosen = _choose_references(photo, references, planes, settings)
     if not chosen:
         return _kept(photo, "no registered reference frame sees what this photo sees")
     image = _photo_image(photo, settings)
     names = [r.frame.name for r in chosen]
-    pose = photo.camera_to_world
+    pose = start.camera_to_world
     for _ in range(settings.rounds):
         labels = _corner_planes(photo, pose, image, planes)
         matches = [m for m in (_tracked_matches(photo, pose, image, labels, r, planes, settings)
@@ -656,7 +671,7 @@ def refine_photo(photo: Frame, references: list[_Reference], planes: _Planes,
             return _kept(photo, f"only {count} matches on the layout planes "
                                 f"(need {settings.min_matches})", inliers=count,
                          references=names)
-        pose, errors = _solve_jointly(photo, matches, settings)
+        pose, errors = _solve_jointly(start, matches, prior, settings)
         norms = np.concatenate([np.linalg.norm(e, axis=1) for e in errors])
         inliers = int(np.sum(norms < 3 * settings.robust_px))
         if inliers < settings.min_matches:
@@ -679,16 +694,20 @@ def refine_photo(photo: Frame, references: list[_Reference], planes: _Planes,
 
 def _refine_one(photo: Frame, references: list[_Reference], planes: _Planes,
                 settings: PoseRefinementSettings) -> PoseRefinement:
-    """Depth registration when it pins the pose down, else feature matching.
-
-    A registration that leaves a direction free is not used: on the simulated room it moved
-    exact photo poses by several millimetres (far walls, noisy depth).
-    """
-    if photo.depth is not None:
-        registration, anchored = register_to_planes(photo, planes, settings)
-        if anchored:
-            return registration
-    return refine_photo(photo, references, planes, settings)
+    """A photo with depth is registered to the planes first; then its corners are tracked
+    into the references, starting from that registration and held by its information (so the
+    planes it sees keep their say). A registration alone is used when tracking finds too
+    little and the registration constrains every direction."""
+    if photo.depth is None:
+        return refine_photo(photo, references, planes, settings)
+    registration, anchored, information = _register(photo, planes, settings)
+    if not registration.moved:
+        return refine_photo(photo, references, planes, settings)
+    tracked = refine_photo(photo, references, planes, settings, registration.frame, information)
+    if tracked.moved or not anchored:
+        return tracked
+    registration.reason = f"registered to the planes only ({tracked.reason})"
+    return registration
 
 
 def refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
@@ -698,7 +717,7 @@ def refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
 
     `references` (frames with depth, typically the scan's) are registered to the planes
     first. A photo with a depth map is registered the same way; when that leaves a direction
-    unconstrained (or it has no depth), its features are matched to the anchored references.
+    unconstrained (or it has no depth), its corners are tracked into the other references.
     Scan frames may be passed as photos too (C_sampled): they have depth.
     """
     planes = _Planes.of(layout)
