@@ -104,3 +104,19 @@ def test_scan_frames_register_to_the_planes_they_see(small_sample_scan):
     assert np.median(np.array(after)[:, 0]) < 0.004
     assert np.median(np.array(after)[:, 0]) < 0.5 * np.median(np.array(before)[:, 0])
 
+
+
+def test_scan_frames_refined_as_photos_get_closer_to_the_truth(small_sample_scan):
+    """The C_sampled case: frames with depth start from their registration to the planes and
+    are then tracked into the other frames."""
+    scan = load_scan(small_sample_scan)
+    truth = json.loads((Path(small_sample_scan) / "gt" / "frames.json").read_text())["frames"]
+    true_poses = {t["name"]: np.array(t["true_camera_to_world"]) for t in truth}
+    frames = scan.frames[::6]
+    results = refine_poses(frames, scan.layout, scan.frames)
+    before = np.array([pose_error(f.camera_to_world, true_poses[f.name]) for f in frames])
+    after = np.array([pose_error(r.frame.camera_to_world, true_poses[r.frame.name])
+                      for r in results])
+    assert sum(r.moved for r in results) >= 0.8 * len(frames)
+    assert np.median(after[:, 0]) < 0.5 * np.median(before[:, 0])
+    assert np.median(after[:, 1]) < 0.5 * np.median(before[:, 1])
