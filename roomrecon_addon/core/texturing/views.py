@@ -37,7 +37,7 @@ class ViewSettings:
 
     max_angle_deg: float = 45.0
     margin_px: float = 2.0
-    depth_tolerance_m: float = 0.25
+    depth_tolerance_m: float = 0.10
     depth_tolerance_ratio: float = 0.03
     data_term: str = "gmi"
     occlusion_offset_m: float = 0.01
