@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 
 from roomrecon_addon.core.formats import load_scan
-from roomrecon_addon.core.texturing.pose_refinement import (PoseRefinementSettings, refine_poses,
-                                                            register_to_planes, _Planes)
+from roomrecon_addon.core.texturing.pose_refinement import refine_poses, register_to_planes
 
 #: Capture-plan cameras facing two walls and the floor of the sample room (5 x 4 x 2.6 m).
 PLAN = [([0.31, 2.0, 1.3], [1.0, 0.0, 0.0]), ([1.25, 2.93, 1.3], [0.0, -1.0, 0.0]),
@@ -92,10 +91,9 @@ def test_a_photo_with_nothing_to_match_keeps_its_pose(recaptured, tmp_path):
 def test_scan_frames_register_to_the_planes_they_see(small_sample_scan):
     scan = load_scan(small_sample_scan)
     truth = json.loads((Path(small_sample_scan) / "gt" / "frames.json").read_text())["frames"]
-    planes = _Planes.of(scan.layout)
     before, after = [], []
     for frame, true in zip(scan.frames, truth):
-        result, anchored = register_to_planes(frame, planes, PoseRefinementSettings())
+        result, anchored = register_to_planes(frame, scan.layout)
         if anchored:
             before.append(pose_error(frame.camera_to_world, np.array(true["true_camera_to_world"])))
             after.append(pose_error(result.frame.camera_to_world,

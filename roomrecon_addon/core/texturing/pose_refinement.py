@@ -83,7 +83,7 @@ class PoseRefinementSettings:
     #: The photos' expected pose error: a weak prior that keeps the joint solve well posed.
     photo_prior_translation_m: float = 0.05
     photo_prior_rotation_deg: float = 2.0
-    solve_iterations: int = 8
+    solve_iterations: int = 5
     #: A change larger than this is refused (the matches are more likely wrong than the pose).
     max_translation_m: float = 0.15
     max_rotation_deg: float = 3.0
@@ -260,14 +260,15 @@ def _residual_sigma(local: np.ndarray, pose: np.ndarray, planes: _Planes, index:
     return np.maximum(sigma_z * np.abs(along), 1e-4)
 
 
-def register_to_planes(frame: Frame, planes: _Planes, settings: PoseRefinementSettings
+def register_to_planes(frame: Frame, layout: Layout,
+                       settings: PoseRefinementSettings = PoseRefinementSettings()
                        ) -> tuple[PoseRefinement, bool]:
     """Robust point-to-plane ICP of a frame's depth map against the layout planes.
 
     Returns the refinement and whether the pose is anchored (every direction constrained).
     A Gaussian prior at the tracked pose holds directions the seen planes leave free.
     """
-    refinement, anchored, _ = _register(frame, planes, settings)
+    refinement, anchored, _ = _register(frame, _Planes.of(layout), settings)
     return refinement, anchored
 
 
