@@ -169,25 +169,24 @@ class _Reference:
     def __init__(self, tracked: Frame, planes: "_Planes", settings: "PoseRefinementSettings"):
         self.tracked = tracked
         self._planes, self._settings = planes, settings
-        self._registration: tuple[PoseRefinement, bool, np.ndarray] | None = None
 
-    def _registered(self) -> tuple[PoseRefinement, bool, np.ndarray]:
-        if self._registration is None:
-            self._registration = _register(self.tracked, self._planes, self._settings)
-        return self._registration
+    @cached_property
+    def _registration(self) -> tuple[PoseRefinement, bool, np.ndarray]:
+        return _register(self.tracked, self._planes, self._settings)
 
     @property
     def refinement(self) -> PoseRefinement:
         """The registration to the planes (its frame carries the registered pose)."""
-        return self._registered()[0]
+        return self._registration[0]
 
     @property
     def frame(self) -> Frame:
         return self.refinement.frame
 
     @property
-    def anchored(self) -> bool:
-        return self._registered()[1]
+    def information(self) -> np.ndarray:
+        """6x6 information (inverse covariance) of the registered rotation and translation."""
+        return self._registration[2]
 
     @cached_property
     def depth(self) -> np.ndarray:
@@ -198,11 +197,6 @@ class _Reference:
     def grey(self) -> np.ndarray:
         """The image in grey, full resolution."""
         return _grey(self.tracked, 10 ** 6)[0]
-
-    @property
-    def information(self) -> np.ndarray:
-        """6x6 information (inverse covariance) of the registered rotation and translation."""
-        return self._registered()[2]
 
 
 def _rotation_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -647,7 +641,7 @@ def _photo_prior(settings: PoseRefinementSettings) -> np.ndarray:
                                    np.full(3, settings.photo_prior_translation_m ** -2)]))
 
 
-def refine_photo(photo: Frame, references: list[_Reference], planes: _Planes,
+def _refine_photo(photo: Frame, references: list[_Reference], planes: _Planes,
                  settings: PoseRefinementSettings, start: Frame | None = None,
                  prior: np.ndarray | None = None) -> PoseRefinement:
     """Refine one photo (no depth needed) by corners tracked into references on the planes.
@@ -700,11 +694,11 @@ def _refine_one(photo: Frame, references: list[_Reference], planes: _Planes,
     planes it sees keep their say). A registration alone is used when tracking finds too
     little and the registration constrains every direction."""
     if photo.depth is None:
-        return refine_photo(photo, references, planes, settings)
+        return _refine_photo(photo, references, planes, settings)
     registration, anchored, information = _register(photo, planes, settings)
     if not registration.moved:
-        return refine_photo(photo, references, planes, settings)
-    tracked = refine_photo(photo, references, planes, settings, registration.frame, information)
+        return _refine_photo(photo, references, planes, settings)
+    tracked = _refine_photo(photo, references, planes, settings, registration.frame, information)
     if tracked.moved or not anchored:
         return tracked
     registration.reason = f"registered to the planes only ({tracked.reason})"
