@@ -93,6 +93,18 @@ def test_global_leveling_closes_a_constant_brightness_jump():
     assert report.global_unknowns == len(mesh.vertices) + 9
 
 
+def test_an_edge_between_two_planes_is_a_colour_edge_and_is_not_leveled():
+    """The same jump, but the two halves are different semantic parts (say a wall and a
+    door frame's object): nothing is leveled, the atlas comes back unchanged."""
+    mesh = wall()
+    atlas, _ = two_views(lambda p: 0.1, mesh)
+    parts = replace(mesh, labels=np.where(mesh.face_centroids()[:, 1] < WALL_M / 2, 0, -1))
+    leveled, report = level_seams(parts, atlas)
+    assert report.seam_edges == 0
+    for before, after in zip(atlas.images, leveled.images):
+        np.testing.assert_array_equal(before, after)
+
+
 def test_global_leveling_follows_a_brightness_ramp_along_the_seam():
     mesh = wall()
     atlas, _ = two_views(lambda p: 0.02 + 0.04 * p[..., 2], mesh)

@@ -127,6 +127,10 @@ class TexturingSettings:
     global_leveling: bool = setting(True, "Even out colour between patches (per-vertex "
                                           "least squares)")
     local_leveling: bool = setting(True, "Poisson-blend a strip along each patch border")
+    seam_strip_px: int = setting(20, "Width of the Poisson-blended strip along each seam "
+                                     "(pixels)")
+    seam_smoothness: float = setting(0.1, "Global leveling: how smooth the colour correction "
+                                          "is inside a patch")
     pose_refinement: str = setting("auto", "Refine the texture photos' poses against the "
                                            "layout: auto is on for ours-* methods",
                                    ("auto", "on", "off"))

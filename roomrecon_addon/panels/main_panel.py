@@ -139,7 +139,8 @@ class ROOMRECON_PT_texturing(RoomReconSidebar, bpy.types.Panel):
             column.prop(settings, name)
         column = layout.column(align=True)
         column.label(text="Seams and poses")
-        for name in ("global_leveling", "local_leveling", "pose_refinement", "chart_search_px"):
+        for name in ("global_leveling", "local_leveling", "seam_strip_px", "seam_smoothness",
+                     "pose_refinement", "chart_search_px"):
             column.prop(settings, name)
         if settings.method == "colormapopt":
             column = layout.column(align=True)

@@ -106,11 +106,14 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
     if settings.global_leveling or settings.local_leveling:
         progress(0.85, "Leveling seams")
         with clock.step("seam_leveling"):
-            from .seam_leveling import level_seams
+            from .seam_leveling import level_seams, seam_colour_jump
 
-            atlas, report = level_seams(mesh, atlas, global_leveling=settings.global_leveling,
-                                        local_leveling=settings.local_leveling)
-            leveling = asdict(report)
+            jump = seam_colour_jump(mesh, atlas)
+            atlas, report = level_seams(mesh, atlas, settings.global_leveling,
+                                        settings.local_leveling, settings.seam_strip_px,
+                                        settings.seam_smoothness)
+            leveling = dict(asdict(report), jump_before=jump,
+                            jump_after=seam_colour_jump(mesh, atlas))
     return TexturingResult(settings.method, mesh, atlas, photos, selection, pose_changes,
                            clock.timings_ms, leveling)
 

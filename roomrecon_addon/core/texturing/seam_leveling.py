@@ -14,7 +14,9 @@ Borders against untextured faces or the mesh boundary keep their own colour. The
 as the change of the texture, which is harmonic in the strip: the same system as the guided
 Poisson equation.
 
-Only patches on a seam are touched; every step is vectorised per patch.
+Only patches on a seam are touched; every step is vectorised per patch. Edges between two
+semantic parts of M_combined (a wall and the floor, two walls, a plane and an object) are real
+colour edges, not seams: they are left alone.
 """
 
 from __future__ import annotations
@@ -198,18 +200,29 @@ def _seams(mesh: TriangleMesh, atlas: TextureAtlas) -> _Seams:
     for index, patch in enumerate(atlas.patches):
         face_patch[patch.faces] = index
     side_a, side_b = face_patch[face[pairs[:, 0]]], face_patch[face[pairs[:, 1]]]
-    seam = (side_a >= 0) & (side_b >= 0) & (side_a != side_b)
-    seam_pairs = pairs[seam]
+    crease = _between_planes(mesh, face[pairs[:, 0]], face[pairs[:, 1]])
+    across = (side_a >= 0) & (side_b >= 0) & (side_a != side_b)
+    seam_pairs = pairs[across & ~crease]
     unpaired = np.ones(3 * count, bool)
     unpaired[pairs.ravel()] = False
     lone = np.nonzero(unpaired & (face_patch[face] >= 0))[0]
     against_untextured = np.concatenate([pairs[(side_a >= 0) & (side_b < 0), 0],
                                          pairs[(side_b >= 0) & (side_a < 0), 1]])
-    keep = np.concatenate([lone, against_untextured])
+    keep = np.concatenate([lone, against_untextured, pairs[across & crease].ravel()])
     borders = np.concatenate([seam_pairs, seam_pairs[:, ::-1],
                               np.column_stack([keep, np.full(len(keep), -1)])])
     return _Seams(face_patch, atlas.face_atlas, face, start, end, _corner_pixels(atlas),
                   seam_pairs, borders)
+
+
+def _between_planes(mesh: TriangleMesh, first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """Whether each face pair straddles two semantic parts (wall and floor, two walls, a
+    plane and an object). The colour really changes there, and a pose error of a pixel or
+    two makes each side sample the other's colour, so leveling across would tint whole
+    patches: such edges are treated as borders, not seams."""
+    if mesh.labels is None:
+        return np.zeros(len(first), bool)
+    return mesh.labels[first] != mesh.labels[second]
 
 
 def _corner_pixels(atlas: TextureAtlas) -> np.ndarray:
