@@ -94,11 +94,16 @@ class PoseRefinement:
     """One frame's refined pose: a copy of the frame, the change applied and how it went."""
 
     frame: Frame
+    #: The change applied: how far the camera centre moved and how much it turned.
     translation_m: float
     rotation_deg: float
+    #: REFINED (a new pose) or KEPT (the original pose, see `reason`).
     status: str
+    #: Matches that agreed with the solution (or depth points, for a registration alone).
     inliers: int = 0
+    #: Median reprojection error of those matches in the photo (px).
     residual_px: float = float("nan")
+    #: The reference frames matched (or the planes seen, for a registration alone).
     references: list[str] = field(default_factory=list)
     reason: str = ""
 
@@ -691,17 +696,19 @@ def _refine_one(photo: Frame, references: list[_Reference], planes: _Planes,
                 settings: PoseRefinementSettings) -> PoseRefinement:
     """A photo with depth is registered to the planes first; then its corners are tracked
     into the references, starting from that registration and held by its information (so the
-    planes it sees keep their say). A registration alone is used when tracking finds too
-    little and the registration constrains every direction."""
+    planes it sees keep their say). When tracking finds too little, the registration alone
+    is used: the directions its planes leave free stay where they were."""
     if photo.depth is None:
         return _refine_photo(photo, references, planes, settings)
-    registration, anchored, information = _register(photo, planes, settings)
+    registration, _, information = _register(photo, planes, settings)
     if not registration.moved:
         return _refine_photo(photo, references, planes, settings)
-    tracked = _refine_photo(photo, references, planes, settings, registration.frame, information)
-    if tracked.moved or not anchored:
+    tracked = _refine_photo(photo, references, planes, settings, registration.frame,
+                            information)
+    if tracked.moved:
         return tracked
-    registration.reason = f"registered to the planes only ({tracked.reason})"
+    registration.reason = f"registered to the planes only ({tracked.reason}); " \
+                          + (registration.reason or "every direction constrained")
     return registration
 
 
