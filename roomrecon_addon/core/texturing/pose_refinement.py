@@ -136,9 +136,8 @@ class _Planes:
 
     def inside(self, points: np.ndarray, margin: float) -> np.ndarray:
         """(N, planes): whether each point lies within each plane's rectangle (plus margin)."""
-        offset = points[:, None, :] - self.centers[None]
-        along = np.abs(np.einsum("npk,pk->np", offset, self.rights))
-        across = np.abs(np.einsum("npk,pk->np", offset, self.ups))
+        along = np.abs(points @ self.rights.T - np.einsum("pk,pk->p", self.centers, self.rights))
+        across = np.abs(points @ self.ups.T - np.einsum("pk,pk->p", self.centers, self.ups))
         half = self.half_sizes + margin
         return (along <= half[:, 0]) & (across <= half[:, 1])
 
