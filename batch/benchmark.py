@@ -7,6 +7,7 @@
     python batch/benchmark.py texture [--runs 3] [--methods ours-mvstex,mvstex,...]
     python batch/benchmark.py plane2image [--runs 3] [--engines WORKBENCH,CYCLES_BAKE,EEVEE]
     python batch/benchmark.py export [--runs 3]
+    python batch/benchmark.py paper [--rooms sample,lshape,open] [--real] [--json FILE]
 
 Speed figures are medians of several runs, printed beside their targets.
 """
@@ -68,6 +69,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     plane2image.add_argument("--engines", default="WORKBENCH,CYCLES_BAKE")
     export = commands.add_parser("export", help="time the glTF export of the sample room")
     export.add_argument("--runs", type=int, default=3)
+    paper = commands.add_parser("paper", help="the paper's Table 1 and texturing times")
+    paper.add_argument("--rooms", default="sample,lshape,open")
+    paper.add_argument("--methods", default=",".join(PAPER_TEXTURING_S))
+    paper.add_argument("--real", action="store_true",
+                       help="also the real scan, with every tenth frame held out")
+    paper.add_argument("--json", type=Path, default=REPO / "out" / "benchmark" / "paper.json")
     simulate = commands.add_parser("simulate", help="time the generation of a simulated scan")
     simulate.add_argument("--room", default="sample")
     simulate.add_argument("--runs", type=int, default=3)
@@ -251,6 +258,40 @@ def run_capture(args: argparse.Namespace) -> int:
     return 0
 
 
+def cached_room_scan(room: str) -> Path:
+    """A built-in room simulated with the default capture (as `make demo` does), cached."""
+    if room == "sample":
+        return cached_sample_scan("sample-room", 120)
+    from roomrecon_addon.blender.simulated_scan import generate_scan
+    from roomrecon_addon.core.simulation.capture import CaptureSettings
+
+    folder = SAMPLE_CACHE / f"{room}-room"
+    if not (folder / "scan.json").is_file():
+        print(f"simulating {folder} ...", flush=True)
+        generate_scan(room, folder, 0, CaptureSettings(), overwrite=True)
+    return folder
+
+
+def run_paper(args: argparse.Namespace) -> int:
+    """Every method on the simulated rooms (and the real scan): the paper's tables."""
+    import paper_tables
+
+    rooms, methods = args.rooms.split(","), args.methods.split(",")
+    scans = {room: cached_room_scan(room) for room in rooms}
+    results = paper_tables.simulated_tables(rooms, methods, scans)
+    real = None
+    real_scan = REPO.parent / "shared" / "realdata" / "roomscanalpha"
+    if args.real:
+        if not real_scan.is_dir():
+            print(f"--real skipped: {real_scan} is absent")
+        else:
+            real = paper_tables.real_tables(real_scan, methods)
+    paper_tables.print_tables(results)
+    paper_tables.write_results(args.json, results, real)
+    print(f"\nwritten to {args.json}")
+    return 0
+
+
 def texturing_inputs(scan_dir: Path):
     """M_combined, C_sampled and C_recaptured (default placement and pose noise, cached in
     .cache/) of a simulated scan."""
@@ -418,7 +459,8 @@ def main(argv: list[str]) -> int:
     try:
         return {"planes": run_planes, "simulate": run_simulate, "mesh": run_mesh,
                 "capture": run_capture, "texture": run_texture,
-                "plane2image": run_plane2image, "export": run_export}[args.command](args)
+                "plane2image": run_plane2image, "export": run_export,
+                "paper": run_paper}[args.command](args)
     except RoomReconError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

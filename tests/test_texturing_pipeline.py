@@ -110,3 +110,24 @@ def test_vertex_colours_bake_into_an_atlas_that_reproduces_them():
                          0.5 + 0.1 * points[:, 1] - 0.1 * points[:, 2]], -1)
     assert seen.mean() > 0.9
     np.testing.assert_allclose(image[seen], expected, atol=0.02)
+
+
+def test_a_textured_wall_rendered_from_its_photo_pose_gives_the_photo_back(tmp_path):
+    """Local evaluation's renderer: the atlas seen through the camera that made it shows what
+    that camera saw, and the depth is the distance along the optical axis."""
+    from roomrecon_addon.core.metrics import psnr
+    from roomrecon_addon.core.texturing.atlas import build_atlas
+    from roomrecon_addon.core.texturing.view_rendering import render_view
+
+    mesh = wall(cells=8)
+    pose = looking_at(np.array([1.6, 1.0, 1.0]), np.array([0.0, 1.0, 1.0]))
+    photograph(tmp_path / "photo.png", pose)
+    camera = Frame("photo", tmp_path / "photo.png", K, pose, 0.0)
+    photo = load_rgb(camera)
+    atlas = build_atlas(mesh, np.ones(mesh.face_count, int), [camera], [photo])
+    view = render_view(mesh, atlas, camera)
+    seen = view.textured(atlas)
+    assert seen.mean() > 0.5  # the 2 m wall fills the middle of an 80 degree view from 1.6 m
+    assert psnr(view.image, photo, seen) > 35.0
+    np.testing.assert_allclose(view.depth[seen], 1.6, atol=1e-4)
+    assert np.all(view.faces[~seen] == -1)

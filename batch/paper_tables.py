@@ -1,0 +1,234 @@
+"""The paper's Table 1 and texturing-time table on simulated rooms (and a hold-out evaluation
+on the real scan), for `batch/benchmark.py paper`.
+
+Global: each method's Plane2Image (Workbench) of every wall against gt/planes, where the
+texture is and no furniture stands in front. Local: M_textured rendered (by ray casting) at
+the simulator's curated gt/local poses against the sharp photos taken there, where the
+photo sees a layout plane and the model has texture. Real scan: every tenth frame is held
+out of the whole pipeline, and the model rendered at its pose is compared with it where the
+model has texture and the frame's depth agrees with the rendered depth.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+#: The paper's Table 1 (global and local means) and its texturing times (s).
+PAPER = {
+    "colormapopt": {"global": {"psnr": 16.09, "ssim": 0.77, "st_lpips": 0.25, "blur": 0.44},
+                    "local": {"psnr": 20.19, "ssim": 0.84, "st_lpips": 0.17, "blur": 0.25},
+                    "texturing_s": 78.50},
+    "mvstex": {"global": {"psnr": 17.09, "ssim": 0.80, "st_lpips": 0.19, "blur": 0.33},
+               "local": {"psnr": 20.87, "ssim": 0.86, "st_lpips": 0.10, "blur": 0.22},
+               "texturing_s": 8.48},
+    "seamlesstex": {"global": {"psnr": 17.61, "ssim": 0.81, "st_lpips": 0.18, "blur": 0.34},
+                    "local": {"psnr": 21.32, "ssim": 0.87, "st_lpips": 0.09, "blur": 0.23},
+                    "texturing_s": 32.62},
+    "ours-mvstex": {"global": {"psnr": 20.35, "ssim": 0.91, "st_lpips": 0.11, "blur": 0.29},
+                    "local": {"psnr": 21.35, "ssim": 0.86, "st_lpips": 0.09, "blur": 0.20},
+                    "texturing_s": 3.23},
+    "ours-seamlesstex": {"global": {"psnr": 20.80, "ssim": 0.92, "st_lpips": 0.10,
+                                    "blur": 0.29},
+                         "local": {"psnr": 21.33, "ssim": 0.86, "st_lpips": 0.09, "blur": 0.20},
+                         "texturing_s": 4.44}}
+METRICS = ("psnr", "ssim", "st_lpips", "blur")
+
+
+def textured_planes(scan, result, folder: Path) -> dict:
+    """Plane2Image (Workbench) of a texturing result, scored against gt/planes."""
+    import bpy
+
+    from roomrecon_addon.blender.plane2image import render_plane_images, write_plane_pngs
+    from roomrecon_addon.blender.scene_building import new_collection
+    from roomrecon_addon.blender.texturing import TEXTURED_COLLECTION, textured_object
+    from roomrecon_addon.core.plane_evaluation import evaluate_planes
+    from roomrecon_addon.core.plane_frames import layout_plane_frames
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    obj = textured_object(result.mesh, result.atlas,
+                          new_collection(bpy.context.scene, TEXTURED_COLLECTION),
+                          len(scan.layout.walls))
+    write_plane_pngs(render_plane_images(obj, layout_plane_frames(scan.layout)), folder)
+    planes = evaluate_planes(scan.root, folder)["planes"]
+    return {name: metrics for name, metrics in planes.items() if name.startswith("wall_")}
+
+
+def local_views(scan_dir: Path, result) -> list[dict]:
+    """The model at each gt/local pose against the photo there, on the layout planes."""
+    from roomrecon_addon.core.formats import load_scan
+    from roomrecon_addon.core.formats.jsondoc import load_json
+    from roomrecon_addon.core.metrics import image_metrics
+    from roomrecon_addon.core.simulation.capture import pixel_rays
+    from roomrecon_addon.core.simulation.geometry import room_geometry
+    from roomrecon_addon.core.simulation.room import room_from_document
+    from roomrecon_addon.core.texturing.view_rendering import render_view
+    from roomrecon_addon.core.texturing.views import load_rgb
+
+    geometry = room_geometry(room_from_document(load_json(scan_dir / "gt" / "room.json")))
+    rows = []
+    for frame in load_scan(scan_dir / "gt" / "local").frames:
+        k = frame.intrinsics
+        grid_rows, grid_columns = np.mgrid[0:k.height, 0:k.width]
+        origins, directions, _ = pixel_rays(k, frame.camera_to_world, grid_columns, grid_rows)
+        _, ids = geometry.cast(origins, directions)
+        on_plane = ((ids >= 0) & (ids < geometry.first_box_id)).reshape(k.height, k.width)
+        view = render_view(result.mesh, result.atlas, frame)
+        layout_face = result.mesh.labels[np.maximum(view.faces, 0)] >= 0
+        mask = on_plane & view.textured(result.atlas) & layout_face
+        if mask.mean() > 0.05:
+            rows.append(image_metrics(view.image, load_rgb(frame), mask))
+    return rows
+
+
+def held_out_views(frames, result) -> list[dict]:
+    """The model at real held-out frames' poses against those photos, where the model has
+    texture on a layout plane and the frame's depth agrees with the rendered depth."""
+    import cv2
+
+    from roomrecon_addon.core.metrics import psnr, ssim
+    from roomrecon_addon.core.texturing.view_rendering import render_view
+    from roomrecon_addon.core.texturing.views import load_rgb
+
+    rows = []
+    for frame in frames:
+        view = render_view(result.mesh, result.atlas, frame)
+        mask = view.textured(result.atlas) & (result.mesh.labels[np.maximum(view.faces, 0)] >= 0)
+        if frame.depth is not None:
+            k = frame.intrinsics
+            depth = cv2.resize(frame.load_depth().astype(np.float32), (k.width, k.height),
+                               interpolation=cv2.INTER_NEAREST)
+            mask &= (depth > 0) & (np.abs(depth - view.depth) < 0.1 + 0.03 * depth)
+        if mask.mean() > 0.05:
+            photo = load_rgb(frame)
+            rows.append({"psnr": psnr(view.image, photo, mask),
+                         "ssim": ssim(view.image, photo, mask)})
+    return rows
+
+
+def spread(rows: list[dict]) -> dict:
+    """Mean and standard deviation of each metric over rows ("unavailable" ones skipped)."""
+    summary = {}
+    for metric in METRICS:
+        values = [row[metric] for row in rows if isinstance(row.get(metric), float)
+                  and np.isfinite(row[metric])]
+        summary[metric] = ({"mean": statistics.mean(values),
+                            "std": statistics.pstdev(values)} if values else "unavailable")
+    return summary
+
+
+def simulated_tables(rooms: list[str], methods: list[str], scans: dict[str, Path]) -> dict:
+    """Every method on every simulated room: global and local metrics, texturing time."""
+    from benchmark import texturing_inputs
+    from roomrecon_addon.core.settings import TexturingSettings
+    from roomrecon_addon.core.texturing.pipeline import method_photos, texture_mesh
+    from roomrecon_addon.core.texturing.views import open3d_ray_blocker
+
+    table = {method: {"global_rows": [], "local_rows": [], "times": []} for method in methods}
+    for room in rooms:
+        scan, combined, sampled, recaptured = texturing_inputs(scans[room])
+        references = [scan.frames[i] for i in sampled]
+        for method in methods:
+            settings = TexturingSettings(method=method)
+            photos = method_photos(settings, scan.frames, sampled, recaptured)
+            start = time.perf_counter()
+            result = texture_mesh(combined, photos, settings, scan.layout,
+                                  open3d_ray_blocker(combined), references)
+            table[method]["times"].append(time.perf_counter() - start)
+            with tempfile.TemporaryDirectory() as folder:
+                walls = textured_planes(scan, result, Path(folder))
+            table[method]["global_rows"] += list(walls.values())
+            table[method]["local_rows"] += local_views(scans[room], result)
+            psnrs = [m["psnr"] for m in walls.values()]
+            print(f"  {room:7s} {method:17s} texturing {table[method]['times'][-1]:6.2f} s, "
+                  f"walls PSNR {statistics.mean(psnrs):5.2f} dB", flush=True)
+    return {method: {"global": spread(t["global_rows"]), "local": spread(t["local_rows"]),
+                     "texturing_s": statistics.mean(t["times"])}
+            for method, t in table.items()}
+
+
+def real_tables(scan_dir: Path, methods: list[str]) -> dict:
+    """Every method on the real scan, every tenth frame held out: hold-out PSNR and SSIM."""
+    import bpy
+
+    from roomrecon_addon.blender.capture_planning import bvh_line_of_sight
+    from roomrecon_addon.blender.mesh_io import read_mesh_file
+    from roomrecon_addon.blender.mesh_processing import mathutils_cdt
+    from roomrecon_addon.core.capture_plan import plan_capture
+    from roomrecon_addon.core.formats import load_scan
+    from roomrecon_addon.core.frame_sampling import frame_blurriness, sample_sharp_frames
+    from roomrecon_addon.core.mesh_processing import (MeshProcessingSettings, original_mesh,
+                                                      process_mesh)
+    from roomrecon_addon.core.recapture import nearest_frames
+    from roomrecon_addon.core.settings import AcquisitionSettings, TexturingSettings
+    from roomrecon_addon.core.texturing.pipeline import method_photos, texture_mesh
+    from roomrecon_addon.core.texturing.views import open3d_ray_blocker
+    from roomrecon_addon.core.timing import StepClock
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scan = load_scan(scan_dir)
+    held_out = scan.frames[::10]
+    scan.frames = [f for i, f in enumerate(scan.frames) if i % 10]
+    settings = MeshProcessingSettings()
+    processed = process_mesh(scan.layout, original_mesh(scan, settings.fusion, read_mesh_file),
+                             settings, mathutils_cdt, StepClock())
+    blur = [frame_blurriness(f) for f in scan.frames]
+    sampled = sample_sharp_frames(scan.frames, blur)
+    plan = plan_capture(scan.layout, scan.k_average(),
+                        line_of_sight=bvh_line_of_sight(processed.filtered))
+    chosen = sorted({a.frame for a in nearest_frames(plan, scan.frames, blur,
+                                                      AcquisitionSettings().assignment())
+                     if a.frame is not None})
+    recaptured = [scan.frames[i] for i in chosen]
+    combined = processed.combined
+    table = {}
+    for method in methods:
+        settings = TexturingSettings(method=method)
+        photos = method_photos(settings, scan.frames, sampled, recaptured)
+        result = texture_mesh(combined, photos, settings, scan.layout,
+                              open3d_ray_blocker(combined), [scan.frames[i] for i in sampled])
+        rows = held_out_views(held_out, result)
+        table[method] = {"local": {m: s for m, s in spread(rows).items()
+                                   if m in ("psnr", "ssim")}, "views": len(rows)}
+        psnr = table[method]["local"]["psnr"]
+        print(f"  real    {method:17s} hold-out PSNR "
+              f"{psnr['mean'] if isinstance(psnr, dict) else float('nan'):5.2f} dB over "
+              f"{len(rows)} of {len(held_out)} held-out frames", flush=True)
+    return table
+
+
+def cell(value) -> str:
+    """mean (±std) of a spread entry."""
+    if not isinstance(value, dict):
+        return f"{'n/a':>14s}"
+    return f"{value['mean']:6.2f} (±{value['std']:4.2f})"
+
+
+def print_tables(results: dict) -> None:
+    """Table 1 (local and global) and the texturing-time table, ours beside the paper's."""
+    for scope in ("global", "local"):
+        print(f"\n{scope} texture quality: ours mean (std) [the paper's mean]")
+        print(f"{'method':17s} " + " ".join(f"{m:>23s}" for m in METRICS))
+        for method, row in results.items():
+            paper = PAPER.get(method, {}).get(scope, {})
+            cells = [f"{cell(row[scope][m])} [{paper.get(m, float('nan')):5.2f}]"
+                     for m in METRICS]
+            print(f"{method:17s} " + " ".join(f"{c:>23s}" for c in cells))
+    print("\ntexturing time (s): ours on this machine / the paper's 12-core desktop")
+    for method, row in results.items():
+        paper = PAPER.get(method, {}).get("texturing_s", float("nan"))
+        print(f"{method:17s} {row['texturing_s']:7.2f} / {paper:6.2f}")
+
+
+def write_results(path: Path, results: dict, real: dict | None) -> None:
+    """The tables as JSON: {"methods": {name: {"global", "local", "texturing_s"}}, "real"}."""
+    document = {"methods": results, "paper": PAPER}
+    if real is not None:
+        document["real"] = real
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(document, indent=1))
