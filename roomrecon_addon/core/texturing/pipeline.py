@@ -17,7 +17,6 @@ from ..settings import TexturingSettings
 from ..timing import StepClock
 from ..triangle_mesh import TriangleMesh
 from .atlas import TextureAtlas, build_atlas
-from .mrf import NONE
 from .view_selection import SelectionSettings, ViewSelection, select_face_views
 from .views import RayBlocked, ViewSettings, load_rgb
 
@@ -87,14 +86,14 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
         return TexturingResult(settings.method, textured, atlas, photos, None, pose_changes,
                                clock.timings_ms)
     with clock.step("view_selection"):
+        images = [load_rgb(photo) for photo in photos]
         selection = select_face_views(
             mesh, photos, blocked,
             ViewSettings(max_angle_deg=settings.max_angle_deg, data_term=settings.data_term),
             SelectionSettings(settings.smoothness, settings.outlier_removal),
-            lambda f, t: progress(0.1 + 0.6 * f, t))
+            lambda f, t: progress(0.1 + 0.6 * f, t), images)
     progress(0.7, "Building the atlas")
     with clock.step("atlas"):
-        images = _chosen_images(photos, selection.labels)
         shifts = None
         if settings.method.endswith("seamlesstex"):
             from .chart_alignment import align_charts
@@ -116,12 +115,6 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
                             jump_after=seam_colour_jump(mesh, atlas))
     return TexturingResult(settings.method, mesh, atlas, photos, selection, pose_changes,
                            clock.timings_ms, leveling)
-
-
-def _chosen_images(photos: list[Frame], labels: np.ndarray) -> list[np.ndarray | None]:
-    """The RGB images of the photos some face chose; None for the others."""
-    chosen = set((np.unique(labels[labels != NONE]) - 1).tolist())
-    return [load_rgb(photo) if index in chosen else None for index, photo in enumerate(photos)]
 
 
 def _refined(photos: list[Frame], layout: Layout, references: list[Frame]

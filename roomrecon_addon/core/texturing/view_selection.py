@@ -46,9 +46,10 @@ def label_problem(mesh: TriangleMesh, candidates: Candidates, smoothness: float)
 def select_face_views(mesh: TriangleMesh, frames: list[Frame], blocked: RayBlocked | None,
                       view_settings: ViewSettings = ViewSettings(),
                       settings: SelectionSettings = SelectionSettings(),
-                      progress: Callable[[float, str], None] = lambda f, t: None) -> ViewSelection:
+                      progress: Callable[[float, str], None] = lambda f, t: None,
+                      images: list[np.ndarray] | None = None) -> ViewSelection:
     """Candidates per face, optional photometric outlier removal, then LBP + ICM."""
-    candidates = view_candidates(mesh, frames, blocked, view_settings, progress)
+    candidates = view_candidates(mesh, frames, blocked, view_settings, progress, images)
     if settings.outlier_removal:
         candidates = remove_photometric_outliers(candidates)
     progress(0.9, "Selecting views")

@@ -112,20 +112,23 @@ def load_rgb(frame: Frame) -> np.ndarray:
 
 def view_candidates(mesh: TriangleMesh, frames: list[Frame], blocked: RayBlocked | None,
                     settings: ViewSettings = ViewSettings(),
-                    progress: Callable[[float, str], None] = lambda f, t: None) -> Candidates:
-    """Every (face, view) pair that passes the candidate tests, with its data quality."""
+                    progress: Callable[[float, str], None] = lambda f, t: None,
+                    images: list[np.ndarray] | None = None) -> Candidates:
+    """Every (face, view) pair that passes the candidate tests, with its data quality.
+    `images` are the frames' RGB images when already loaded (else each is read here)."""
     corners = mesh.vertices[mesh.faces]
     centroids, normals = corners.mean(axis=1), mesh.face_normals()
     parts = []
     for index, frame in enumerate(frames):
         progress(index / max(1, len(frames)), f"Visibility in {frame.name}")
+        image = images[index] if images is not None else load_rgb(frame)
         parts.append(_frame_candidates(mesh, corners, centroids, normals, frame, index,
-                                       blocked, settings))
+                                       blocked, settings, image))
     return Candidates(*(np.concatenate([p[i] for p in parts]) for i in range(4)))
 
 
 def _frame_candidates(mesh, corners, centroids, normals, frame: Frame, index: int, blocked,
-                      settings: ViewSettings):
+                      settings: ViewSettings, image: np.ndarray):
     k = frame.intrinsics
     to_camera = frame.camera_center - centroids
     distance = np.linalg.norm(to_camera, axis=1)
@@ -143,7 +146,6 @@ def _frame_candidates(mesh, corners, centroids, normals, frame: Frame, index: in
         faces = faces[_unoccluded(mesh, faces, frame, blocked, settings)]
     if len(faces) and frame.depth is not None:
         faces = faces[_depth_consistent(frame, centroids[faces], settings)]
-    image = load_rgb(frame)
     samples = np.einsum("sk,fkd->fsd", _SAMPLES, pixels[faces])
     colours = _sample(image, samples).mean(axis=1)
     area = 0.5 * np.abs(np.cross(pixels[faces, 1] - pixels[faces, 0],
