@@ -50,7 +50,11 @@ demo: venv
 gltf-validator:
 	sh batch/install_gltf_validator.sh
 
+# The glTF Validator is optional: without node and npm the tests that use it skip.
 test: venv
+	@test -d .cache/node/node_modules/gltf-validator || { command -v npm >/dev/null && \
+		sh batch/install_gltf_validator.sh >/dev/null 2>&1 || \
+		echo "note: no npm, or its registry is unreachable: glTF validation tests will skip"; }
 	$(PY) -m pytest -q tests
 
 extension: venv

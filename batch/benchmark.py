@@ -387,7 +387,7 @@ def run_plane2image(args: argparse.Namespace) -> int:
 
     from roomrecon_addon.blender.plane2image import render_plane_images
     from roomrecon_addon.blender.scene_building import new_collection
-    from roomrecon_addon.blender.texturing import TEXTURED_COLLECTION, ray_blocker, textured_object
+    from roomrecon_addon.blender.texturing import TEXTURED_COLLECTION, ray_blocker, textured_objects
     from roomrecon_addon.core.metrics import psnr
     from roomrecon_addon.core.plane_frames import layout_plane_frames
     from roomrecon_addon.core.settings import TexturingSettings
@@ -397,9 +397,9 @@ def run_plane2image(args: argparse.Namespace) -> int:
     textured = texture_mesh(combined, recaptured, TexturingSettings(pose_refinement="off"),
                             scan.layout, ray_blocker(combined))
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    obj = textured_object(textured.mesh, textured.atlas,
+    obj = textured_objects(textured.mesh, textured.atlas,
                           new_collection(bpy.context.scene, TEXTURED_COLLECTION),
-                          len(scan.layout.walls))
+                          len(scan.layout.walls))[0]
     frames = layout_plane_frames(scan.layout)
     results = {}
     for engine in args.engines.split(","):

@@ -46,14 +46,14 @@ def textured_planes(scan, result, folder: Path) -> dict:
 
     from roomrecon_addon.blender.plane2image import render_plane_images, write_plane_pngs
     from roomrecon_addon.blender.scene_building import new_collection
-    from roomrecon_addon.blender.texturing import TEXTURED_COLLECTION, textured_object
+    from roomrecon_addon.blender.texturing import TEXTURED_COLLECTION, textured_objects
     from roomrecon_addon.core.plane_evaluation import evaluate_planes
     from roomrecon_addon.core.plane_frames import layout_plane_frames
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    obj = textured_object(result.mesh, result.atlas,
+    obj = textured_objects(result.mesh, result.atlas,
                           new_collection(bpy.context.scene, TEXTURED_COLLECTION),
-                          len(scan.layout.walls))
+                          len(scan.layout.walls))[0]
     write_plane_pngs(render_plane_images(obj, layout_plane_frames(scan.layout)), folder)
     planes = evaluate_planes(scan.root, folder)["planes"]
     return {name: metrics for name, metrics in planes.items() if name.startswith("wall_")}

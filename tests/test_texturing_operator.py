@@ -27,6 +27,11 @@ def test_texture_operator_builds_m_textured_with_atlas_materials(addon, small_sa
     textured.data.polygons.foreach_get("material_index", slots)
     assert 0.2 < np.mean(slots < len(materials) - 1) <= 1.0
     assert props.texturing_status.startswith("mvstex:")
+    for name, is_object in (("RoomRecon Textured", False), ("RoomRecon Textured Objects", True)):
+        part = bpy.data.objects[name].data
+        labels = np.empty(len(part.polygons), dtype=np.int32)
+        part.attributes["rr_semantic"].data.foreach_get("value", labels)
+        assert len(labels) and np.all((labels == -1) == is_object), name
     assert bpy.ops.roomrecon.texture() == {"FINISHED"}  # a re-run replaces the first
     assert [m.name for m in bpy.data.materials if m.name.startswith("RR atlas")] == \
         [f"RR atlas {i:02d}" for i in range(len(materials) - 1)]

@@ -25,7 +25,7 @@ from ..core.errors import RoomReconError
 from ..core.mesh_processing import OBJECT_LABEL
 from ..core.plane_geometry import overlapping_rooms
 from .revert import RoomPlanes, plane_image_node, revert_rooms
-from .texturing import TEXTURED_OBJECT
+from .texturing import TEXTURED_OBJECT, TEXTURED_OBJECTS
 
 FILE_FORMATS = {"GLB": (".glb",), "GLTF_SEPARATE": (".gltf", ".bin")}
 IMAGE_FORMATS = {"PNG": ".png", "JPEG": ".jpg"}
@@ -212,10 +212,11 @@ def _selection(scene: bpy.types.Scene, objects: list[bpy.types.Object]) -> Itera
 
 
 def _object_faces(scene: bpy.types.Scene, textured: bpy.types.Object | None) -> bpy.types.Object:
-    """A temporary copy of the textured mesh with only its object faces (rr_semantic -1)."""
-    textured = textured or bpy.data.objects.get(TEXTURED_OBJECT)
+    """A temporary copy of the textured objects (M_textured's faces with rr_semantic -1)."""
+    textured = textured or bpy.data.objects.get(TEXTURED_OBJECTS) \
+        or bpy.data.objects.get(TEXTURED_OBJECT)
     if textured is None or textured.type != "MESH":
-        raise RoomReconError(f"no textured mesh {TEXTURED_OBJECT!r} to export the objects of")
+        raise RoomReconError(f"no textured objects {TEXTURED_OBJECTS!r} to export")
     mesh = textured.data.copy()
     mesh.name = OBJECTS_NAME
     labels = mesh.attributes.get("rr_semantic")

@@ -25,6 +25,7 @@ from .scene_building import new_collection, replace_collection, roomrecon_collec
 
 TEXTURED_COLLECTION = "RoomRecon Textured"
 TEXTURED_OBJECT = "RoomRecon Textured"
+TEXTURED_OBJECTS = "RoomRecon Textured Objects"
 UNTEXTURED_MATERIAL = "RR untextured"
 
 
@@ -81,21 +82,37 @@ def emission_material(name: str, image: bpy.types.Image | None) -> bpy.types.Mat
     return material
 
 
-def textured_object(mesh: TriangleMesh, atlas: TextureAtlas, collection: bpy.types.Collection,
-                    wall_count: int) -> bpy.types.Object:
-    """M_textured: the mesh with UV map `UVMap`, one material per atlas and one for the
-    untextured faces (the last material slot)."""
-    obj = mesh_object(TEXTURED_OBJECT, mesh, collection, wall_count)
+def textured_objects(mesh: TriangleMesh, atlas: TextureAtlas,
+                     collection: bpy.types.Collection, wall_count: int
+                     ) -> list[bpy.types.Object]:
+    """M_textured split by semantic label: `RoomRecon Textured` holds the layout planes and
+    `RoomRecon Textured Objects` the object faces (when there are any). Both have the UV map
+    `UVMap` and share one material per atlas plus `RR untextured` (the last slot)."""
+    materials = [emission_material(f"RR atlas {index:02d}",
+                                   atlas_image(f"RR atlas {index:02d}.png", pixels))
+                 for index, pixels in enumerate(atlas.images)]
+    materials.append(emission_material(UNTEXTURED_MATERIAL, None))
+    labels = mesh.labels if mesh.labels is not None else np.zeros(mesh.face_count, int)
+    objects = []
+    for name, keep in ((TEXTURED_OBJECT, labels >= 0), (TEXTURED_OBJECTS, labels < 0)):
+        if keep.any():
+            objects.append(_textured_part(name, mesh.subset(keep), atlas.face_atlas[keep],
+                                          atlas.uvs[keep], materials, collection, wall_count))
+    return objects
+
+
+def _textured_part(name: str, mesh: TriangleMesh, face_atlas: np.ndarray, uvs: np.ndarray,
+                   materials: list, collection: bpy.types.Collection, wall_count: int
+                   ) -> bpy.types.Object:
+    obj = mesh_object(name, mesh, collection, wall_count)
     data = obj.data
     data.materials.clear()
-    for index, pixels in enumerate(atlas.images):
-        name = f"RR atlas {index:02d}"
-        data.materials.append(emission_material(name, atlas_image(f"{name}.png", pixels)))
-    data.materials.append(emission_material(UNTEXTURED_MATERIAL, None))
-    slots = np.where(atlas.face_atlas >= 0, atlas.face_atlas, len(atlas.images))
+    for material in materials:
+        data.materials.append(material)
+    slots = np.where(face_atlas >= 0, face_atlas, len(materials) - 1)
     data.polygons.foreach_set("material_index", slots.astype(np.int32))
     uv_layer = data.uv_layers.new(name="UVMap")
-    uv_layer.data.foreach_set("uv", atlas.uvs.astype(np.float32).ravel())
+    uv_layer.data.foreach_set("uv", uvs.astype(np.float32).ravel())
     return obj
 
 
@@ -144,7 +161,7 @@ def run_texturing(scene: bpy.types.Scene, layout: Layout, combined: TriangleMesh
     old = bpy.data.collections.get(TEXTURED_COLLECTION)
     with undone_on_error():
         collection = new_collection(scene, TEXTURED_COLLECTION, roomrecon_collection(scene))
-        textured_object(result.mesh, result.atlas, collection, len(layout.walls))
+        textured_objects(result.mesh, result.atlas, collection, len(layout.walls))
     replace_collection(old, collection, TEXTURED_COLLECTION)
     _drop_earlier_atlases()
     scene.display_settings.display_device = "sRGB"
