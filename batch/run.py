@@ -128,6 +128,15 @@ def _reaches(args: argparse.Namespace, step: str) -> bool:
     return STEPS.index(step) <= STEPS.index(args.stop_after)
 
 
+def ground_truth_metrics(scan: Path, out: Path) -> dict:
+    """Plane2Image's images against a simulated scan's gt/planes (global plane-to-plane:
+    where textured and not hidden by furniture), and the final images (inpainted) too."""
+    from roomrecon_addon.core.plane_evaluation import evaluate_planes
+
+    return {"plane2image": evaluate_planes(scan, out / "plane2image"),
+            "final": evaluate_planes(scan, out / "planes")}
+
+
 def finish_room(scene, layout, settings, clock, out: Path) -> tuple[dict, dict]:
     """Plane2Image, post-texturing, revert and export; returns the output paths and what
     post-texturing did to each plane image."""
@@ -204,6 +213,8 @@ def run(args: argparse.Namespace) -> dict:
                 outputs, report["post_texturing"] = finish_room(
                     bpy.context.scene, scan.layout, settings, clock, args.out)
                 report["outputs"].update(outputs)
+                if (scan.root / "gt" / "planes").is_dir():
+                    report["metrics"] = ground_truth_metrics(scan.root, args.out)
     else:
         print("mesh processing skipped: the scan has no depth frames or mesh", flush=True)
     report["counts"] = {"frames": len(scan.frames),

@@ -139,3 +139,18 @@ def test_a_layout_file_replaces_the_scans_own_layout(tmp_path):
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["settings"]["import"]["layout_path"].endswith("Room.json")
     assert any("layout taken from" in w for w in report["scan"]["warnings"])
+
+
+def test_a_simulated_scan_reports_its_metrics_against_the_ground_truth(tmp_path,
+                                                                       small_sample_scan):
+    config = tmp_path / "settings.json"
+    config.write_text(json.dumps({"plane2image": {"pixels_per_metre": 100.0},
+                                  "texturing": {"method": "mvstex"}}))
+    result = run_batch("--scan", str(small_sample_scan), "--out", str(tmp_path / "out"),
+                       "--config", str(config))
+    assert result.returncode == 0, result.stderr
+    metrics = json.loads((tmp_path / "out" / "report.json").read_text())["metrics"]
+    assert set(metrics["plane2image"]["planes"]) == {"wall_00", "wall_01", "wall_02",
+                                                     "wall_03", "floor", "ceiling"}
+    assert metrics["plane2image"]["mean"]["psnr"] > 20.0
+    assert 0.0 < metrics["final"]["mean"]["ssim"] <= 1.0
