@@ -62,3 +62,20 @@ def test_run_all_runs_the_remaining_steps_and_exports_the_room(addon, small_samp
         ("DONE", "STALE", "STALE")
     drawn = draw(bpy.types.ROOMRECON_PT_texturing, bpy.context)
     assert any(text.startswith("Stale") for text in drawn)
+
+
+def test_the_real_scan_runs_end_to_end_through_the_ui_operators(addon, tmp_path):
+    from conftest import realdata_path
+    from roomrecon_addon.core.gltf_check import summarize
+
+    props = bpy.context.scene.roomrecon
+    assert bpy.ops.roomrecon.import_scan(
+        filepath=str(realdata_path("roomscanalpha"))) == {"FINISHED"}
+    props.plane2image.pixels_per_metre = 100.0
+    props.texturing.pose_refinement = "off"
+    props.export_path = str(tmp_path / "real" / "room.glb")
+    assert bpy.ops.roomrecon.run_all() == {"FINISHED"}
+    room = summarize(tmp_path / "real" / "room.glb")
+    assert room.mesh_count == 8
+    assert "RoomRecon Textured" in bpy.data.objects
+    assert "% of faces textured" in props.texturing_status
