@@ -62,23 +62,39 @@ def test_an_unknown_method_in_a_settings_file_names_the_file(tmp_path):
     assert load_settings(path).texturing.method == "colormapopt"
 
 
+TRUE_POSES = [looking_at(np.array([1.6, 0.8, 1.0]), np.array([0.0, 0.8, 1.0])),
+              looking_at(np.array([1.6, 1.3, 1.0]), np.array([0.0, 1.3, 1.0]))]
+
+
+def split_wall(tmp_path, second_pose: np.ndarray):
+    """A wall whose left part is textured by an exact photo and the rest by a second photo
+    reported at `second_pose`."""
+    frames = []
+    for index, (truth, pose) in enumerate(zip(TRUE_POSES, [TRUE_POSES[0], second_pose])):
+        photograph(tmp_path / f"view{index}.png", truth)
+        frames.append(Frame(f"view{index}", tmp_path / f"view{index}.png", K, pose, 0.0))
+    mesh = wall(cells=16)
+    labels = np.where(mesh.face_centroids()[:, 1] < 1.2, 1, 2)
+    return mesh, labels, frames, [load_rgb(f) for f in frames]
+
+
+def test_chart_alignment_leaves_registered_charts_where_they_are(tmp_path):
+    from roomrecon_addon.core.texturing.chart_alignment import align_charts
+
+    mesh, labels, frames, images = split_wall(tmp_path, TRUE_POSES[1])
+    assert np.all(align_charts(mesh, labels, frames, images, search_px=4) == 0)
+
+
 def test_chart_alignment_undoes_a_small_pose_error(tmp_path):
     """Two photos split a wall; the second one's reported pose is a centimetre off. The
     search shifts its chart by the pixel error that pose error makes on the seam."""
     from roomrecon_addon.core.texturing.chart_alignment import align_charts
 
-    mesh = wall(cells=16)
-    true_poses = [looking_at(np.array([1.6, 0.8, 1.0]), np.array([0.0, 0.8, 1.0])),
-                  looking_at(np.array([1.6, 1.3, 1.0]), np.array([0.0, 1.3, 1.0]))]
-    reported = true_poses[1].copy()
+    reported = TRUE_POSES[1].copy()
     reported[:3, 3] += [0.0, 0.012, -0.008]
-    frames = []
-    for index, (truth, pose) in enumerate(zip(true_poses, [true_poses[0], reported])):
-        photograph(tmp_path / f"view{index}.png", truth)
-        frames.append(Frame(f"view{index}", tmp_path / f"view{index}.png", K, pose, 0.0))
-    images = [load_rgb(f) for f in frames]
+    mesh, labels, frames, images = split_wall(tmp_path, reported)
+    true_poses = TRUE_POSES
     centroids = mesh.face_centroids()
-    labels = np.where(centroids[:, 1] < 1.2, 1, 2)
     shifts = align_charts(mesh, labels, frames, images, search_px=4)
     assert np.all(shifts[labels == 1] == 0), "the larger chart is the anchor"
     seam = (np.abs(centroids[:, 1] - 1.2) < 0.15) & (labels == 2)

@@ -23,6 +23,9 @@ from .views import project_points
 _STRIP_SAMPLES = np.array([[1 / 3, 1 / 3, 1 / 3], [2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6],
                            [1 / 6, 1 / 6, 2 / 3]])
 _ROUNDS = 2
+#: A chart moves only when that lowers its seam cost by this factor: a chart that is already
+#: registered (a refined pose) must not drift on noise.
+_MIN_GAIN = 1.25
 
 
 def align_charts(mesh: TriangleMesh, labels: np.ndarray, frames: list[Frame],
@@ -94,6 +97,8 @@ def _search(grey: np.ndarray, pixels: np.ndarray, reference: np.ndarray, start: 
     if not np.isfinite(costs).any():
         return start
     i, j = np.unravel_index(np.argmin(costs), costs.shape)
+    if costs[search_px, search_px] <= _MIN_GAIN * costs[i, j]:
+        return start
     return start + np.array([steps[j] + _vertex(costs[i], j), steps[i] + _vertex(costs[:, j], i)])
 
 
