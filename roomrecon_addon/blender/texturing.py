@@ -146,18 +146,26 @@ def _drop_earlier_atlases() -> None:
             block.name = re.sub(r"\.\d{3}$", "", block.name)
 
 
-def run_texturing(scene: bpy.types.Scene, layout: Layout, combined: TriangleMesh,
-                  frames: list[Frame], sampled: list[int], recaptured: list[Frame],
-                  settings: TexturingSettings, clock: StepClock,
-                  progress: Callable[[float, str], None] = lambda f, t: None
-                  ) -> TexturingResult:
-    """Texture M_combined and show M_textured in a collection that replaces an earlier run's.
-    On failure the scene is left as it was."""
-    with clock.step("texturing"):
-        photos = method_photos(settings, frames, sampled, recaptured)
-        references = [frames[i] for i in sampled]
-        result = texture_mesh(combined, photos, settings, layout, ray_blocker(combined),
-                              references, progress)
+def texturing_work(layout: Layout, combined: TriangleMesh, frames: list[Frame],
+                   sampled: list[int], recaptured: list[Frame], settings: TexturingSettings,
+                   clock: StepClock) -> Callable[[Callable[[float, str], None]], TexturingResult]:
+    """The texturing computation, ready to run: it makes no bpy calls, so the UI can run it
+    in a worker thread."""
+    photos = method_photos(settings, frames, sampled, recaptured)
+    references = [frames[i] for i in sampled]
+    blocked = ray_blocker(combined)
+
+    def work(progress: Callable[[float, str], None]) -> TexturingResult:
+        with clock.step("texturing"):
+            return texture_mesh(combined, photos, settings, layout, blocked, references,
+                                progress)
+
+    return work
+
+
+def show_textured(scene: bpy.types.Scene, layout: Layout, result: TexturingResult) -> None:
+    """M_textured in a collection that replaces an earlier run's; on failure the scene is
+    left as it was."""
     old = bpy.data.collections.get(TEXTURED_COLLECTION)
     with undone_on_error():
         collection = new_collection(scene, TEXTURED_COLLECTION, roomrecon_collection(scene))
@@ -166,5 +174,16 @@ def run_texturing(scene: bpy.types.Scene, layout: Layout, combined: TriangleMesh
     _drop_earlier_atlases()
     scene.display_settings.display_device = "sRGB"
     scene.view_settings.view_transform = "Standard"
+
+
+def run_texturing(scene: bpy.types.Scene, layout: Layout, combined: TriangleMesh,
+                  frames: list[Frame], sampled: list[int], recaptured: list[Frame],
+                  settings: TexturingSettings, clock: StepClock,
+                  progress: Callable[[float, str], None] = lambda f, t: None
+                  ) -> TexturingResult:
+    """Texture M_combined and show M_textured (batch mode and background runs)."""
+    result = texturing_work(layout, combined, frames, sampled, recaptured, settings,
+                            clock)(progress)
+    show_textured(scene, layout, result)
     progress(1.0, "Textured")
     return result
