@@ -351,8 +351,11 @@ def run_texture(args: argparse.Namespace) -> int:
     print(f"sample room: {combined.face_count} faces, C_sampled {len(sampled)} frames, "
           f"C_recaptured {len(recaptured)} photos; {args.runs} runs per method")
     medians = {}
-    for method in args.methods.split(","):
-        settings = TexturingSettings(method=method)
+    variants = [(m, TexturingSettings(method=m)) for m in args.methods.split(",")]
+    if "ours-mvstex" in args.methods.split(","):
+        variants.append(("ours-mvstex, no pose refinement",
+                         TexturingSettings(method="ours-mvstex", pose_refinement="off")))
+    for method, settings in variants:
         photos = method_photos(settings, scan.frames, sampled, recaptured)
         durations = []
         for _ in range(args.runs):
@@ -362,16 +365,18 @@ def run_texture(args: argparse.Namespace) -> int:
             durations.append(time.perf_counter() - start)
         medians[method] = statistics.median(durations)
         steps = ", ".join(f"{k} {v / 1000:.2f}" for k, v in result.timings_ms.items())
-        print(f"  {method:17s} {len(photos):3d} photos  median {medians[method]:6.2f} s "
+        print(f"  {method:32s} {len(photos):3d} photos  median {medians[method]:6.2f} s "
               f"(paper {PAPER_TEXTURING_S.get(method, float('nan')):5.2f} s)  walls "
               f"{wall_psnr(scan, result):5.2f} dB  [{steps}]", flush=True)
-    if "ours-mvstex" in medians:
-        ours = medians["ours-mvstex"]
-        print(f"ours-mvstex: {ours:.2f} s; target <= {OURS_MVSTEX_TARGET_S} s "
+    for ours_name in ("ours-mvstex", "ours-mvstex, no pose refinement"):
+        if ours_name not in medians:
+            continue
+        ours = medians[ours_name]
+        print(f"{ours_name}: {ours:.2f} s; target <= {OURS_MVSTEX_TARGET_S} s "
               f"({'meets' if ours <= OURS_MVSTEX_TARGET_S else 'MISSES'})")
         if "mvstex" in medians:
             ratio = medians["mvstex"] / ours
-            print(f"mvstex / ours-mvstex: {ratio:.2f}x; target >= {SPEEDUP_TARGET}x "
+            print(f"  mvstex / {ours_name}: {ratio:.2f}x; target >= {SPEEDUP_TARGET}x "
                   f"({'meets' if ratio >= SPEEDUP_TARGET else 'MISSES'}); paper 2.63x")
     return 0
 
