@@ -32,7 +32,7 @@ from ..core.plane2image import (ENGINES, bake_quad, orthographic_view, plane_lab
 from ..core.plane_frames import PIXELS_PER_METRE, PlaneFrame, layout_plane_frames
 from ..core.timing import StepClock
 from .datablocks import remove_created_since, snapshot, undone_on_error
-from .plane_images import image_pixels, new_plane_image
+from .plane_images import image_pixels, new_plane_image, plane_image_from_file
 from .simulation import quiet_stdout
 from .texturing import TEXTURED_OBJECT, UNTEXTURED_MATERIAL
 
@@ -133,8 +133,7 @@ def _new_scene(engine: str) -> bpy.types.Scene:
     render.dither_intensity = 0.0
     render.use_compositing = render.use_sequencer = False
     settings = render.image_settings
-    settings.file_format, settings.exr_codec = "OPEN_EXR", "NONE"
-    settings.color_depth, settings.color_mode = "32", "RGBA"
+    settings.file_format, settings.color_depth, settings.color_mode = "PNG", "8", "RGBA"
     scene.view_settings.view_transform, scene.view_settings.look = "Standard", "None"
     scene.display_settings.display_device = "sRGB"
     if engine == "WORKBENCH":
@@ -170,26 +169,23 @@ def _sharp_texture_filtering() -> Iterator[None]:
 
 
 def _render(scene: bpy.types.Scene, frame: PlaneFrame, pixels_per_metre: float,
-            scratch: Path) -> np.ndarray:
-    """Render the scene through the plane's orthographic camera: linear RGBA, top row first."""
+            scratch: Path) -> Path:
+    """Render the scene through the plane's orthographic camera to an 8-bit RGBA PNG (sRGB
+    by the Standard view transform, straight alpha: 0 where nothing is drawn)."""
     view = orthographic_view(frame, pixels_per_metre)
     camera = scene.camera
     camera.data.ortho_scale = view.ortho_scale
     camera.data.clip_start, camera.data.clip_end = view.clip_start, view.clip_end
     camera.matrix_world = conventions.opencv_to_opengl_camera(view.camera_to_world).T.tolist()
     scene.render.resolution_x, scene.render.resolution_y = view.resolution
-    scene.render.filepath = str(scratch / f"{frame.name}.exr")
+    scene.render.filepath = str(scratch / f"{frame.name}.png")
     try:
         with quiet_stdout():
             bpy.ops.render.render(write_still=True, scene=scene.name)
     except RuntimeError as error:
         raise RoomReconError(f"{scene.render.engine} could not render {frame.name}: "
                              f"{error}") from None
-    image = bpy.data.images.load(scene.render.filepath, check_existing=False)
-    try:
-        return image_pixels(image)
-    finally:
-        bpy.data.images.remove(image)
+    return Path(scene.render.filepath)
 
 
 def _bake(scene: bpy.types.Scene, source: bpy.types.Object, frame: PlaneFrame,
@@ -233,27 +229,32 @@ def _target_quad(frame: PlaneFrame, pixels_per_metre: float,
 
 
 def _plane_pixels(scene: bpy.types.Scene, engine: str, faces: TexturedFaces, label: int,
-                  frame: PlaneFrame, pixels_per_metre: float, scratch: Path) -> np.ndarray:
-    """One plane's image: sRGB RGB and the textured mask as alpha (all 0 without faces).
-    Where nothing covers a pixel the render's (premultiplied) or the bake's colour is 0."""
+                  frame: PlaneFrame, pixels_per_metre: float, scratch: Path
+                  ) -> tuple[np.ndarray, Path | None]:
+    """One plane's image: sRGB RGB and the textured mask as alpha (all 0 without faces),
+    and the rendered PNG that holds exactly those pixels (None for the bake). Where nothing
+    covers a pixel the render's (straight alpha) or the bake's colour is 0."""
     width, height = frame.image_size(pixels_per_metre)
     mesh = plane_mesh(faces, label, f"{SCENE_NAME} {frame.name}")
     if mesh is None:
-        return np.zeros((height, width, 4), np.float32)
+        return np.zeros((height, width, 4), np.float32), None
     source = bpy.data.objects.new(mesh.name, mesh)
     scene.collection.objects.link(source)
     try:
         if engine == "CYCLES_BAKE":
             linear = _bake(scene, source, frame, pixels_per_metre)
-        else:
-            linear = _render(scene, frame, pixels_per_metre, scratch)
+            textured = linear[..., 3] > 0.5
+            rgba = srgb_from_linear(linear)
+            rgba[..., 3] = textured
+            return rgba, None
+        path = _render(scene, frame, pixels_per_metre, scratch)
     finally:
         bpy.data.objects.remove(source)
         bpy.data.meshes.remove(mesh)
-    textured = linear[..., 3] > 0.5
-    rgba = srgb_from_linear(linear)
-    rgba[..., 3] = textured
-    return rgba
+    rendered = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if rendered is None or rendered.shape[:2] != (height, width):
+        raise RoomReconError(f"{path}: the render of {frame.name} is missing or mis-sized")
+    return cv2.cvtColor(rendered, cv2.COLOR_BGRA2RGBA).astype(np.float32) / 255.0, path
 
 
 def render_plane_images(textured: bpy.types.Object, frames: list[PlaneFrame],
@@ -272,20 +273,25 @@ def render_plane_images(textured: bpy.types.Object, frames: list[PlaneFrame],
                              f"{', '.join(ENGINES)}")
     labels = plane_labels(frames)
     faces = TexturedFaces.read(textured)
-    images = {}
-    before = snapshot()
-    try:
-        with _sharp_texture_filtering(), tempfile.TemporaryDirectory() as scratch:
-            scene = _new_scene(engine)
-            for number, frame in enumerate(frames):
-                progress(number / len(frames), f"Plane2Image ({engine}): {frame.name}")
-                images[frame.name] = _plane_pixels(scene, engine, faces, labels[frame.name],
-                                                   frame, pixels_per_metre, Path(scratch))
-    finally:
-        remove_created_since(before)
-    with undone_on_error():
-        for name, pixels in images.items():
-            new_plane_image(name, pixels, pixels_per_metre)
+    images, files = {}, {}
+    with tempfile.TemporaryDirectory() as scratch:
+        before = snapshot()
+        try:
+            with _sharp_texture_filtering():
+                scene = _new_scene(engine)
+                for number, frame in enumerate(frames):
+                    progress(number / len(frames), f"Plane2Image ({engine}): {frame.name}")
+                    images[frame.name], files[frame.name] = _plane_pixels(
+                        scene, engine, faces, labels[frame.name], frame, pixels_per_metre,
+                        Path(scratch))
+        finally:
+            remove_created_since(before)
+        with undone_on_error():
+            for name, pixels in images.items():
+                if files[name] is not None:
+                    plane_image_from_file(name, files[name], pixels_per_metre)
+                else:
+                    new_plane_image(name, pixels, pixels_per_metre)
     if out_dir is not None:
         write_plane_pngs(images, Path(out_dir))
     progress(1.0, "Plane images made")

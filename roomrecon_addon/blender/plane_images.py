@@ -121,6 +121,25 @@ def new_plane_image(plane: str, pixels: np.ndarray,
     return image
 
 
+def plane_image_from_file(plane: str, path: Path,
+                          pixels_per_metre: float = PIXELS_PER_METRE) -> bpy.types.Image:
+    """The plane's image read from an 8-bit PNG and packed as it is (no re-encoding), with
+    its properties; it replaces an existing image of that name everywhere it is used."""
+    name = plane_image_name(plane)
+    existing = bpy.data.images.get(name)
+    image = bpy.data.images.load(str(path), check_existing=False)
+    image.pack()
+    image.filepath_raw = f"//{plane}.png"
+    if existing is not None:
+        existing.user_remap(image)
+        bpy.data.images.remove(existing)
+    image.name = name
+    image.alpha_mode = "STRAIGHT"
+    image["rr_plane"] = plane
+    image["rr_pixels_per_metre"] = float(pixels_per_metre)
+    return image
+
+
 def read_image_file(path: str | Path) -> np.ndarray:
     """Any image file Blender reads, as (H, W, 4) float32 sRGB values, top row first.
 
