@@ -106,17 +106,9 @@ def new_plane_image(plane: str, pixels: np.ndarray,
     """The plane's image holding `pixels` (H, W, 4), with its properties. An existing image
     of that name is replaced everywhere it is used, so the materials of reverted planes
     show the new one."""
-    name = plane_image_name(plane)
     height, width = pixels.shape[:2]
-    existing = bpy.data.images.get(name)
-    image = bpy.data.images.new(name, width, height, alpha=True)
-    if existing is not None:
-        existing.user_remap(image)
-        bpy.data.images.remove(existing)
-        image.name = name
-    image.alpha_mode = "STRAIGHT"
-    image["rr_plane"] = plane
-    image["rr_pixels_per_metre"] = float(pixels_per_metre)
+    image = bpy.data.images.new(plane_image_name(plane), width, height, alpha=True)
+    _install_plane_image(plane, image, pixels_per_metre)
     set_image_pixels(image, pixels)
     return image
 
@@ -125,12 +117,18 @@ def plane_image_from_file(plane: str, path: Path,
                           pixels_per_metre: float = PIXELS_PER_METRE) -> bpy.types.Image:
     """The plane's image read from an 8-bit PNG and packed as it is (no re-encoding), with
     its properties; it replaces an existing image of that name everywhere it is used."""
-    name = plane_image_name(plane)
-    existing = bpy.data.images.get(name)
     image = bpy.data.images.load(str(path), check_existing=False)
     image.pack()
     image.filepath_raw = f"//{plane}.png"
-    if existing is not None:
+    return _install_plane_image(plane, image, pixels_per_metre)
+
+
+def _install_plane_image(plane: str, image: bpy.types.Image,
+                         pixels_per_metre: float) -> bpy.types.Image:
+    """Give `image` the plane image's name and properties, in place of an earlier one."""
+    name = plane_image_name(plane)
+    existing = bpy.data.images.get(name)
+    if existing is not None and existing != image:
         existing.user_remap(image)
         bpy.data.images.remove(existing)
     image.name = name
