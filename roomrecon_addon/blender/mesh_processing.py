@@ -43,26 +43,41 @@ def label_name(label: int, wall_count: int) -> str:
     return "Floor_mesh" if label == wall_count else "Ceiling_mesh"
 
 
-def run_mesh_processing(scene: bpy.types.Scene, scan: Scan, settings: MeshProcessingSettings,
-                        clock: StepClock, separate_objects: bool = False,
-                        progress: Callable[[float, str], None] = lambda f, t: None
-                        ) -> MeshProcessingResult:
-    """M_original, filtering, remeshing and M_combined, shown in a "Mesh Processing" collection
-    that replaces the one of an earlier run. On failure the scene is left as it was.
-    """
+def mesh_processing_work(scan: Scan, settings: MeshProcessingSettings, clock: StepClock
+                         ) -> Callable[[Callable[[float, str], None]], MeshProcessingResult]:
+    """The mesh processing computation, ready to run. A scan's own mesh is read here with
+    Blender's importer; the rest (fusion, filtering, remeshing) makes no bpy calls, so the
+    UI can run it in a worker thread."""
     if scan.layout is None:
         raise ScanFormatError(scan.root, "mesh processing needs a layout, and the scan has none")
-    with clock.step("capture"):
-        original = original_mesh(scan, settings.fusion, read_mesh_file, progress)
-    warnings = check_original(original, scan.layout, str(scan.mesh_path or scan.root))
-    progress(0.8, "Filtering and remeshing")
-    result = process_mesh(scan.layout, original, settings, mathutils_cdt, clock)
-    result.warnings += warnings
+    own = None
+    if scan.mesh_path is not None:
+        with clock.step("capture"):
+            own = original_mesh(scan, settings.fusion, read_mesh_file)
+
+    def work(progress: Callable[[float, str], None]) -> MeshProcessingResult:
+        original = own
+        if original is None:
+            with clock.step("capture"):
+                original = original_mesh(scan, settings.fusion, read_mesh_file, progress)
+        warnings = check_original(original, scan.layout, str(scan.mesh_path or scan.root))
+        progress(0.8, "Filtering and remeshing")
+        result = process_mesh(scan.layout, original, settings, mathutils_cdt, clock)
+        result.warnings += warnings
+        return result
+
+    return work
+
+
+def show_mesh_processing(scene: bpy.types.Scene, scan: Scan, result: MeshProcessingResult,
+                         separate_objects: bool = False) -> None:
+    """M_original (hidden) and M_combined in a "Mesh Processing" collection that replaces an
+    earlier run's; on failure the scene is left as it was."""
     old = bpy.data.collections.get(MESH_COLLECTION)
     with undone_on_error():
         collection = new_collection(scene, MESH_COLLECTION, roomrecon_collection(scene))
         walls = len(scan.layout.walls)
-        hidden = mesh_object("M_original", original, collection)
+        hidden = mesh_object("M_original", result.original, collection)
         hidden.hide_viewport = hidden.hide_render = True
         mesh_object("M_combined", result.combined, collection, walls)
         if separate_objects:
@@ -70,5 +85,15 @@ def run_mesh_processing(scene: bpy.types.Scene, scan: Scan, settings: MeshProces
                 part = result.combined.subset(result.combined.labels == label)
                 mesh_object(label_name(int(label), walls), part, collection, walls)
     replace_collection(old, collection, MESH_COLLECTION)
+
+
+def run_mesh_processing(scene: bpy.types.Scene, scan: Scan, settings: MeshProcessingSettings,
+                        clock: StepClock, separate_objects: bool = False,
+                        progress: Callable[[float, str], None] = lambda f, t: None
+                        ) -> MeshProcessingResult:
+    """M_original, filtering, remeshing and M_combined shown in the scene (batch mode and
+    background runs)."""
+    result = mesh_processing_work(scan, settings, clock)(progress)
+    show_mesh_processing(scene, scan, result, separate_objects)
     progress(1.0, "Mesh processed")
     return result

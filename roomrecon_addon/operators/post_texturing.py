@@ -6,14 +6,15 @@ import bpy
 from bpy_extras.io_utils import ImportHelper
 
 from ..blender.datablocks import undone_on_error
-from ..blender.plane_images import (find_plane_image, plane_images, read_image_file,
-                                    reload_undone_images)
-from ..blender.post_texturing import (apply_sample, inpaint_plane_image, post_texture_planes,
-                                      reload_plane_image, replace_plane_image,
-                                      sample_from_plane)
+from ..blender.plane_images import (find_plane_image, image_pixels, plane_images,
+                                    read_image_file, reload_undone_images, set_image_pixels)
+from ..blender.post_texturing import (apply_sample, inpaint_plane_image, reload_plane_image,
+                                      replace_plane_image, sample_from_plane)
 from ..core.errors import RoomReconError
+from ..core.post_texturing.inpainting import inpaint, untextured_mask
 from ..core.post_texturing.sample_mode import SampleSettings
 from ..preferences import onnx_model_path
+from .modal_step import ModalStep
 from .progress import run_step
 
 INPAINT_METHODS = [("telea", "Telea", "OpenCV fast marching (Telea 2004)"),
@@ -100,13 +101,14 @@ class ROOMRECON_OT_inpaint_plane(bpy.types.Operator):
         return _run(self, context, work)
 
 
-class ROOMRECON_OT_inpaint_all_planes(bpy.types.Operator):
+class ROOMRECON_OT_inpaint_all_planes(ModalStep, bpy.types.Operator):
     """Fill the untextured pixels of every plane image (planes with no texture at all are
-    left for SampleMode)"""
+    left for SampleMode; Esc cancels)"""
 
     bl_idname = "roomrecon.inpaint_all_planes"
     bl_label = "Inpaint All"
     bl_options = {"REGISTER", "UNDO"}
+    step = "post_texturing"
 
     method: bpy.props.EnumProperty(name="Method", default="telea", items=INPAINT_METHODS)
 
@@ -114,15 +116,32 @@ class ROOMRECON_OT_inpaint_all_planes(bpy.types.Operator):
     def poll(cls, context):
         return bool(plane_images())
 
-    def execute(self, context):
-        model = onnx_model_path(context)
+    def prepare(self, context, progress):
+        """Read every plane image with something to inpaint from (main thread)."""
+        model = onnx_model_path(context) or None
+        pending = {}
+        for image in plane_images():
+            pixels = image_pixels(image)
+            holes = untextured_mask(pixels)
+            if holes.any() and not holes.all():
+                pending[image.name] = pixels
 
-        def work(progress):
-            progress(0.0, "Inpainting the plane images")
-            done = post_texture_planes(self.method, model or None)
-            return f"{len(done)} plane images post-textured ({self.method})"
+        def work(report):
+            filled = {}
+            for number, (name, pixels) in enumerate(pending.items()):
+                report(number / max(1, len(pending)), f"Inpainting {name}")
+                filled[name] = inpaint(pixels, method=self.method, model_path=model)
+            return filled
 
-        return _run(self, context, work)
+        return work
+
+    def apply(self, context, result) -> None:
+        with undone_on_error():
+            for name, pixels in result.items():
+                set_image_pixels(bpy.data.images[name], pixels)
+
+    def report_result(self, context, result) -> None:
+        self.report({"INFO"}, f"{len(result)} plane images inpainted ({self.method})")
 
 
 class ROOMRECON_OT_edit_plane_image(bpy.types.Operator):

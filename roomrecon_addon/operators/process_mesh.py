@@ -1,48 +1,50 @@
 """roomrecon.process_mesh: M_original (scan mesh or TSDF fusion), filtering, remeshing and
-M_combined with semantic labels, for the imported scan."""
+M_combined with semantic labels, for the imported scan. In the UI fusion, filtering and
+remeshing run in a worker thread (see modal_step)."""
 
 from pathlib import Path
 
 import bpy
 
-from ..blender.mesh_processing import run_mesh_processing
+from ..blender.mesh_processing import mesh_processing_work, show_mesh_processing
 from ..blender.scan_import import read_scan
 from ..core.timing import StepClock
-from .progress import run_step
+from .modal_step import ModalStep
 
 
-class ROOMRECON_OT_process_mesh(bpy.types.Operator):
-    """Fuse or load the scan mesh, filter it against the layout and remesh the layout"""
+class ROOMRECON_OT_process_mesh(ModalStep, bpy.types.Operator):
+    """Fuse or load the scan mesh, filter it against the layout and remesh the layout (Esc
+    cancels)"""
 
     bl_idname = "roomrecon.process_mesh"
     bl_label = "Process Mesh"
     bl_options = {"REGISTER", "UNDO"}
+    step = "mesh"
 
     @classmethod
     def poll(cls, context):
         return bool(context.scene.roomrecon.scan_path)
 
-    def execute(self, context):
+    def prepare(self, context, progress):
+        """Read the scan (and its own mesh, with Blender's importer); the processing to run."""
         props = context.scene.roomrecon
-        settings = props.mesh.to_settings()
-        clock = StepClock()
+        self._settings = props.mesh.to_settings()
+        self._clock = StepClock()
+        self._scan = read_scan(Path(props.scan_path), props.import_settings())
+        return mesh_processing_work(self._scan, self._settings.processing(), self._clock)
 
-        def work(progress):
-            scan = read_scan(Path(props.scan_path), props.import_settings())
-            return run_mesh_processing(context.scene, scan, settings.processing(), clock,
-                                       settings.separate_objects, progress)
+    def apply(self, context, result) -> None:
+        show_mesh_processing(context.scene, self._scan, result, self._settings.separate_objects)
 
-        result = run_step(self, context, work)
-        if result is None:
-            return {"CANCELLED"}
+    def report_result(self, context, result) -> None:
+        props = context.scene.roomrecon
         counts = result.filter_counts
         props.mesh_status = (f"{result.original.face_count} faces -> {counts['kept']} kept, "
                              f"layout {result.layout_mesh.face_count} faces "
-                             f"({clock.timings_ms['mesh_processing']:.0f} ms)")
+                             f"({self._clock.timings_ms['mesh_processing']:.0f} ms)")
         for warning in result.warnings:
             self.report({"WARNING"}, warning)
         self.report({"INFO"}, props.mesh_status)
-        return {"FINISHED"}
 
 
 classes = (ROOMRECON_OT_process_mesh,)

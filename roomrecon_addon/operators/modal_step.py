@@ -1,0 +1,79 @@
+"""A pipeline step whose computation runs in a worker thread when invoked from the UI:
+progress in the status bar, Esc cancels, the scene is changed only when the work is done.
+From scripts, Run All and background mode the step runs straight through."""
+
+import bpy
+
+from ..blender.step_status import mark_failed, mark_finished
+from ..core.background_work import BackgroundWork, Cancelled
+from ..core.errors import RoomReconError
+from .progress import run_step
+
+
+class ModalStep:
+    """Mixin for an Operator. Subclasses define `step` (its pipeline step), `prepare(context,
+    progress)` (main thread: read the scene; returns the work, a callable of progress that
+    makes no bpy calls), `apply(context, result)` (main thread: show the result) and
+    `report_result(context, result)`."""
+
+    step = ""
+
+    def execute(self, context):
+        def work(progress):
+            result = self.prepare(context, progress)(progress)
+            self.apply(context, result)
+            return result
+
+        result = run_step(self, context, work)
+        if result is None:
+            return {"CANCELLED"}
+        self.report_result(context, result)
+        return {"FINISHED"}
+
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            work = self.prepare(context, lambda fraction, text: None)
+        except (RoomReconError, OSError) as error:
+            return self._failed(context, error)
+        self._job = BackgroundWork(work)
+        window_manager = context.window_manager
+        self._timer = window_manager.event_timer_add(0.2, window=context.window)
+        window_manager.modal_handler_add(self)
+        window_manager.progress_begin(0, 100)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._job.cancel()
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        context.window_manager.progress_update(int(100 * self._job.fraction))
+        context.workspace.status_text_set(f"RoomRecon: {self._job.text} (Esc cancels)")
+        if not self._job.done:
+            return {"RUNNING_MODAL"}
+        self._stop(context)
+        if isinstance(self._job.error, Cancelled):
+            self.report({"WARNING"}, f"{self.bl_label} cancelled; nothing was changed")
+            return {"CANCELLED"}
+        try:
+            if self._job.error is not None:
+                raise self._job.error
+            self.apply(context, self._job.result)
+        except (RoomReconError, OSError) as error:
+            return self._failed(context, error)
+        mark_finished(context.scene, self.step)
+        self.report_result(context, self._job.result)
+        return {"FINISHED"}
+
+    def _failed(self, context, error) -> set:
+        self.report({"ERROR"}, str(error))
+        mark_failed(context.scene, self.step)
+        return {"CANCELLED"}
+
+    def _stop(self, context) -> None:
+        window_manager = context.window_manager
+        window_manager.event_timer_remove(self._timer)
+        window_manager.progress_end()
+        context.workspace.status_text_set(None)
