@@ -18,7 +18,7 @@ import tempfile
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Callable, Generator, Iterator
 
 import bpy
 import cv2
@@ -268,6 +268,21 @@ def render_plane_images(textured: bpy.types.Object, frames: list[PlaneFrame],
     stored as Blender images `RR plane <name>`, and written as RGBA PNGs to `out_dir` if
     given. The scene is left as it was, apart from those images.
     """
+    steps = plane_image_steps(textured, frames, engine, pixels_per_metre, progress, out_dir)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as finished:
+            return finished.value
+
+
+def plane_image_steps(textured: bpy.types.Object, frames: list[PlaneFrame],
+                      engine: str = "WORKBENCH", pixels_per_metre: float = PIXELS_PER_METRE,
+                      progress: Progress = _no_progress, out_dir: Path | None = None
+                      ) -> Generator[str, None, dict[str, np.ndarray]]:
+    """render_plane_images one plane at a time: yields each plane's name once it is
+    rendered, and returns the images. Closing it early (a cancelled modal operator) removes
+    what it made and stores nothing."""
     if engine not in ENGINES:
         raise RoomReconError(f"unknown Plane2Image engine {engine!r}; use one of "
                              f"{', '.join(ENGINES)}")
@@ -284,6 +299,7 @@ def render_plane_images(textured: bpy.types.Object, frames: list[PlaneFrame],
                     images[frame.name], files[frame.name] = _plane_pixels(
                         scene, engine, faces, labels[frame.name], frame, pixels_per_metre,
                         Path(scratch))
+                    yield frame.name
         finally:
             remove_created_since(before)
         with undone_on_error():

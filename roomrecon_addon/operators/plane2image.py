@@ -5,10 +5,11 @@ from pathlib import Path
 
 import bpy
 
-from ..blender.plane2image import run_plane2image, textured_object
+from ..blender.plane2image import plane_image_steps, textured_object
+from ..blender.step_status import mark_failed, mark_finished
 from ..blender.scan_import import read_scan
 from ..core.errors import RoomReconError
-from ..core.plane_frames import PIXELS_PER_METRE
+from ..core.plane_frames import PIXELS_PER_METRE, layout_plane_frames
 from .progress import run_step
 
 ENGINE_ITEMS = (
@@ -21,7 +22,7 @@ ENGINE_ITEMS = (
 
 class ROOMRECON_OT_plane_to_image(bpy.types.Operator):
     """Render or bake each wall, the floor and the ceiling of the textured room to an image
-    (engine and resolution from the panel unless given)"""
+    (engine and resolution from the panel unless given; Esc cancels)"""
 
     bl_idname = "roomrecon.plane_to_image"
     bl_label = "Plane2Image"
@@ -36,29 +37,90 @@ class ROOMRECON_OT_plane_to_image(bpy.types.Operator):
     def poll(cls, context):
         return context.mode == "OBJECT"
 
-    def execute(self, context):
+    def _steps(self, context):
+        """The per-plane renders of the imported scan's layout (a generator)."""
         props = context.scene.roomrecon
         for name in ("engine", "pixels_per_metre"):
             if not self.properties.is_property_set(name):
                 setattr(self, name, getattr(props.plane2image, name))
+        textured = textured_object()
+        if not props.scan_path:
+            raise RoomReconError("Plane2Image needs the scan's layout: import a scan first")
+        scan = read_scan(Path(props.scan_path), props.import_settings())
+        if scan.layout is None:
+            raise RoomReconError(f"{props.scan_path}: the scan has no layout")
+        frames = layout_plane_frames(scan.layout)
+        self._count = len(frames)
+        return plane_image_steps(textured, frames, self.engine, self.pixels_per_metre)
 
+    def execute(self, context):
         def work(progress):
-            textured = textured_object()
-            if not props.scan_path:
-                raise RoomReconError("Plane2Image needs the scan's layout: import a scan first")
-            scan = read_scan(Path(props.scan_path), props.import_settings())
-            if scan.layout is None:
-                raise RoomReconError(f"{props.scan_path}: the scan has no layout")
-            return run_plane2image(scan.layout, self.engine, self.pixels_per_metre,
-                                   progress=progress, textured=textured)
+            steps = self._steps(context)
+            while True:
+                try:
+                    progress(0.0, f"Plane2Image: {next(steps)}")
+                except StopIteration as finished:
+                    return finished.value
 
         images = run_step(self, context, work)
         if images is None:
             return {"CANCELLED"}
+        self._report_result(context, images)
+        return {"FINISHED"}
+
+    def invoke(self, context, event):
+        """In the UI: one plane per timer tick, progress in the status bar, Esc cancels."""
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            self._generator, self._done = self._steps(context), 0
+        except (RoomReconError, OSError) as error:
+            self.report({"ERROR"}, str(error))
+            mark_failed(context.scene, "plane2image")
+            return {"CANCELLED"}
+        window_manager = context.window_manager
+        self._timer = window_manager.event_timer_add(0.05, window=context.window)
+        window_manager.modal_handler_add(self)
+        window_manager.progress_begin(0, 100)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._generator.close()
+            self._stop(context)
+            self.report({"WARNING"}, "Plane2Image cancelled; nothing was changed")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        try:
+            name = next(self._generator)
+        except StopIteration as finished:
+            self._stop(context)
+            mark_finished(context.scene, "plane2image")
+            self._report_result(context, finished.value)
+            return {"FINISHED"}
+        except (RoomReconError, OSError) as error:
+            self._stop(context)
+            self.report({"ERROR"}, str(error))
+            mark_failed(context.scene, "plane2image")
+            return {"CANCELLED"}
+        self._done += 1
+        context.window_manager.progress_update(int(100 * self._done / self._count))
+        context.workspace.status_text_set(f"RoomRecon Plane2Image: {name} done "
+                                          f"({self._done} of {self._count}; Esc cancels)")
+        return {"RUNNING_MODAL"}
+
+    def _stop(self, context) -> None:
+        window_manager = context.window_manager
+        window_manager.event_timer_remove(self._timer)
+        window_manager.progress_end()
+        context.workspace.status_text_set(None)
+
+    def _report_result(self, context, images) -> None:
+        props = context.scene.roomrecon
         props.plane2image_status = (f"{len(images)} plane images at "
                                     f"{self.pixels_per_metre:g} px/m ({self.engine})")
         self.report({"INFO"}, props.plane2image_status)
-        return {"FINISHED"}
 
 
 classes = (ROOMRECON_OT_plane_to_image,)
