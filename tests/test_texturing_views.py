@@ -210,3 +210,15 @@ def test_an_atlas_holds_one_patch_per_view_region_and_maps_faces_back(tmp_path):
         u, v = k.fx * local[0] / local[2] + k.cx, k.fy * local[1] / local[2] + k.cy
         from_view = sample_bilinear(images[view], np.array([u]), np.array([v]))
         np.testing.assert_allclose(from_atlas, from_view, atol=1e-5)
+
+
+def test_a_long_thin_patch_gets_an_atlas_it_fits_in():
+    """A strip of faces seen across a whole photo: small in area, wider than the atlas the
+    area alone would ask for."""
+    from roomrecon_addon.core.errors import RoomReconError
+    from roomrecon_addon.core.texturing.atlas import Patch, pack
+
+    strip = Patch(1, np.arange(3), (0, 0, 1900, 50))
+    assert pack([strip]) == [2048] and strip.offset == (0, 0)
+    with pytest.raises(RoomReconError, match="at most 8192 px"):
+        pack([Patch(1, np.arange(3), (0, 0, 9000, 50))])

@@ -11,6 +11,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from ..errors import RoomReconError
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh, face_adjacency
 from .mrf import NONE
@@ -78,14 +79,18 @@ def _window(pixels: np.ndarray, frame: Frame) -> tuple[int, int, int, int]:
 def pack(patches: list[Patch], max_size: int = MAX_ATLAS) -> list[int]:
     """Shelf-pack the patches (tallest first); returns the size of each atlas needed."""
     order = sorted(range(len(patches)), key=lambda i: -patches[i].size[1])
+    longest = max(max(p.size) for p in patches)
+    if longest > max_size:
+        raise RoomReconError(f"a texture patch of {longest} px does not fit an atlas of "
+                             f"{max_size} px: use photos of at most {max_size} px a side")
     side = MIN_ATLAS
+    while side < longest:
+        side *= 2
     while side < max_size and sum(w * h for w, h in (p.size for p in patches)) > side * side * 0.7:
         side *= 2
     sizes, atlas, x, y, shelf = [side], 0, 0, 0, 0
     for index in order:
         width, height = patches[index].size
-        if width > side or height > side:
-            raise ValueError(f"a texture patch of {width}x{height} px exceeds the atlas size")
         if x + width > side:
             x, y, shelf = 0, y + shelf, 0
         if y + height > side:
@@ -112,6 +117,10 @@ def build_atlas(mesh: TriangleMesh, labels: np.ndarray, frames: list[Frame],
         pixels[faces] = project_points(frames[label - 1], corners[faces])[0]
     if shifts is not None:
         pixels += shifts[:, None, :]
+        for label in np.unique(labels[textured]):
+            faces = textured[labels[textured] == label]
+            k = frames[label - 1].intrinsics
+            pixels[faces] = np.clip(pixels[faces], 0.0, [k.width - 1.0, k.height - 1.0])
     patches = [Patch(label, faces, _window(pixels[faces], frames[label - 1]))
                for label, faces in texture_patches(mesh, labels)]
     sizes = pack(patches) if patches else []

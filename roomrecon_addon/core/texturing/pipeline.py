@@ -77,7 +77,8 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
     if settings.refines_poses and layout is not None:
         with clock.step("pose_refinement"):
             progress(0.0, "Refining photo poses")
-            photos, pose_changes = _refined(photos, layout, list(references))
+            photos, pose_changes = _refined(photos, layout, list(references),
+                                            lambda f, t: progress(0.1 * f, t))
     if settings.method == "colormapopt":
         from .colormap import colour_map_texture
 
@@ -117,12 +118,12 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
                            clock.timings_ms, leveling)
 
 
-def _refined(photos: list[Frame], layout: Layout, references: list[Frame]
-             ) -> tuple[list[Frame], list[dict]]:
+def _refined(photos: list[Frame], layout: Layout, references: list[Frame],
+             progress: Progress) -> tuple[list[Frame], list[dict]]:
     """The photos with refined poses, and the change made to each."""
-    from .pose_refinement import refine_poses
+    from .pose_refinement import PoseRefinementSettings, refine_poses
 
-    refinements = refine_poses(photos, layout, references)
+    refinements = refine_poses(photos, layout, references, PoseRefinementSettings(), progress)
     changes = [{"photo": r.frame.name, "translation_m": r.translation_m,
                 "rotation_deg": r.rotation_deg, "status": r.status, "inliers": r.inliers,
                 "reason": r.reason} for r in refinements]

@@ -31,6 +31,7 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ..errors import ScanFormatError
 from ..layout import Layout
 from ..plane_frames import layout_plane_frames
 from ..scan import Frame
@@ -326,7 +327,7 @@ def _grey(frame: Frame, long_side: int) -> tuple[np.ndarray, float]:
     """The frame's image in grey, scaled down to at most `long_side` pixels, and the scale."""
     image = cv2.imread(str(frame.image_path), cv2.IMREAD_GRAYSCALE)
     if image is None:
-        raise FileNotFoundError(f"{frame.image_path}: image is missing or unreadable")
+        raise ScanFormatError(frame.image_path, "image is missing or unreadable")
     scale = min(1.0, long_side / max(image.shape))
     if scale < 1.0:
         image = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
