@@ -39,7 +39,11 @@ def room_planes(folder: Path):
     from roomrecon_addon.core.plane_frames import PIXELS_PER_METRE
 
     report = load_json(folder / "report.json")
-    planes = report.get("outputs", {}).get("planes") if isinstance(report, dict) else None
+    if not isinstance(report, dict) or not report.get("scan", {}).get("path"):
+        raise ScanFormatError(folder / "report.json", "names no scan: it is not a report of "
+                                                      "batch/run.py; run batch/run.py on this "
+                                                      "room again")
+    planes = report.get("outputs", {}).get("planes")
     if not planes:
         raise ScanFormatError(folder / "report.json", "names no plane images: run the whole "
                                                       "pipeline on this room first")
@@ -72,7 +76,7 @@ def main(argv: list[str]) -> int:
 
     try:
         result = combine(args.rooms, args.out, args.format, args.image_format)
-    except (RoomReconError, OSError, KeyError) as error:
+    except (RoomReconError, OSError) as error:
         print(f"error: {error}", file=sys.stderr, flush=True)
         return 2
     for warning in result.warnings:

@@ -28,7 +28,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     """Parse the arguments after Blender's own (those after `--`), or all of them."""
     argv = script_arguments(argv)
     parser = argparse.ArgumentParser(
-        prog="batch/run.py", description="Run the RoomRecon pipeline on a scan, headless.")
+        prog="batch/run.py", description="Run the RoomRecon pipeline on a scan, headless.",
+        allow_abbrev=False)
     scans = parser.add_mutually_exclusive_group(required=True)
     scans.add_argument("--scan", type=Path,
                        help="scan folder, or a RoomPlan .json/.usdz layout file")
@@ -81,8 +82,8 @@ def progress_line(name: str, milliseconds: float | None) -> None:
 def scan_summary(scan) -> dict:
     """The report's "scan" section."""
     layout = scan.layout
-    return {"path": str(scan.root), "format": scan.format, "frames": len(scan.frames),
-            "walls": len(layout.walls) if layout else 0,
+    return {"path": str(scan.root.resolve()), "format": scan.format,
+            "frames": len(scan.frames), "walls": len(layout.walls) if layout else 0,
             "closed": bool(layout and layout.closed),
             "floor_height": layout.floor_height if layout else None,
             "ceiling_height": layout.ceiling_height if layout else None,
@@ -236,7 +237,7 @@ def worker_command(argv: list[str], scan: Path, out: Path) -> list[str]:
     for argument in script_arguments(argv):
         if skip and not argument.startswith("--"):
             continue
-        skip = argument in ("--scans", "--out", "--jobs")
+        skip = argument.split("=", 1)[0] in ("--scans", "--out", "--jobs")
         if not skip:
             own.append(argument)
     bpy = sys.modules.get("bpy")  # preloaded when Blender runs this script, never imported here
@@ -261,7 +262,9 @@ def run_many(args: argparse.Namespace, argv: list[str]) -> int:
 
     def one(scan: Path, name: str, command: list[str]) -> dict:
         result = subprocess.run(command, capture_output=True, text=True)
-        error = result.stderr.strip().splitlines()[-1] if result.returncode else ""
+        lines = result.stderr.strip().splitlines()
+        error = ((lines[-1] if lines else f"exit code {result.returncode}, nothing on stderr")
+                 if result.returncode else "")
         print(f"{name}: {'done' if result.returncode == 0 else 'FAILED: ' + error}",
               flush=True)
         return {"scan": str(scan), "out": str(args.out / name), "exit_code": result.returncode,

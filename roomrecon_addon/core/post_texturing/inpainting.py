@@ -131,7 +131,8 @@ def _model_session(model_path: str | Path | None):
     """An onnxruntime session of the model file, with errors that name the file."""
     if not model_path:
         raise RoomReconError("ONNX inpainting needs a model file: set its path in the "
-                             "RoomRecon add-on preferences")
+                             "RoomRecon add-on preferences (batch mode: "
+                             "post.onnx_model_path in settings.json)")
     path = Path(model_path)
     if not path.is_file():
         raise RoomReconError(f"{path}: the ONNX inpainting model file does not exist")
