@@ -41,6 +41,8 @@ def test_states_follow_runs_failures_and_setting_changes(addon, small_sample_sca
     assert "Done" in drawn and any("kept" in text for text in drawn)
     bpy.context.scene.roomrecon.mesh.voxel_size = 0.03
     assert steps.mesh == "STALE" and getattr(steps, "import") == "DONE"
+    bpy.context.scene.roomrecon.layout_path = str(small_sample_scan / "layout.json")
+    assert getattr(steps, "import") == "STALE"
 
 
 def test_run_all_runs_the_remaining_steps_and_exports_the_room(addon, small_sample_scan,

@@ -1,7 +1,9 @@
 """The mesh processing step on the Blender side: CDT from mathutils, mesh files read with
 Blender's importers, and M_combined shown with a material per semantic class.
 
-Both the operator and batch/run.py call `run_mesh_processing`.
+batch/run.py calls `run_mesh_processing`; the operator calls its two halves,
+`mesh_processing_work` (no bpy calls after reading the scan's own mesh) and
+`show_mesh_processing`.
 """
 
 from __future__ import annotations

@@ -14,6 +14,7 @@ import bpy
 import numpy as np
 
 from ..core.errors import RoomReconError, ScanFormatError
+from ..core.plane2image import srgb_from_linear
 from ..core.plane_frames import PIXELS_PER_METRE
 
 PLANE_IMAGE_PREFIX = "RR plane "
@@ -156,14 +157,7 @@ def read_image_file(path: str | Path) -> np.ndarray:
             raise ScanFormatError(path, "not an image Blender can read")
         pixels = image_pixels(image)
         if image.is_float and not image.colorspace_settings.is_data:
-            pixels[..., :3] = _srgb_from_linear(pixels[..., :3])
+            pixels[..., :3] = srgb_from_linear(pixels[..., :3])
         return pixels
     finally:
         bpy.data.images.remove(image)
-
-
-def _srgb_from_linear(linear: np.ndarray) -> np.ndarray:
-    """Scene-linear colour to sRGB values 0..1 (the Standard view transform)."""
-    linear = np.clip(linear, 0.0, 1.0)
-    return np.where(linear <= 0.0031308, 12.92 * linear,
-                    1.055 * np.power(linear, 1 / 2.4) - 0.055).astype(np.float32)

@@ -42,6 +42,7 @@ class ROOMRECON_OT_plan_capture(bpy.types.Operator):
 
     bl_idname = "roomrecon.plan_capture"
     bl_label = "Plan Capture"
+    step = "capture"
     bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
@@ -57,6 +58,7 @@ class ROOMRECON_OT_assign_photos(bpy.types.Operator):
 
     bl_idname = "roomrecon.assign_photos"
     bl_label = "Assign Photos"
+    step = "capture"
     bl_options = {"REGISTER", "UNDO"}
 
     directory: bpy.props.StringProperty(subtype="DIR_PATH")

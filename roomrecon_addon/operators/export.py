@@ -60,6 +60,7 @@ class ROOMRECON_OT_export_room(bpy.types.Operator, ExportHelper):
 
     bl_idname = "roomrecon.export_room"
     bl_label = "Export Room"
+    step = "export"
     bl_options = {"REGISTER"}
 
     filename_ext = ".glb"

@@ -23,6 +23,7 @@ class ROOMRECON_OT_generate_sample_room(bpy.types.Operator):
 
     bl_idname = "roomrecon.generate_sample_room"
     bl_label = "Generate Sample Room"
+    step = "import"
     bl_options = {"REGISTER", "UNDO"}
 
     room: bpy.props.EnumProperty(name="Room", items=[(name, name.capitalize(), "")

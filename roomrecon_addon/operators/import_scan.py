@@ -14,6 +14,7 @@ class ROOMRECON_OT_import_scan(ImportSettingsProperties, bpy.types.Operator, Imp
 
     bl_idname = "roomrecon.import_scan"
     bl_label = "Import Scan"
+    step = "import"
     bl_options = {"REGISTER", "UNDO"}
 
     filter_glob: bpy.props.StringProperty(default="*.json;*.usdz", options={"HIDDEN"})

@@ -10,6 +10,28 @@ from ..core.errors import RoomReconError
 from .progress import run_step
 
 
+def start_modal(operator, context, interval_s: float) -> set:
+    """Start a modal operator's timer and the status-bar progress."""
+    window_manager = context.window_manager
+    operator._timer = window_manager.event_timer_add(interval_s, window=context.window)
+    window_manager.modal_handler_add(operator)
+    window_manager.progress_begin(0, 100)
+    return {"RUNNING_MODAL"}
+
+
+def stop_modal(operator, context) -> None:
+    """Remove the timer, the progress and the status text that start_modal set up."""
+    window_manager = context.window_manager
+    window_manager.event_timer_remove(operator._timer)
+    window_manager.progress_end()
+    context.workspace.status_text_set(None)
+
+
+def modal_wanted(context) -> bool:
+    """Whether there is a UI to run modally in (not background mode, and a window)."""
+    return not bpy.app.background and context.window is not None
+
+
 class ModalStep:
     """Mixin for an Operator. Subclasses define `step` (its pipeline step), `prepare(context,
     progress)` (main thread: read the scene; returns the work, a callable of progress that
@@ -31,18 +53,14 @@ class ModalStep:
         return {"FINISHED"}
 
     def invoke(self, context, event):
-        if bpy.app.background or context.window is None:
+        if not modal_wanted(context):
             return self.execute(context)
         try:
             work = self.prepare(context, lambda fraction, text: None)
         except (RoomReconError, OSError) as error:
             return self._failed(context, error)
         self._job = BackgroundWork(work)
-        window_manager = context.window_manager
-        self._timer = window_manager.event_timer_add(0.2, window=context.window)
-        window_manager.modal_handler_add(self)
-        window_manager.progress_begin(0, 100)
-        return {"RUNNING_MODAL"}
+        return start_modal(self, context, 0.2)
 
     def modal(self, context, event):
         if event.type == "ESC":
@@ -53,7 +71,7 @@ class ModalStep:
         context.workspace.status_text_set(f"RoomRecon: {self._job.text} (Esc cancels)")
         if not self._job.done:
             return {"RUNNING_MODAL"}
-        self._stop(context)
+        stop_modal(self, context)
         if isinstance(self._job.error, Cancelled):
             self.report({"WARNING"}, f"{self.bl_label} cancelled; nothing was changed")
             return {"CANCELLED"}
@@ -71,9 +89,3 @@ class ModalStep:
         self.report({"ERROR"}, str(error))
         mark_failed(context.scene, self.step)
         return {"CANCELLED"}
-
-    def _stop(self, context) -> None:
-        window_manager = context.window_manager
-        window_manager.event_timer_remove(self._timer)
-        window_manager.progress_end()
-        context.workspace.status_text_set(None)

@@ -10,6 +10,7 @@ from ..blender.step_status import mark_failed, mark_finished
 from ..blender.scan_import import read_scan
 from ..core.errors import RoomReconError
 from ..core.plane_frames import PIXELS_PER_METRE, layout_plane_frames
+from .modal_step import modal_wanted, start_modal, stop_modal
 from .progress import run_step
 
 ENGINE_ITEMS = (
@@ -27,6 +28,7 @@ class ROOMRECON_OT_plane_to_image(bpy.types.Operator):
     bl_idname = "roomrecon.plane_to_image"
     bl_label = "Plane2Image"
     bl_options = {"REGISTER", "UNDO"}
+    step = "plane2image"
 
     engine: bpy.props.EnumProperty(name="Engine", items=ENGINE_ITEMS, default="WORKBENCH")
     pixels_per_metre: bpy.props.FloatProperty(name="Pixels per Metre",
@@ -37,7 +39,7 @@ class ROOMRECON_OT_plane_to_image(bpy.types.Operator):
     def poll(cls, context):
         return context.mode == "OBJECT"
 
-    def _steps(self, context):
+    def _steps(self, context, progress=lambda fraction, text: None):
         """The per-plane renders of the imported scan's layout (a generator)."""
         props = context.scene.roomrecon
         for name in ("engine", "pixels_per_metre"):
@@ -51,14 +53,15 @@ class ROOMRECON_OT_plane_to_image(bpy.types.Operator):
             raise RoomReconError(f"{props.scan_path}: the scan has no layout")
         frames = layout_plane_frames(scan.layout)
         self._count = len(frames)
-        return plane_image_steps(textured, frames, self.engine, self.pixels_per_metre)
+        return plane_image_steps(textured, frames, self.engine, self.pixels_per_metre,
+                                 progress)
 
     def execute(self, context):
         def work(progress):
-            steps = self._steps(context)
+            steps = self._steps(context, progress)
             while True:
                 try:
-                    progress(0.0, f"Plane2Image: {next(steps)}")
+                    next(steps)
                 except StopIteration as finished:
                     return finished.value
 
@@ -70,51 +73,41 @@ class ROOMRECON_OT_plane_to_image(bpy.types.Operator):
 
     def invoke(self, context, event):
         """In the UI: one plane per timer tick, progress in the status bar, Esc cancels."""
-        if bpy.app.background or context.window is None:
+        if not modal_wanted(context):
             return self.execute(context)
         try:
             self._generator, self._done = self._steps(context), 0
         except (RoomReconError, OSError) as error:
             self.report({"ERROR"}, str(error))
-            mark_failed(context.scene, "plane2image")
+            mark_failed(context.scene, self.step)
             return {"CANCELLED"}
-        window_manager = context.window_manager
-        self._timer = window_manager.event_timer_add(0.05, window=context.window)
-        window_manager.modal_handler_add(self)
-        window_manager.progress_begin(0, 100)
-        return {"RUNNING_MODAL"}
+        return start_modal(self, context, 0.05)
 
     def modal(self, context, event):
         if event.type == "ESC":
             self._generator.close()
-            self._stop(context)
+            stop_modal(self, context)
             self.report({"WARNING"}, "Plane2Image cancelled; nothing was changed")
             return {"CANCELLED"}
         if event.type != "TIMER":
-            return {"PASS_THROUGH"}
+            return {"RUNNING_MODAL"}  # no edits while it renders: it removes what it made
         try:
             name = next(self._generator)
         except StopIteration as finished:
-            self._stop(context)
-            mark_finished(context.scene, "plane2image")
+            stop_modal(self, context)
+            mark_finished(context.scene, self.step)
             self._report_result(context, finished.value)
             return {"FINISHED"}
         except (RoomReconError, OSError) as error:
-            self._stop(context)
+            stop_modal(self, context)
             self.report({"ERROR"}, str(error))
-            mark_failed(context.scene, "plane2image")
+            mark_failed(context.scene, self.step)
             return {"CANCELLED"}
         self._done += 1
         context.window_manager.progress_update(int(100 * self._done / self._count))
         context.workspace.status_text_set(f"RoomRecon Plane2Image: {name} done "
                                           f"({self._done} of {self._count}; Esc cancels)")
         return {"RUNNING_MODAL"}
-
-    def _stop(self, context) -> None:
-        window_manager = context.window_manager
-        window_manager.event_timer_remove(self._timer)
-        window_manager.progress_end()
-        context.workspace.status_text_set(None)
 
     def _report_result(self, context, images) -> None:
         props = context.scene.roomrecon

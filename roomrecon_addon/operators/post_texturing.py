@@ -58,6 +58,7 @@ class ROOMRECON_OT_replace_plane_image(bpy.types.Operator, ImportHelper):
 
     bl_idname = "roomrecon.replace_plane_image"
     bl_label = "Replace Image"
+    step = "post_texturing"
     bl_options = {"REGISTER", "UNDO"}
 
     filter_glob: bpy.props.StringProperty(
@@ -79,6 +80,7 @@ class ROOMRECON_OT_inpaint_plane(bpy.types.Operator):
 
     bl_idname = "roomrecon.inpaint_plane"
     bl_label = "Inpaint"
+    step = "post_texturing"
     bl_options = {"REGISTER", "UNDO"}
 
     plane: _plane_property()
@@ -118,7 +120,7 @@ class ROOMRECON_OT_inpaint_all_planes(ModalStep, bpy.types.Operator):
 
     def prepare(self, context, progress):
         """Read every plane image with something to inpaint from (main thread)."""
-        model = onnx_model_path(context) or None
+        model, method = onnx_model_path(context) or None, self.method
         pending = {}
         for image in plane_images():
             pixels = image_pixels(image)
@@ -130,7 +132,7 @@ class ROOMRECON_OT_inpaint_all_planes(ModalStep, bpy.types.Operator):
             filled = {}
             for number, (name, pixels) in enumerate(pending.items()):
                 report(number / max(1, len(pending)), f"Inpainting {name}")
-                filled[name] = inpaint(pixels, method=self.method, model_path=model)
+                filled[name] = inpaint(pixels, method=method, model_path=model)
             return filled
 
         return work
@@ -245,6 +247,7 @@ class ROOMRECON_OT_apply_sample_mode(SampleParameters, bpy.types.Operator):
 
     bl_idname = "roomrecon.apply_sample_mode"
     bl_label = "Apply SampleMode"
+    step = "post_texturing"
     bl_options = {"REGISTER", "UNDO"}
 
     plane: _plane_property()

@@ -8,12 +8,19 @@ import bpy
 
 from ..blender.step_status import step_states
 from ..core.pipeline_steps import STEPS, to_run
+from .modal_step import modal_wanted, start_modal, stop_modal
 
 #: The operators that make up each step when run in order.
 STEP_OPERATORS = {"import": ("import_scan",), "mesh": ("process_mesh",),
                   "capture": ("plan_capture",), "texturing": ("texture",),
                   "plane2image": ("plane_to_image",), "post_texturing": ("inpaint_all_planes",),
                   "export": ("revert_planes", "export_room")}
+
+
+#: What a step's operator needs when its poll refuses to run.
+POLL_HINTS = {"plane_to_image": "switch the 3D Viewport to Object Mode",
+              "inpaint_all_planes": "there are no plane images: run Plane2Image",
+              "export_room": "there are no reverted planes"}
 
 
 def default_export_path(scan_path: str) -> Path:
@@ -23,8 +30,8 @@ def default_export_path(scan_path: str) -> Path:
     return folder.parent / f"{folder.name}_roomrecon" / "room.glb"
 
 
-def run_step_operators(context, step: str) -> bool:
-    """Run one step's operators; False when one of them did not finish."""
+def run_step_operators(context, step: str) -> str:
+    """Run one step's operators; why one of them did not finish, or "" when all did."""
     props = context.scene.roomrecon
     for name in STEP_OPERATORS[step]:
         operator = getattr(bpy.ops.roomrecon, name)
@@ -34,12 +41,14 @@ def run_step_operators(context, step: str) -> bool:
         elif name == "export_room":
             arguments["filepath"] = bpy.path.abspath(props.export_path) if props.export_path \
                 else str(default_export_path(props.scan_path))
+        if not operator.poll():
+            return f"roomrecon.{name} cannot run now: {POLL_HINTS.get(name, 'see its panel')}"
         try:
             if operator(**arguments) != {"FINISHED"}:
-                return False
-        except RuntimeError:
-            return False
-    return True
+                return f"roomrecon.{name} was cancelled"
+        except RuntimeError as error:
+            return str(error).strip().splitlines()[-1]
+    return ""
 
 
 class ROOMRECON_OT_run_all(bpy.types.Operator):
@@ -54,32 +63,29 @@ class ROOMRECON_OT_run_all(bpy.types.Operator):
 
     def execute(self, context):
         for step in to_run(step_states(context.scene)):
-            if not run_step_operators(context, step):
-                self.report({"ERROR"}, f"Run All stopped: {STEPS[step]} failed")
+            failure = run_step_operators(context, step)
+            if failure:
+                self.report({"ERROR"}, f"Run All stopped: {STEPS[step]} failed: {failure}")
                 return {"CANCELLED"}
         self.report({"INFO"}, "Run All: every step is done")
         return {"FINISHED"}
 
     def invoke(self, context, event):
-        if bpy.app.background or context.window is None:
+        if not modal_wanted(context):
             return self.execute(context)
         self._steps = to_run(step_states(context.scene))
         self._total = max(1, len(self._steps))
-        window_manager = context.window_manager
-        self._timer = window_manager.event_timer_add(0.1, window=context.window)
-        window_manager.modal_handler_add(self)
-        window_manager.progress_begin(0, 100)
-        return {"RUNNING_MODAL"}
+        return start_modal(self, context, 0.1)
 
     def modal(self, context, event):
         if event.type == "ESC":
-            self._finish(context)
+            stop_modal(self, context)
             self.report({"WARNING"}, "Run All cancelled")
             return {"CANCELLED"}
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         if not self._steps:
-            self._finish(context)
+            stop_modal(self, context)
             self.report({"INFO"}, "Run All: every step is done")
             return {"FINISHED"}
         step = self._steps.pop(0)
@@ -87,17 +93,12 @@ class ROOMRECON_OT_run_all(bpy.types.Operator):
         context.window_manager.progress_update(int(100 * done / self._total))
         context.workspace.status_text_set(f"RoomRecon Run All: {STEPS[step]} "
                                           f"({done + 1} of {self._total}; Esc cancels)")
-        if not run_step_operators(context, step):
-            self._finish(context)
-            self.report({"ERROR"}, f"Run All stopped: {STEPS[step]} failed")
+        failure = run_step_operators(context, step)
+        if failure:
+            stop_modal(self, context)
+            self.report({"ERROR"}, f"Run All stopped: {STEPS[step]} failed: {failure}")
             return {"CANCELLED"}
         return {"RUNNING_MODAL"}
-
-    def _finish(self, context) -> None:
-        window_manager = context.window_manager
-        window_manager.event_timer_remove(self._timer)
-        window_manager.progress_end()
-        context.workspace.status_text_set(None)
 
 
 classes = (ROOMRECON_OT_run_all,)

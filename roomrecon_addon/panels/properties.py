@@ -85,11 +85,18 @@ class ImportSettingsProperties:
     def set_import_settings(self, settings: ImportSettings) -> None:
         """Copy core settings into these properties."""
         self.story, self.create_cameras = settings.story, settings.create_cameras
-        self.import_mesh, self.layout_path = settings.import_mesh, settings.layout_path
+        self.import_mesh = settings.import_mesh
+        self["layout_path"] = settings.layout_path  # as imported: not a change to mark stale
 
 
 class RoomReconSceneProperties(ImportSettingsProperties, bpy.types.PropertyGroup):
     """Stored on each Scene as `scene.roomrecon`."""
+
+    layout_path: bpy.props.StringProperty(
+        name="Layout", subtype="FILE_PATH",
+        description="Take the layout from this file instead (RoomPlan JSON or USDZ, or a "
+                    "RoomRecon layout.json); empty: the scan's own",
+        update=lambda self, context: mark_settings_changed(context.scene, "import"))
 
     scan_path: bpy.props.StringProperty(name="Scan", subtype="FILE_PATH",
                                         description="The imported scan folder or layout file")
