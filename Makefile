@@ -13,6 +13,9 @@ SYSTEM_LIBS_STAMP := $(VENV)/.system-libs
 venv: $(STAMP) $(SYSTEM_LIBS_STAMP)
 
 $(STAMP): requirements.txt
+	@$(PYTHON_SYSTEM) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' 2>/dev/null || \
+		{ echo "ERROR: $(PYTHON_SYSTEM) is not Python 3.11, which the bpy 5.0.1 wheels need:"; \
+		  echo "       install python3.11 or run make PYTHON_SYSTEM=/path/to/python3.11"; exit 1; }
 	$(PYTHON_SYSTEM) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements.txt
@@ -20,7 +23,7 @@ $(STAMP): requirements.txt
 
 # open3d needs libusb-1.0 from the system. Install it as root, otherwise say what is missing.
 $(SYSTEM_LIBS_STAMP): $(STAMP)
-	@if ldconfig -p | grep -q 'libusb-1.0.so.0'; then \
+	@if { ldconfig -p 2>/dev/null || /sbin/ldconfig -p; } | grep -q 'libusb-1.0.so.0'; then \
 		echo "libusb-1.0 is present"; \
 	elif [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null; then \
 		echo "Installing libusb-1.0-0 for open3d"; \
