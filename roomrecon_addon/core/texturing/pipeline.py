@@ -18,7 +18,7 @@ from ..timing import StepClock
 from ..triangle_mesh import TriangleMesh
 from .atlas import TextureAtlas, build_atlas
 from .view_selection import SelectionSettings, ViewSelection, select_face_views
-from .views import RayBlocked, ViewSettings, load_rgb
+from .views import RayBlocked, ViewSettings, load_rgb_images
 
 Progress = Callable[[float, str], None]
 
@@ -74,10 +74,15 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
     """Texture M_combined from the photos with the chosen method."""
     clock = StepClock()
     pose_changes: list[dict] = []
+    images = None
+    if settings.method != "colormapopt":
+        with clock.step("loading_photos"):
+            progress(0.0, f"Reading {len(photos)} photos")
+            images = load_rgb_images(photos)
     if settings.refines_poses and layout is not None:
         with clock.step("pose_refinement"):
             progress(0.0, "Refining photo poses")
-            photos, pose_changes = _refined(photos, layout, list(references),
+            photos, pose_changes = _refined(photos, layout, list(references), images,
                                             lambda f, t: progress(0.1 * f, t))
     if settings.method == "colormapopt":
         from .colormap import colour_map_texture
@@ -87,7 +92,6 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
         return TexturingResult(settings.method, textured, atlas, photos, None, pose_changes,
                                clock.timings_ms)
     with clock.step("view_selection"):
-        images = [load_rgb(photo) for photo in photos]
         selection = select_face_views(
             mesh, photos, blocked,
             ViewSettings(max_angle_deg=settings.max_angle_deg, data_term=settings.data_term),
@@ -119,11 +123,13 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
 
 
 def _refined(photos: list[Frame], layout: Layout, references: list[Frame],
-             progress: Progress) -> tuple[list[Frame], list[dict]]:
+             images: list[np.ndarray] | None, progress: Progress
+             ) -> tuple[list[Frame], list[dict]]:
     """The photos with refined poses, and the change made to each."""
     from .pose_refinement import PoseRefinementSettings, refine_poses
 
-    refinements = refine_poses(photos, layout, references, PoseRefinementSettings(), progress)
+    refinements = refine_poses(photos, layout, references, PoseRefinementSettings(), progress,
+                               images)
     changes = [{"photo": r.frame.name, "translation_m": r.translation_m,
                 "rotation_deg": r.rotation_deg, "status": r.status, "inliers": r.inliers,
                 "reason": r.reason} for r in refinements]

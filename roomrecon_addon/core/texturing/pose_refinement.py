@@ -23,8 +23,8 @@ was kept (too few matches, matches that disagree, or an implausibly large change
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field, replace
-from functools import cached_property
 from typing import Callable
 
 import cv2
@@ -33,6 +33,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import ScanFormatError
 from ..layout import Layout
+from ..parallel import parallel_map
 from ..plane_frames import layout_plane_frames
 from ..scan import Frame
 
@@ -46,9 +47,10 @@ KEPT = "kept"
 class PoseRefinementSettings:
     """How far poses may be off, how features are matched and when a pose is trusted."""
 
-    #: Registration of reference frames to the planes by their depth maps.
-    depth_step: int = 2
-    icp_iterations: int = 12
+    #: Registration of reference frames to the planes by their depth maps, on about this
+    #: many of their pixels (a regular subsample).
+    depth_points: int = 6000
+    icp_iterations: int = 7
     icp_start_distance_m: float = 0.10
     icp_final_distance_m: float = 0.03
     #: Depth noise: sigma = depth_sigma_m + depth_sigma_per_m2 * depth^2 (phone LiDAR-like).
@@ -72,7 +74,7 @@ class PoseRefinementSettings:
     track_window_px: int = 21
     track_consistency_px: float = 1.0
     rounds: int = 2
-    max_references: int = 14
+    max_references: int = 12
     footprint_samples: int = 16
     min_reference_overlap: float = 0.03
     max_range_m: float = 5.0
@@ -169,15 +171,25 @@ class _Planes:
 
 
 class _Reference:
-    """A reference frame with depth, registered to the planes when first needed."""
+    """A reference frame with depth, registered to the planes when first needed. Photos are
+    refined in parallel threads, so each lazily computed part is computed once, under a lock."""
 
     def __init__(self, tracked: Frame, planes: "_Planes", settings: "PoseRefinementSettings"):
         self.tracked = tracked
         self._planes, self._settings = planes, settings
+        self._lock = threading.Lock()
+        self._computed: dict[str, object] = {}
 
-    @cached_property
+    def _once(self, name: str, compute: Callable[[], object]):
+        with self._lock:
+            if name not in self._computed:
+                self._computed[name] = compute()
+            return self._computed[name]
+
+    @property
     def _registration(self) -> tuple[PoseRefinement, bool, np.ndarray]:
-        return _register(self.tracked, self._planes, self._settings)
+        return self._once("registration",
+                          lambda: _register(self.tracked, self._planes, self._settings))
 
     @property
     def refinement(self) -> PoseRefinement:
@@ -193,15 +205,15 @@ class _Reference:
         """6x6 information (inverse covariance) of the registered rotation and translation."""
         return self._registration[2]
 
-    @cached_property
+    @property
     def depth(self) -> np.ndarray:
         """The depth map in metres (0 = none)."""
-        return self.tracked.load_depth()
+        return self._once("depth", self.tracked.load_depth)
 
-    @cached_property
+    @property
     def grey(self) -> np.ndarray:
         """The image in grey, full resolution."""
-        return _grey(self.tracked, 10 ** 6)[0]
+        return self._once("grey", lambda: _grey(self.tracked, 10 ** 6)[0])
 
 
 def _rotation_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -231,10 +243,12 @@ def _kept(frame: Frame, reason: str, **details) -> PoseRefinement:
     return _result(frame, frame.camera_to_world, KEPT, reason=reason, **details)
 
 
-def _depth_points(frame: Frame, step: int) -> np.ndarray:
-    """Camera-space points of every `step`-th depth pixel that has depth."""
+def _depth_points(frame: Frame, count: int) -> np.ndarray:
+    """Camera-space points of a regular subsample of about `count` depth pixels (those that
+    have depth)."""
     depth = frame.load_depth()
     camera = frame.depth_camera()
+    step = max(1, round(np.sqrt(depth.size / count)))
     rows, columns = np.mgrid[0:depth.shape[0]:step, 0:depth.shape[1]:step]
     z = depth[rows, columns]
     valid = z > 0
@@ -281,7 +295,7 @@ def _register(frame: Frame, planes: _Planes, settings: PoseRefinementSettings
               ) -> tuple[PoseRefinement, bool, np.ndarray]:
     """register_to_planes, also returning the registered pose's information matrix."""
     prior = _prior(settings)
-    local = _depth_points(frame, settings.depth_step)
+    local = _depth_points(frame, settings.depth_points)
     if len(local) < 100:
         return _kept(frame, "too little depth to register to the planes"), False, prior
     pose, offset = frame.camera_to_world.copy(), np.zeros(6)
@@ -323,9 +337,14 @@ def _register(frame: Frame, planes: _Planes, settings: PoseRefinementSettings
     return result, anchored, information
 
 
-def _grey(frame: Frame, long_side: int) -> tuple[np.ndarray, float]:
-    """The frame's image in grey, scaled down to at most `long_side` pixels, and the scale."""
-    image = cv2.imread(str(frame.image_path), cv2.IMREAD_GRAYSCALE)
+def _grey(frame: Frame, long_side: int, rgb: np.ndarray | None = None
+          ) -> tuple[np.ndarray, float]:
+    """The frame's image in grey, scaled down to at most `long_side` pixels, and the scale;
+    from `rgb` (float 0..1, already decoded) when given, else read from its file."""
+    if rgb is not None:
+        image = (cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY) * 255 + 0.5).astype(np.uint8)
+    else:
+        image = cv2.imread(str(frame.image_path), cv2.IMREAD_GRAYSCALE)
     if image is None:
         raise ScanFormatError(frame.image_path, "image is missing or unreadable")
     scale = min(1.0, long_side / max(image.shape))
@@ -506,20 +525,38 @@ def _solve_jointly(photo: Frame, matches: list[_Matches], photo_prior: np.ndarra
 
 def _linearised(photo: Frame, pose: np.ndarray, match: _Matches, reference: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
-    """Reprojection errors (flattened) and their Jacobian (2N x 12) with respect to steps of
-    the photo's and the reference's poses, by forward differences."""
-    epsilon = 1e-6
-    error = match.residuals(photo, pose, reference).ravel()
-    columns = []
-    for which in range(12):
-        step = np.zeros(6)
-        step[which % 6] = epsilon
-        if which < 6:
-            moved = match.residuals(photo, _applied(pose, step), reference)
-        else:
-            moved = match.residuals(photo, pose, _applied(reference, step))
-        columns.append((moved.ravel() - error) / epsilon)
-    return np.nan_to_num(error, nan=0.0), np.nan_to_num(np.column_stack(columns), nan=0.0)
+    """Reprojection errors (flattened) and their analytic Jacobian (2N x 12) with respect to
+    steps of the photo's and the reference's poses (rotation vector about the centre in world
+    axes, then translation, as `_applied` takes them)."""
+    frame = match.reference.frame
+    k = frame.intrinsics
+    pixels = match.reference_pixels
+    rays = np.column_stack([(pixels[:, 0] - k.cx) / k.fx, (pixels[:, 1] - k.cy) / k.fy,
+                            np.ones(len(pixels))]) @ reference[:3, :3].T
+    facing = np.einsum("ij,ij->i", match.normals, rays)
+    depth = (match.offsets - match.normals @ reference[:3, 3]) / facing
+    points = reference[:3, 3] + depth[:, None] * rays
+    camera = (points - pose[:3, 3]) @ pose[:3, :3]
+    kp = photo.intrinsics
+    z = camera[:, 2]
+    error = np.column_stack([kp.fx * camera[:, 0] / z + kp.cx,
+                             kp.fy * camera[:, 1] / z + kp.cy]) - match.photo_pixels
+    # d(pixel)/d(camera point), (N, 2, 3)
+    d_pixel = np.zeros((len(z), 2, 3))
+    d_pixel[:, 0, 0], d_pixel[:, 0, 2] = kp.fx / z, -kp.fx * camera[:, 0] / z ** 2
+    d_pixel[:, 1, 1], d_pixel[:, 1, 2] = kp.fy / z, -kp.fy * camera[:, 1] / z ** 2
+    d_world = d_pixel @ pose[:3, :3].T
+    relative = points - pose[:3, 3]
+    photo_rotation = np.cross(d_world, relative[:, None, :], axis=2)
+    # A reference step moves the point along the plane: P (t + lambda * omega x ray).
+    slide = np.eye(3) - rays[:, :, None] * match.normals[:, None, :] / facing[:, None, None]
+    d_point = d_world @ slide
+    reference_rotation = depth[:, None, None] * np.cross(rays[:, None, :], d_point, axis=2)
+    jacobian = np.concatenate([photo_rotation, -d_world, reference_rotation, d_point], axis=2)
+    valid = (z > 0.05)[:, None]
+    error = np.where(valid, error, 0.0)
+    jacobian = np.where(valid[:, :, None], jacobian, 0.0)
+    return error.ravel(), jacobian.reshape(-1, 12)
 
 
 @dataclass
@@ -551,9 +588,11 @@ def _tiled_corners(grey: np.ndarray, settings: PoseRefinementSettings) -> np.nda
     return np.concatenate(found).astype(float) if found else np.zeros((0, 2))
 
 
-def _photo_image(photo: Frame, settings: PoseRefinementSettings) -> _PhotoImage:
-    """Load the photo at the matching scale and pick its trackable corners."""
-    grey, scale = _grey(photo, settings.feature_long_side_px)
+def _photo_image(photo: Frame, settings: PoseRefinementSettings, rgb: np.ndarray | None
+                 ) -> _PhotoImage:
+    """The photo at the matching scale (from `rgb` when decoded already) and its trackable
+    corners."""
+    grey, scale = _grey(photo, settings.feature_long_side_px, rgb)
     corners = _tiled_corners(grey, settings)
     shift = (1 / scale - 1) / 2
     to_full = np.array([[1 / scale, 0, shift], [0, 1 / scale, shift], [0, 0, 1]])
@@ -648,18 +687,20 @@ def _photo_prior(settings: PoseRefinementSettings) -> np.ndarray:
 
 def _refine_photo(photo: Frame, references: list[_Reference], planes: _Planes,
                  settings: PoseRefinementSettings, start: Frame | None = None,
-                 prior: np.ndarray | None = None) -> PoseRefinement:
+                 prior: np.ndarray | None = None, rgb: np.ndarray | None = None
+                 ) -> PoseRefinement:
     """Refine one photo (no depth needed) by corners tracked into references on the planes.
 
     The solve starts from `start` (the photo itself by default) held by `prior` (by default
-    the photo's expected error); the change is reported from the photo's own pose.
+    the photo's expected error); the change is reported from the photo's own pose. `rgb` is
+    the photo's decoded image, when the caller has it.
     """
     start = start or photo
     prior = _photo_prior(settings) if prior is None else prior
     chosen = _choose_references(photo, references, planes, settings)
     if not chosen:
         return _kept(photo, "no registered reference frame sees what this photo sees")
-    image = _photo_image(photo, settings)
+    image = _photo_image(photo, settings, rgb)
     names = [r.frame.name for r in chosen]
     pose = start.camera_to_world
     for _ in range(settings.rounds):
@@ -693,18 +734,19 @@ def _refine_photo(photo: Frame, references: list[_Reference], planes: _Planes,
 
 
 def _refine_one(photo: Frame, references: list[_Reference], planes: _Planes,
-                settings: PoseRefinementSettings) -> PoseRefinement:
+                settings: PoseRefinementSettings, rgb: np.ndarray | None = None
+                ) -> PoseRefinement:
     """A photo with depth is registered to the planes first; then its corners are tracked
     into the references, starting from that registration and held by its information (so the
     planes it sees keep their say). When tracking finds too little, the registration alone
     is used: the directions its planes leave free stay where they were."""
     if photo.depth is None:
-        return _refine_photo(photo, references, planes, settings)
+        return _refine_photo(photo, references, planes, settings, rgb=rgb)
     registration, _, information = _register(photo, planes, settings)
     if not registration.moved:
-        return _refine_photo(photo, references, planes, settings)
+        return _refine_photo(photo, references, planes, settings, rgb=rgb)
     tracked = _refine_photo(photo, references, planes, settings, registration.frame,
-                            information)
+                            information, rgb)
     if tracked.moved:
         return tracked
     registration.reason = f"registered to the planes only ({tracked.reason}); " \
@@ -714,20 +756,31 @@ def _refine_one(photo: Frame, references: list[_Reference], planes: _Planes,
 
 def refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
                  settings: PoseRefinementSettings = PoseRefinementSettings(),
-                 progress: Progress = lambda fraction, text: None) -> list[PoseRefinement]:
+                 progress: Progress = lambda fraction, text: None,
+                 images: list[np.ndarray] | None = None) -> list[PoseRefinement]:
     """Refine each photo's pose against the layout planes (one result per photo, in order).
 
     `references` (frames with depth, typically the scan's) are registered to the planes
     first. A photo with a depth map is registered the same way; when that leaves a direction
     unconstrained (or it has no depth), its corners are tracked into the other references.
-    Scan frames may be passed as photos too (C_sampled): they have depth.
+    Scan frames may be passed as photos too (C_sampled): they have depth. `images` are the
+    photos' decoded RGB images (float 0..1) when the caller has them. Photos are refined in
+    parallel threads.
     """
     planes = _Planes.of(layout)
     registered = [_Reference(frame, planes, settings) for frame in references
                   if frame.depth is not None]
-    results = []
-    for number, photo in enumerate(photos):
-        progress(number / max(1, len(photos)), f"Refining the pose of {photo.name}")
-        results.append(_refine_one(photo, registered, planes, settings))
+    images = images if images is not None else [None] * len(photos)
+    done, lock = [0], threading.Lock()
+
+    def refine(number: int) -> PoseRefinement:
+        result = _refine_one(photos[number], registered, planes, settings, images[number])
+        with lock:
+            done[0] += 1
+            progress(done[0] / max(1, len(photos)), f"Refined the pose of {photos[number].name}")
+        return result
+
+    progress(0.0, f"Refining the poses of {len(photos)} photos")
+    results = parallel_map(refine, range(len(photos)))
     progress(1.0, "Poses refined")
     return results

@@ -48,6 +48,8 @@ _OUTLINE_REACH_PX = 2.0
 _WINDOW_MARGIN_PX = int(_OUTLINE_REACH_PX) + 2 * PADDING_PX + 2
 #: Texel centres this close (in pixels) to a triangle's edge count as inside it.
 _EDGE_TOLERANCE = 1e-6
+#: The global correction of a large patch is evaluated on a grid this many texels apart.
+_CORRECTION_STEP_PX = 4
 #: Relative residual at which the Poisson strips are solved: the largest error measured was
 #: 0.05/255 for jumps of 0.1, well below one step of an 8-bit texture.
 _POISSON_TOLERANCE = 3e-2
@@ -110,19 +112,17 @@ class _Seams:
 
 @dataclass
 class _PatchTexels:
-    """One patch's rectangle in its atlas, its faces and the texels they cover. Per texel of
-    the rectangle (flat): the nearest covered texel, which of the patch's faces covers that
-    one and with which barycentric weights of its corners 1 and 2 (all empty when no texel
-    centre is covered)."""
+    """One patch's rectangle in its atlas, its faces, their corners in the rectangle (pixels)
+    and the texels they cover; per texel of the rectangle (flat), the nearest covered texel
+    (empty when no texel centre is covered)."""
 
     atlas: int
     x: int
     y: int
     faces: np.ndarray
+    corners: np.ndarray
     inside: np.ndarray
     nearest: np.ndarray
-    texel_faces: np.ndarray
-    texel_weights: np.ndarray
 
     def region(self, image: np.ndarray) -> np.ndarray:
         """The patch's rectangle as a view into an atlas image."""
@@ -253,16 +253,19 @@ def _patch_texels(atlas: TextureAtlas, seams: _Seams) -> dict[int, _PatchTexels]
         width, height = patch.size
         x, y = patch.offset
         corners = seams.corners[patch.faces] - np.array([x, y], float)
-        texels, faces, weights = _rasterise(corners, width, height)
-        inside = np.zeros((height, width), bool)
-        inside.flat[texels] = True
-        nearest = _nearest(inside)[0] if len(texels) else np.zeros(0, np.int64)
-        entry = np.zeros(inside.size, np.int64)
-        entry[texels] = np.arange(len(texels))
-        chosen = entry[nearest]
-        result[index] = _PatchTexels(patch.atlas, x, y, patch.faces, inside, nearest,
-                                     faces[chosen], weights[chosen])
+        inside, nearest = _covered(corners, width, height)
+        result[index] = _PatchTexels(patch.atlas, x, y, patch.faces, corners, inside, nearest)
     return result
+
+
+def _covered(corners: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """Which texels of a width x height rectangle the triangles cover (by their centres), and
+    per texel (flat) the nearest covered one (empty when none is covered)."""
+    texels = _rasterise(corners, width, height)[0]
+    inside = np.zeros((height, width), bool)
+    inside.flat[texels] = True
+    nearest = _nearest(inside)[0] if len(texels) else np.zeros(0, np.int64)
+    return inside, nearest
 
 
 def _rasterise(corners: np.ndarray, width: int, height: int
@@ -391,15 +394,38 @@ def _solve_corrections(count: int, first: np.ndarray, second: np.ndarray, jump: 
 
 def _add_corrections(patch: _PatchTexels, region: np.ndarray, unknown: np.ndarray,
                      corrections: np.ndarray) -> None:
-    """Interpolate the corner corrections over each triangle; the padding takes the nearest."""
+    """Interpolate the corner corrections over each triangle; the padding takes the nearest.
+
+    The correction is linear inside each triangle, so on a large patch it is evaluated on a
+    grid _CORRECTION_STEP_PX times coarser and upsampled bilinearly, which reproduces a
+    linear function exactly; only within a step of a triangle edge does it blend the two
+    sides' slopes (differences far below one grey level: the corrections are smooth).
+    """
     corner = corrections[unknown[patch.faces]].astype(np.float32)
     if not len(patch.nearest):
         region += corner.mean(axis=(0, 1))
         return
+    height, width = patch.inside.shape
+    step = _CORRECTION_STEP_PX if min(height, width) >= 16 * _CORRECTION_STEP_PX else 1
+    coarse_width, coarse_height = -(-width // step), -(-height // step)
+    corners = (patch.corners + 0.5) / step - 0.5
+    texels, face, weights = _rasterise(corners, coarse_width, coarse_height)
+    if not len(texels):
+        region += corner.mean(axis=(0, 1))
+        return
+    inside = np.zeros((coarse_height, coarse_width), bool)
+    inside.flat[texels] = True
+    entry = np.zeros(inside.size, np.int64)
+    entry[texels] = np.arange(len(texels))
+    chosen = entry[_nearest(inside)[0]]
+    face, weights = face[chosen], weights[chosen]
     base, along_1, along_2 = corner[:, 0], corner[:, 1] - corner[:, 0], corner[:, 2] - corner[:, 0]
-    face, weights = patch.texel_faces, patch.texel_weights
     change = base[face] + weights[:, :1] * along_1[face] + weights[:, 1:] * along_2[face]
-    region += change.reshape(region.shape)
+    change = change.reshape(coarse_height, coarse_width, 3)
+    if step > 1:
+        change = cv2.resize(change, (coarse_width * step, coarse_height * step),
+                            interpolation=cv2.INTER_LINEAR)[:height, :width]
+    region += change
 
 
 def _seam_vertex_count(mesh: TriangleMesh, seams: _Seams) -> int:

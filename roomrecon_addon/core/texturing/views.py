@@ -18,6 +18,7 @@ import numpy as np
 
 from ..errors import ScanFormatError
 from ..image_sampling import sample_bilinear
+from ..parallel import parallel_map
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh
 
@@ -108,6 +109,11 @@ def load_rgb(frame: Frame) -> np.ndarray:
     if image is None:
         raise ScanFormatError(frame.image_path, "image is missing or unreadable")
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB).astype(np.float32) / 255.0
+
+
+def load_rgb_images(frames: list[Frame]) -> list[np.ndarray]:
+    """Every frame's image (load_rgb), decoded in parallel: OpenCV decodes without the GIL."""
+    return parallel_map(load_rgb, frames)
 
 
 def view_candidates(mesh: TriangleMesh, frames: list[Frame], blocked: RayBlocked | None,
