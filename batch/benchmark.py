@@ -5,6 +5,7 @@
     python batch/benchmark.py mesh [--runs 5] [--fusion-frames 300]
     python batch/benchmark.py capture [--runs 50]
     python batch/benchmark.py texture [--runs 3] [--methods ours-mvstex,mvstex,...]
+                                      [--rooms sample,sample-phone]
     python batch/benchmark.py plane2image [--runs 3] [--engines WORKBENCH,CYCLES_BAKE,EEVEE]
     python batch/benchmark.py export [--runs 3]
     python batch/benchmark.py paper [--rooms sample,lshape,open] [--real] [--json FILE]
@@ -37,8 +38,8 @@ SAMPLE_CACHE = REPO / ".cache"
 DIVIDE_TARGET_MS = 5.0
 PAPER_BLUR_S_PER_600_FRAMES = 4.85
 #: Paper, texturing times (s, mean over its rooms, 12-core desktop).
-PAPER_TEXTURING_S = {"colormapopt": 78.50, "mvstex": 8.48, "seamlesstex": 32.62,
-                     "ours-mvstex": 3.23, "ours-seamlesstex": 4.44}
+PAPER_TEXTURING_S = {"colormapopt": 78.50, "planeopt": 273.79, "mvstex": 8.48,
+                     "seamlesstex": 32.62, "ours-mvstex": 3.23, "ours-seamlesstex": 4.44}
 OURS_MVSTEX_TARGET_S = 3.2
 SPEEDUP_TARGET = 2.5
 PLANE2IMAGE_TARGET_S = 4.0
@@ -64,6 +65,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     texture.add_argument("--runs", type=int, default=3)
     texture.add_argument("--methods", default=",".join(PAPER_TEXTURING_S),
                          help="comma-separated methods (default: all)")
+    texture.add_argument("--rooms", default=",".join(TEXTURE_ROOMS),
+                         help="sample (640x480 scan frames), sample-phone (1920x1440, as an "
+                              "iPhone records them); default both")
     plane2image = commands.add_parser("plane2image", help="time Plane2Image of the sample room")
     plane2image.add_argument("--runs", type=int, default=3)
     plane2image.add_argument("--engines", default="WORKBENCH,CYCLES_BAKE")
@@ -339,26 +343,45 @@ def wall_psnr(scan, result) -> float:
     return statistics.mean(scores)
 
 
+#: The texture benchmark's rooms: the sample room as the simulator scans it by default, and
+#: the same room scanned at the real iPhone capture's resolution (../shared/realdata:
+#: 1920x1440 keyframes), the size of the paper's C_sampled frames.
+TEXTURE_ROOMS = {"sample": ("sample-room", 640, 480),
+                 "sample-phone": ("sample-room-1920", 1920, 1440)}
+
+
 def run_texture(args: argparse.Namespace) -> int:
     """Texturing time of each method on the sample room (ray caster, view selection, chart
     alignment, atlas, seam leveling, pose refinement where the method has it)."""
+    for room in args.rooms.split(","):
+        if room not in TEXTURE_ROOMS:
+            raise SystemExit(f"unknown room {room!r}: choose from {', '.join(TEXTURE_ROOMS)}")
+        _texture_room(room, args.methods.split(","), args.runs)
+    return 0
+
+
+def _texture_room(room: str, methods: list[str], runs: int) -> None:
+    """The texture benchmark on one room: each method's median, then the targets."""
     from roomrecon_addon.core.settings import TexturingSettings
     from roomrecon_addon.core.texturing.pipeline import method_photos, texture_mesh
     from roomrecon_addon.core.texturing.views import open3d_ray_blocker
 
-    scan, combined, sampled, recaptured = texturing_inputs(cached_sample_scan("sample-room", 120))
+    name, width, height = TEXTURE_ROOMS[room]
+    scan, combined, sampled, recaptured = texturing_inputs(
+        cached_sample_scan(name, 120, width, height))
     references = [scan.frames[i] for i in sampled]
-    print(f"sample room: {combined.face_count} faces, C_sampled {len(sampled)} frames, "
-          f"C_recaptured {len(recaptured)} photos; {args.runs} runs per method")
+    print(f"{room} ({width}x{height} scan frames): {combined.face_count} faces, C_sampled "
+          f"{len(sampled)} frames, C_recaptured {len(recaptured)} photos; {runs} runs per "
+          "method", flush=True)
     medians = {}
-    variants = [(m, TexturingSettings(method=m)) for m in args.methods.split(",")]
-    if "ours-mvstex" in args.methods.split(","):
+    variants = [(m, TexturingSettings(method=m)) for m in methods]
+    if "ours-mvstex" in methods:
         variants.append(("ours-mvstex, no pose refinement",
                          TexturingSettings(method="ours-mvstex", pose_refinement="off")))
     for method, settings in variants:
         photos = method_photos(settings, scan.frames, sampled, recaptured)
         durations = []
-        for _ in range(args.runs):
+        for _ in range(runs):
             start = time.perf_counter()
             result = texture_mesh(combined, photos, settings, scan.layout,
                                   open3d_ray_blocker(combined), references)
@@ -372,13 +395,12 @@ def run_texture(args: argparse.Namespace) -> int:
         if ours_name not in medians:
             continue
         ours = medians[ours_name]
-        print(f"{ours_name}: {ours:.2f} s; target <= {OURS_MVSTEX_TARGET_S} s "
+        print(f"{room}: {ours_name}: {ours:.2f} s; target <= {OURS_MVSTEX_TARGET_S} s "
               f"({'meets' if ours <= OURS_MVSTEX_TARGET_S else 'MISSES'})")
         if "mvstex" in medians:
             ratio = medians["mvstex"] / ours
             print(f"  mvstex / {ours_name}: {ratio:.2f}x; target >= {SPEEDUP_TARGET}x "
                   f"({'meets' if ratio >= SPEEDUP_TARGET else 'MISSES'}); paper 2.63x")
-    return 0
 
 
 def _verdict(value: float, target: float) -> str:

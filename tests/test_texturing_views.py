@@ -222,3 +222,19 @@ def test_a_long_thin_patch_gets_an_atlas_it_fits_in():
     assert pack([strip]) == [2048] and strip.offset == (0, 0)
     with pytest.raises(RoomReconError, match="at most 8192 px"):
         pack([Patch(1, np.arange(3), (0, 0, 9000, 50))])
+
+
+def test_patches_beyond_one_4096_atlas_go_into_more_atlases_of_4096():
+    """Twelve 1500x1000 patches (18 Mpx) need more than one 4096 atlas: two of 4096 rather
+    than one of 8192 (four times the memory); a 5000 px patch still gets the 8192 it needs."""
+    from roomrecon_addon.core.texturing.atlas import Patch, pack
+
+    patches = [Patch(1, np.arange(3), (0, 0, 1500, 1000)) for _ in range(12)]
+    sizes = pack(patches)
+    assert sizes == [4096, 4096]
+    for patch in patches:
+        x, y = patch.offset
+        assert x + 1500 <= 4096 and y + 1000 <= 4096
+    placed = {(p.atlas, p.offset) for p in patches}
+    assert len(placed) == 12
+    assert pack([Patch(1, np.arange(3), (0, 0, 5000, 100))]) == [8192]

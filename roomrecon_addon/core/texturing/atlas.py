@@ -20,6 +20,10 @@ from .views import project_points
 PADDING_PX = 2
 MIN_ATLAS = 256
 MAX_ATLAS = 8192
+#: Atlases grow to this size at most unless one patch needs more; beyond it the patches go
+#: into further atlases. 4096 is what phones and VR headsets take comfortably, and an 8192
+#: float atlas (800 MB) made seam leveling ten times slower.
+PREFERRED_ATLAS = 4096
 
 
 @dataclass
@@ -77,7 +81,8 @@ def _window(pixels: np.ndarray, frame: Frame) -> tuple[int, int, int, int]:
 
 
 def pack(patches: list[Patch], max_size: int = MAX_ATLAS) -> list[int]:
-    """Shelf-pack the patches (tallest first); returns the size of each atlas needed."""
+    """Shelf-pack the patches (tallest first) into one or more square atlases of one size;
+    returns the size of each atlas needed."""
     order = sorted(range(len(patches)), key=lambda i: -patches[i].size[1])
     longest = max(max(p.size) for p in patches)
     if longest > max_size:
@@ -86,7 +91,8 @@ def pack(patches: list[Patch], max_size: int = MAX_ATLAS) -> list[int]:
     side = MIN_ATLAS
     while side < longest:
         side *= 2
-    while side < max_size and sum(w * h for w, h in (p.size for p in patches)) > side * side * 0.7:
+    area = sum(w * h for w, h in (p.size for p in patches))
+    while side < min(max_size, PREFERRED_ATLAS) and area > side * side * 0.7:
         side *= 2
     sizes, atlas, x, y, shelf = [side], 0, 0, 0, 0
     for index in order:

@@ -211,12 +211,18 @@ class _Reference:
         return self._once("depth", self.tracked.load_depth)
 
     @property
-    def grey(self) -> np.ndarray:
-        """The image in grey, full resolution."""
-        return self._once("grey", lambda: _grey(self.tracked, 10 ** 6)[0])
+    def grey(self) -> tuple[np.ndarray, np.ndarray]:
+        """The image in grey at the matching scale (photos are matched at that scale, so
+        more detail would not be used), and the map from full-resolution pixels to it."""
+        return self._once("grey", self._scaled_grey)
+
+    def _scaled_grey(self) -> tuple[np.ndarray, np.ndarray]:
+        grey, scale = _grey(self.tracked, self._settings.feature_long_side_px)
+        shift = (scale - 1) / 2
+        return grey, np.array([[scale, 0, shift], [0, scale, shift], [0, 0, 1]])
 
 
-def _rotation_deg(a: np.ndarray, b: np.ndarray) -> float:
+def rotation_deg(a: np.ndarray, b: np.ndarray) -> float:
     """Angle of the rotation between two 3x3 rotations, in degrees."""
     return float(np.degrees(np.linalg.norm(Rotation.from_matrix(a.T @ b).as_rotvec())))
 
@@ -234,7 +240,7 @@ def _result(frame: Frame, pose: np.ndarray, status: str, **details) -> PoseRefin
     """A refinement result: the frame copied with `pose`, and the change from its old pose."""
     return PoseRefinement(replace(frame, camera_to_world=pose.copy()),
                           float(np.linalg.norm(pose[:3, 3] - frame.camera_to_world[:3, 3])),
-                          _rotation_deg(frame.camera_to_world[:3, :3], pose[:3, :3]), status,
+                          rotation_deg(frame.camera_to_world[:3, :3], pose[:3, :3]), status,
                           **details)
 
 
@@ -656,7 +662,8 @@ def _tracked_matches(photo: Frame, pose: np.ndarray, image: _PhotoImage, labels:
         right, bottom = np.minimum([width, height], np.ceil(corners.max(axis=0)).astype(int)
                                    + margin)
         shift = np.array([[1.0, 0, left], [0, 1, top], [0, 0, 1]])
-        warped = cv2.warpPerspective(reference.grey, homography @ shift,
+        grey, from_full = reference.grey
+        warped = cv2.warpPerspective(grey, from_full @ homography @ shift,
                                      (right - left, bottom - top),
                                      flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
         crop = image.grey[top:bottom, left:right]
