@@ -20,7 +20,8 @@ def setting(default, help_text: str, choices: tuple[str, ...] = ()):
 
 
 #: The texturing methods of the paper's tables; `ours-*` texture from C_recaptured.
-TEXTURING_METHODS = ("colormapopt", "mvstex", "seamlesstex", "ours-mvstex", "ours-seamlesstex")
+TEXTURING_METHODS = ("colormapopt", "planeopt", "mvstex", "seamlesstex", "ours-mvstex",
+                     "ours-seamlesstex")
 
 
 @dataclass
@@ -114,8 +115,8 @@ class AcquisitionSettings:
 class TexturingSettings:
     """Texturing (section 3.6): the method, view selection, seam leveling and pose refinement."""
 
-    method: str = setting("ours-mvstex", "colormapopt, mvstex or seamlesstex texture from "
-                                         "C_sampled; ours-* from C_recaptured",
+    method: str = setting("ours-mvstex", "colormapopt, planeopt, mvstex or seamlesstex "
+                                         "texture from C_sampled; ours-* from C_recaptured",
                           TEXTURING_METHODS)
     data_term: str = setting("gmi", "View quality: gradient magnitude integral, or area",
                              ("gmi", "area"))
@@ -137,6 +138,10 @@ class TexturingSettings:
     chart_search_px: int = setting(3, "seamlesstex: how far a chart may shift to line up "
                                       "with its neighbours (pixels)")
     colormap_iterations: int = setting(300, "colormapopt: optimiser iterations")
+    planeopt_texel_m: float = setting(0.005, "planeopt: spacing of the texels on the "
+                                             "layout planes (m)")
+    planeopt_iterations: int = setting(5, "planeopt: rounds of texel colours and camera "
+                                          "poses optimised in turn")
     colormap_edge_m: float = setting(0.03, "colormapopt: layout faces are subdivided to "
                                            "about this edge length (m)")
 

@@ -146,6 +146,10 @@ class ROOMRECON_PT_texturing(RoomReconSidebar, bpy.types.Panel):
             column = layout.column(align=True)
             column.prop(settings, "colormap_iterations")
             column.prop(settings, "colormap_edge_m")
+        if settings.method == "planeopt":
+            column = layout.column(align=True)
+            column.prop(settings, "planeopt_texel_m")
+            column.prop(settings, "planeopt_iterations")
         layout.operator("roomrecon.texture", icon="TEXTURE")
         draw_step_status(layout, context, "texturing", props.texturing_status)
 

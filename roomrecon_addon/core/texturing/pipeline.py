@@ -1,6 +1,7 @@
 """The texturing step, one function for the operators and batch mode: the method's photos,
 their pose refinement, view selection, chart alignment (seamlesstex), the atlas and seam
-leveling; or, for colormapopt, Open3D's colour map optimisation baked into an atlas.
+leveling; or, for colormapopt, Open3D's colour map optimisation baked into an atlas; or, for
+planeopt, texels on the layout planes optimised jointly with the camera poses.
 """
 
 from __future__ import annotations
@@ -75,7 +76,7 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
     clock = StepClock()
     pose_changes: list[dict] = []
     images = None
-    if settings.method != "colormapopt":
+    if settings.method not in ("colormapopt", "planeopt"):
         with clock.step("loading_photos"):
             progress(0.0, f"Reading {len(photos)} photos")
             images = load_rgb_images(photos)
@@ -90,6 +91,17 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
         with clock.step("colormapopt"):
             textured, atlas = colour_map_texture(mesh, photos, settings, progress)
         return TexturingResult(settings.method, textured, atlas, photos, None, pose_changes,
+                               clock.timings_ms)
+    if settings.method == "planeopt":
+        from .planeopt import PlaneOptSettings, plane_texel_texture
+
+        with clock.step("planeopt"):
+            options = PlaneOptSettings(texel_m=settings.planeopt_texel_m,
+                                       iterations=settings.planeopt_iterations)
+            textured, atlas, optimised = plane_texel_texture(mesh, photos, layout, options,
+                                                             progress)
+        return TexturingResult(settings.method, textured, atlas, optimised, None,
+                               pose_changes + _pose_changes(photos, optimised),
                                clock.timings_ms)
     with clock.step("view_selection"):
         selection = select_face_views(
@@ -134,3 +146,14 @@ def _refined(photos: list[Frame], layout: Layout, references: list[Frame],
                 "rotation_deg": r.rotation_deg, "status": r.status, "inliers": r.inliers,
                 "reason": r.reason} for r in refinements]
     return [r.frame for r in refinements], changes
+
+
+def _pose_changes(before: list[Frame], after: list[Frame]) -> list[dict]:
+    """The report's pose change per photo for a method that optimises poses itself."""
+    from .pose_refinement import rotation_deg
+
+    return [{"photo": old.name, "status": "optimised",
+             "translation_m": float(np.linalg.norm(new.camera_center - old.camera_center)),
+             "rotation_deg": rotation_deg(old.camera_to_world[:3, :3],
+                                          new.camera_to_world[:3, :3])}
+            for old, new in zip(before, after)]
