@@ -93,6 +93,19 @@ def test_global_leveling_closes_a_constant_brightness_jump():
     assert report.global_unknowns == len(mesh.vertices) + 9
 
 
+def test_leveling_in_place_edits_the_input_images_and_gives_the_same_result():
+    mesh = wall()
+    atlas, _ = two_views(lambda p: 0.1, mesh)
+    original = [image.copy() for image in atlas.images]
+    copied, _ = level_seams(mesh, atlas)
+    for image, before in zip(atlas.images, original):
+        np.testing.assert_array_equal(image, before)
+    edited, _ = level_seams(mesh, atlas, in_place=True)
+    assert all(a is b for a, b in zip(edited.images, atlas.images))
+    for image, expected in zip(edited.images, copied.images):
+        np.testing.assert_array_equal(image, expected)
+
+
 def test_an_edge_between_two_planes_is_a_colour_edge_and_is_not_leveled():
     """The same jump, but the two halves are different semantic parts (say a wall and a
     door frame's object): nothing is leveled, the atlas comes back unchanged."""

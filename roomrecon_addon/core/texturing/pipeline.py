@@ -127,7 +127,7 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
             jump = seam_colour_jump(mesh, atlas)
             atlas, report = level_seams(mesh, atlas, settings.global_leveling,
                                         settings.local_leveling, settings.seam_strip_px,
-                                        settings.seam_smoothness)
+                                        settings.seam_smoothness, in_place=True)
             leveling = dict(asdict(report), jump_before=jump,
                             jump_after=seam_colour_jump(mesh, atlas))
     return TexturingResult(settings.method, mesh, atlas, photos, selection, pose_changes,

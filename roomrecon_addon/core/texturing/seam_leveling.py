@@ -132,11 +132,14 @@ class _PatchTexels:
 
 def level_seams(mesh: TriangleMesh, atlas: TextureAtlas, global_leveling: bool = True,
                 local_leveling: bool = True, strip_px: int = STRIP_PX,
-                smoothness: float = SMOOTHNESS) -> tuple[TextureAtlas, SeamLevelingReport]:
-    """Global then local seam leveling; a new atlas (the input is left unchanged)."""
+                smoothness: float = SMOOTHNESS, in_place: bool = False
+                ) -> tuple[TextureAtlas, SeamLevelingReport]:
+    """Global then local seam leveling; a new atlas, whose images are the input's edited in
+    place when `in_place` (an atlas is up to 200 MB: the pipeline has no use for the
+    unleveled one), else copies (the input is left unchanged)."""
     seams = _seams(mesh, atlas)
     texels = _patch_texels(atlas, seams)
-    images = [image.copy() for image in atlas.images]
+    images = atlas.images if in_place else [image.copy() for image in atlas.images]
     global_unknowns = local_unknowns = 0
     if global_leveling and len(seams.pairs):
         global_unknowns = _level_globally(mesh, seams, texels, images, smoothness)
