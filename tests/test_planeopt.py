@@ -360,3 +360,26 @@ def plane_psnr(scan_dir, frame, mesh: TriangleMesh, atlas, label: int) -> float:
     truth = cv2.cvtColor(cv2.imread(str(planes / f"{frame.name}.png")), cv2.COLOR_BGR2RGB)
     hidden = cv2.imread(str(planes / f"{frame.name}_mask.png"), cv2.IMREAD_GRAYSCALE) > 0
     return psnr(image, truth / 255.0, textured & ~hidden)
+
+
+def test_the_texturing_step_runs_planeopt_and_reports_each_pose_change(tmp_path):
+    """texture_mesh with method planeopt (as batch and the operator call it): its atlas, the
+    photos at their optimised poses, and the pose change of each in the report."""
+    from roomrecon_addon.core.settings import TexturingSettings
+    from roomrecon_addon.core.texturing.pipeline import texture_mesh
+
+    reported = list(TRUE_POSES)
+    reported[1] = perturbed(TRUE_POSES[1], [0.0, 0.008, -0.006], [0.3, 1.0, 0.2], 0.3)
+    photos = [photographed(tmp_path, f"photo{i}", true, pose)
+              for i, (true, pose) in enumerate(zip(TRUE_POSES, reported))]
+    settings = TexturingSettings(method="planeopt", planeopt_iterations=2)
+    result = texture_mesh(room_mesh(), photos, settings, LAYOUT, None)
+    summary = result.summary()
+    assert summary["method"] == "planeopt" and summary["photos"] == len(photos)
+    assert wall_psnr(result.mesh, result.atlas) >= 30.0
+    changes = {change["photo"]: change for change in summary["pose_changes"]}
+    assert set(changes) == {photo.name for photo in photos}
+    assert changes["photo1"]["translation_m"] > 0.005
+    assert changes["photo0"]["translation_m"] < 0.003
+    assert pose_error(result.frames[1].camera_to_world, TRUE_POSES[1])[0] < 0.003
+    assert "planeopt" in summary["timings_ms"]
