@@ -32,7 +32,7 @@ from ..scan import Frame, Intrinsics
 from ..triangle_mesh import TriangleMesh
 from .atlas import MAX_ATLAS, TextureAtlas
 from .colormap import vertex_colour_atlas
-from .views import load_rgb
+from .views import load_rgb_images
 
 Progress = Callable[[float, str], None]
 
@@ -195,8 +195,10 @@ def _loaded_photos(photos: list[Frame]) -> list[_Photo]:
     if not posed:
         raise RoomReconError(f"PlaneOpt needs photos with finite camera poses, but none of "
                              f"the {len(photos)} photos given has one")
-    return [_Photo(frame, np.array(frame.camera_to_world, float), load_rgb(frame),
-                   frame.load_depth() if frame.depth is not None else None) for frame in posed]
+    images = load_rgb_images(posed)
+    return [_Photo(frame, np.array(frame.camera_to_world, float), image,
+                   frame.load_depth() if frame.depth is not None else None)
+            for frame, image in zip(posed, images)]
 
 
 def _plane_grids(mesh: TriangleMesh, layout: Layout | None, settings: PlaneOptSettings
