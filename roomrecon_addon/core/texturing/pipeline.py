@@ -150,10 +150,11 @@ def _refined(photos: list[Frame], layout: Layout, references: list[Frame],
 
 def _pose_changes(before: list[Frame], after: list[Frame]) -> list[dict]:
     """The report's pose change per photo for a method that optimises poses itself."""
-    from .pose_refinement import rotation_deg
+    from .pose_refinement import pose_change
 
-    return [{"photo": old.name, "status": "optimised",
-             "translation_m": float(np.linalg.norm(new.camera_center - old.camera_center)),
-             "rotation_deg": rotation_deg(old.camera_to_world[:3, :3],
-                                          new.camera_to_world[:3, :3])}
-            for old, new in zip(before, after)]
+    changes = []
+    for old, new in zip(before, after):
+        translation, rotation = pose_change(old.camera_to_world, new.camera_to_world)
+        changes.append({"photo": old.name, "status": "optimised", "translation_m": translation,
+                        "rotation_deg": rotation})
+    return changes

@@ -23,7 +23,6 @@ from typing import Callable
 import cv2
 import numpy as np
 from scipy.ndimage import distance_transform_edt
-from scipy.spatial.transform import Rotation
 
 from ..errors import RoomReconError
 from ..layout import Layout
@@ -32,6 +31,7 @@ from ..scan import Frame, Intrinsics
 from ..triangle_mesh import TriangleMesh
 from .atlas import MAX_ATLAS, TextureAtlas
 from .colormap import vertex_colour_atlas
+from .pose_refinement import stepped_pose
 from .views import load_rgb_images
 
 Progress = Callable[[float, str], None]
@@ -569,21 +569,13 @@ def _fitted_pose(photo: _Photo, problem: _PoseProblem, settings: PlaneOptSetting
         step = -np.linalg.solve(hessian + damping * np.diag(np.diag(hessian) + 1e-9),
                                 jacobian.T @ (weight * residual))
         trial = _bounded(change + step, settings)
-        linearised = problem.linearised(photo, _moved(photo.pose, trial), settings)
+        linearised = problem.linearised(photo, stepped_pose(photo.pose, trial), settings)
         if linearised[0] < cost:
             change, (cost, jacobian, residual, weight) = trial, linearised
             damping /= 3
         else:
             damping *= 4
-    return _moved(photo.pose, change)
-
-
-def _moved(pose: np.ndarray, change: np.ndarray) -> np.ndarray:
-    """The pose turned by change[:3] (a world rotation vector) and shifted by change[3:]."""
-    moved = pose.copy()
-    moved[:3, :3] = Rotation.from_rotvec(change[:3]).as_matrix() @ pose[:3, :3]
-    moved[:3, 3] = pose[:3, 3] + change[3:]
-    return moved
+    return stepped_pose(photo.pose, change)
 
 
 def _bounded(change: np.ndarray, settings: PlaneOptSettings) -> np.ndarray:

@@ -218,16 +218,24 @@ class _Reference:
 
     def _scaled_grey(self) -> tuple[np.ndarray, np.ndarray]:
         grey, scale = _grey(self.tracked, self._settings.feature_long_side_px)
-        shift = (scale - 1) / 2
-        return grey, np.array([[scale, 0, shift], [0, scale, shift], [0, 0, 1]])
+        return grey, _to_scaled(scale)
 
 
-def rotation_deg(a: np.ndarray, b: np.ndarray) -> float:
-    """Angle of the rotation between two 3x3 rotations, in degrees."""
-    return float(np.degrees(np.linalg.norm(Rotation.from_matrix(a.T @ b).as_rotvec())))
+def _to_scaled(scale: float) -> np.ndarray:
+    """3x3 map from full-resolution pixels to those of the image scaled by `scale` (pixel
+    centres at integers in both)."""
+    shift = (scale - 1) / 2
+    return np.array([[scale, 0, shift], [0, scale, shift], [0, 0, 1]])
 
 
-def _applied(pose: np.ndarray, step: np.ndarray) -> np.ndarray:
+def pose_change(before: np.ndarray, after: np.ndarray) -> tuple[float, float]:
+    """How far a camera-to-world pose moved: its centre (m) and its rotation (degrees)."""
+    rotation = Rotation.from_matrix(before[:3, :3].T @ after[:3, :3])
+    return (float(np.linalg.norm(after[:3, 3] - before[:3, 3])),
+            float(np.degrees(np.linalg.norm(rotation.as_rotvec()))))
+
+
+def stepped_pose(pose: np.ndarray, step: np.ndarray) -> np.ndarray:
     """The pose turned by step[:3] (rotation vector, world axes, about its centre) and moved
     by step[3:]."""
     moved = pose.copy()
@@ -239,9 +247,7 @@ def _applied(pose: np.ndarray, step: np.ndarray) -> np.ndarray:
 def _result(frame: Frame, pose: np.ndarray, status: str, **details) -> PoseRefinement:
     """A refinement result: the frame copied with `pose`, and the change from its old pose."""
     return PoseRefinement(replace(frame, camera_to_world=pose.copy()),
-                          float(np.linalg.norm(pose[:3, 3] - frame.camera_to_world[:3, 3])),
-                          rotation_deg(frame.camera_to_world[:3, :3], pose[:3, :3]), status,
-                          **details)
+                          *pose_change(frame.camera_to_world, pose), status, **details)
 
 
 def _kept(frame: Frame, reason: str, **details) -> PoseRefinement:
@@ -323,7 +329,7 @@ def _register(frame: Frame, planes: _Planes, settings: PoseRefinementSettings
         hessian = jacobian.T @ (jacobian * weights[:, None]) + prior
         gradient = jacobian.T @ (weights * residual) + prior @ offset
         step = -np.linalg.solve(hessian, gradient)
-        pose, offset = _applied(pose, step), offset + step
+        pose, offset = stepped_pose(pose, step), offset + step
     information = (hessian - prior) / settings.spread_inflation ** 2 + prior
     covariance = np.linalg.inv(information)
     spread_m = float(np.sqrt(np.linalg.eigvalsh(covariance[3:, 3:]).max()))
@@ -521,8 +527,8 @@ def _solve_jointly(photo: Frame, matches: list[_Matches], photo_prior: np.ndarra
             gradient[block] += information @ offsets[1 + number]
         step = -np.linalg.solve(hessian, gradient).reshape(-1, 6)
         offsets += step
-        pose = _applied(pose, step[0])
-        references = [_applied(r, d) for r, d in zip(references, step[1:])]
+        pose = stepped_pose(pose, step[0])
+        references = [stepped_pose(r, d) for r, d in zip(references, step[1:])]
         if np.abs(step).max() < 1e-8:
             break
     errors = [m.residuals(photo, pose, r) for m, r in zip(matches, references)]
@@ -600,9 +606,7 @@ def _photo_image(photo: Frame, settings: PoseRefinementSettings, rgb: np.ndarray
     corners."""
     grey, scale = _grey(photo, settings.feature_long_side_px, rgb)
     corners = _tiled_corners(grey, settings)
-    shift = (1 / scale - 1) / 2
-    to_full = np.array([[1 / scale, 0, shift], [0, 1 / scale, shift], [0, 0, 1]])
-    return _PhotoImage(grey, scale, corners, to_full)
+    return _PhotoImage(grey, scale, corners, np.linalg.inv(_to_scaled(scale)))
 
 
 def _plane_homography(photo: Frame, photo_pose: np.ndarray, reference: Frame,

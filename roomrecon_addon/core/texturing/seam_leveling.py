@@ -256,19 +256,20 @@ def _patch_texels(atlas: TextureAtlas, seams: _Seams) -> dict[int, _PatchTexels]
         width, height = patch.size
         x, y = patch.offset
         corners = seams.corners[patch.faces] - np.array([x, y], float)
-        inside, nearest = _covered(corners, width, height)
+        _, _, _, inside, nearest = _covered(corners, width, height)
         result[index] = _PatchTexels(patch.atlas, x, y, patch.faces, corners, inside, nearest)
     return result
 
 
-def _covered(corners: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
-    """Which texels of a width x height rectangle the triangles cover (by their centres), and
-    per texel (flat) the nearest covered one (empty when none is covered)."""
-    texels = _rasterise(corners, width, height)[0]
+def _covered(corners: np.ndarray, width: int, height: int) -> tuple[np.ndarray, ...]:
+    """_rasterise's texels, triangles and weights in a width x height rectangle, which texels
+    the triangles cover (by their centres), and per texel (flat) the nearest covered one
+    (empty when none is covered)."""
+    texels, faces, weights = _rasterise(corners, width, height)
     inside = np.zeros((height, width), bool)
     inside.flat[texels] = True
     nearest = _nearest(inside)[0] if len(texels) else np.zeros(0, np.int64)
-    return inside, nearest
+    return texels, faces, weights, inside, nearest
 
 
 def _rasterise(corners: np.ndarray, width: int, height: int
@@ -405,22 +406,17 @@ def _add_corrections(patch: _PatchTexels, region: np.ndarray, unknown: np.ndarra
     sides' slopes (differences far below one grey level: the corrections are smooth).
     """
     corner = corrections[unknown[patch.faces]].astype(np.float32)
-    if not len(patch.nearest):
-        region += corner.mean(axis=(0, 1))
-        return
     height, width = patch.inside.shape
     step = _CORRECTION_STEP_PX if min(height, width) >= 16 * _CORRECTION_STEP_PX else 1
     coarse_width, coarse_height = -(-width // step), -(-height // step)
     corners = (patch.corners + 0.5) / step - 0.5
-    texels, face, weights = _rasterise(corners, coarse_width, coarse_height)
+    texels, face, weights, _, nearest = _covered(corners, coarse_width, coarse_height)
     if not len(texels):
         region += corner.mean(axis=(0, 1))
         return
-    inside = np.zeros((coarse_height, coarse_width), bool)
-    inside.flat[texels] = True
-    entry = np.zeros(inside.size, np.int64)
+    entry = np.zeros(coarse_width * coarse_height, np.int64)
     entry[texels] = np.arange(len(texels))
-    chosen = entry[_nearest(inside)[0]]
+    chosen = entry[nearest]
     face, weights = face[chosen], weights[chosen]
     base, along_1, along_2 = corner[:, 0], corner[:, 1] - corner[:, 0], corner[:, 2] - corner[:, 0]
     change = base[face] + weights[:, :1] * along_1[face] + weights[:, 1:] * along_2[face]
