@@ -72,9 +72,13 @@ class PoseRefinementSettings:
     corner_quality: float = 0.01
     corner_spacing_px: float = 8.0
     track_window_px: int = 21
+    track_levels: int = 2
     track_consistency_px: float = 1.0
     rounds: int = 2
-    max_references: int = 12
+    #: Rounds before the last track every this-many-th corner only: they need only bring the
+    #: plane warps within the tracker's reach.
+    coarse_corner_stride: int = 3
+    max_references: int = 8
     footprint_samples: int = 16
     min_reference_overlap: float = 0.03
     max_range_m: float = 5.0
@@ -170,55 +174,43 @@ class _Planes:
         return np.where(np.isfinite(nearest)[:, None], hit, np.nan), index
 
 
+@dataclass(frozen=True)
+class _Candidate:
+    """A frame with depth that may serve as a reference: its tracked pose and depth map (m)."""
+
+    tracked: Frame
+    depth: np.ndarray
+
+
+@dataclass(frozen=True)
 class _Reference:
-    """A reference frame with depth, registered to the planes when first needed. Photos are
-    refined in parallel threads, so each lazily computed part is computed once, under a lock."""
+    """A reference frame registered to the planes, with its image in grey at the matching
+    scale (photos are matched at that scale, so more detail would not be used)."""
 
-    def __init__(self, tracked: Frame, planes: "_Planes", settings: "PoseRefinementSettings"):
-        self.tracked = tracked
-        self._planes, self._settings = planes, settings
-        self._lock = threading.Lock()
-        self._computed: dict[str, object] = {}
+    tracked: Frame
+    #: The depth map in metres (0 = none).
+    depth: np.ndarray
+    #: The registration to the planes (its frame carries the registered pose).
+    refinement: PoseRefinement
+    #: 6x6 information (inverse covariance) of the registered rotation and translation.
+    information: np.ndarray
+    grey: np.ndarray
+    #: The map from full-resolution pixels to those of `grey`.
+    from_full: np.ndarray
 
-    def _once(self, name: str, compute: Callable[[], object]):
-        with self._lock:
-            if name not in self._computed:
-                self._computed[name] = compute()
-            return self._computed[name]
-
-    @property
-    def _registration(self) -> tuple[PoseRefinement, bool, np.ndarray]:
-        return self._once("registration",
-                          lambda: _register(self.tracked, self._planes, self._settings))
-
-    @property
-    def refinement(self) -> PoseRefinement:
-        """The registration to the planes (its frame carries the registered pose)."""
-        return self._registration[0]
+    @classmethod
+    def of(cls, candidate: _Candidate, planes: "_Planes", settings: "PoseRefinementSettings"
+           ) -> "_Reference":
+        """The candidate registered to the planes, and its grey image read."""
+        refinement, _, information = _register(candidate.tracked, candidate.depth, planes,
+                                               settings)
+        grey, scale = _grey(candidate.tracked, settings.feature_long_side_px)
+        return cls(candidate.tracked, candidate.depth, refinement, information, grey,
+                   _to_scaled(scale))
 
     @property
     def frame(self) -> Frame:
         return self.refinement.frame
-
-    @property
-    def information(self) -> np.ndarray:
-        """6x6 information (inverse covariance) of the registered rotation and translation."""
-        return self._registration[2]
-
-    @property
-    def depth(self) -> np.ndarray:
-        """The depth map in metres (0 = none)."""
-        return self._once("depth", self.tracked.load_depth)
-
-    @property
-    def grey(self) -> tuple[np.ndarray, np.ndarray]:
-        """The image in grey at the matching scale (photos are matched at that scale, so
-        more detail would not be used), and the map from full-resolution pixels to it."""
-        return self._once("grey", self._scaled_grey)
-
-    def _scaled_grey(self) -> tuple[np.ndarray, np.ndarray]:
-        grey, scale = _grey(self.tracked, self._settings.feature_long_side_px)
-        return grey, _to_scaled(scale)
 
 
 def _to_scaled(scale: float) -> np.ndarray:
@@ -255,10 +247,9 @@ def _kept(frame: Frame, reason: str, **details) -> PoseRefinement:
     return _result(frame, frame.camera_to_world, KEPT, reason=reason, **details)
 
 
-def _depth_points(frame: Frame, count: int) -> np.ndarray:
-    """Camera-space points of a regular subsample of about `count` depth pixels (those that
-    have depth)."""
-    depth = frame.load_depth()
+def _depth_points(frame: Frame, depth: np.ndarray, count: int) -> np.ndarray:
+    """Camera-space points of a regular subsample of about `count` pixels of the frame's
+    depth map (those that have depth)."""
     camera = frame.depth_camera()
     step = max(1, round(np.sqrt(depth.size / count)))
     rows, columns = np.mgrid[0:depth.shape[0]:step, 0:depth.shape[1]:step]
@@ -269,17 +260,18 @@ def _depth_points(frame: Frame, count: int) -> np.ndarray:
                             (rows - camera.cy) / camera.fy * z, z])
 
 
-def _residual_sigma(local: np.ndarray, pose: np.ndarray, planes: _Planes, index: np.ndarray,
-                    settings: PoseRefinementSettings) -> np.ndarray:
-    """Expected spread of each point's distance to its plane, from the depth noise model.
+def _residual_sigma(local: np.ndarray, pose: np.ndarray, normals: np.ndarray,
+                    offsets: np.ndarray, settings: PoseRefinementSettings) -> np.ndarray:
+    """Expected spread of each point's distance to its plane (`normals`, `offsets` per point),
+    from the depth noise model.
 
     The noise is evaluated at the depth the plane predicts, not the measured one: weighting
     by the measured depth would favour points whose noise brought them closer (a bias).
     """
     rays = (local / local[:, 2:]) @ pose[:3, :3].T
-    along = np.einsum("ij,ij->i", rays, planes.normals[index])
+    along = np.einsum("ij,ij->i", rays, normals)
     with np.errstate(divide="ignore", invalid="ignore"):
-        depth = (planes.offsets[index] - planes.normals[index] @ pose[:3, 3]) / along
+        depth = (offsets - normals @ pose[:3, 3]) / along
     depth = np.where(np.isfinite(depth) & (depth > 0), depth, local[:, 2])
     sigma_z = settings.depth_sigma_m + settings.depth_sigma_per_m2 * depth ** 2
     return np.maximum(sigma_z * np.abs(along), 1e-4)
@@ -293,7 +285,7 @@ def register_to_planes(frame: Frame, layout: Layout,
     Returns the refinement and whether the pose is anchored (every direction constrained).
     A Gaussian prior at the tracked pose holds directions the seen planes leave free.
     """
-    refinement, anchored, _ = _register(frame, _Planes.of(layout), settings)
+    refinement, anchored, _ = _register(frame, frame.load_depth(), _Planes.of(layout), settings)
     return refinement, anchored
 
 
@@ -303,44 +295,59 @@ def _prior(settings: PoseRefinementSettings) -> np.ndarray:
                    + [1 / settings.prior_translation_m ** 2] * 3)
 
 
-def _register(frame: Frame, planes: _Planes, settings: PoseRefinementSettings
-              ) -> tuple[PoseRefinement, bool, np.ndarray]:
-    """register_to_planes, also returning the registered pose's information matrix."""
+Registration = tuple[PoseRefinement, bool, np.ndarray]
+
+
+def _register(frame: Frame, depth: np.ndarray, planes: _Planes,
+              settings: PoseRefinementSettings) -> Registration:
+    """The ICP of register_to_planes on one frame. Each point's plane and noise are found at
+    the first iteration and again halfway: after that the pose moves by millimetres only."""
     prior = _prior(settings)
-    local = _depth_points(frame, settings.depth_points)
+    local = _depth_points(frame, depth, settings.depth_points)
     if len(local) < 100:
         return _kept(frame, "too little depth to register to the planes"), False, prior
     pose, offset = frame.camera_to_world.copy(), np.zeros(6)
     decay = (settings.icp_final_distance_m / settings.icp_start_distance_m) ** (
         1 / max(1, settings.icp_iterations - 1))
     for iteration in range(settings.icp_iterations):
-        threshold = settings.icp_start_distance_m * decay ** iteration
         world = local @ pose[:3, :3].T + pose[:3, 3]
-        index, distance = planes.nearest(world, 0.1)
-        sigma = _residual_sigma(local, pose, planes, index, settings)
-        used = distance < np.maximum(threshold, 2.5 * sigma)
+        if iteration in (0, settings.icp_iterations // 2):
+            index, distance = planes.nearest(world, 0.1)
+            on_plane, normals, plane_offsets = np.isfinite(distance), planes.normals[index], \
+                planes.offsets[index]
+            sigma = _residual_sigma(local, pose, normals, plane_offsets, settings)
+        residual = np.einsum("ij,ij->i", world, normals) - plane_offsets
+        threshold = settings.icp_start_distance_m * decay ** iteration
+        used = on_plane & (np.abs(residual) < np.maximum(threshold, 2.5 * sigma))
         if used.sum() < 100:
             return (_kept(frame, f"only {int(used.sum())} depth points near a layout plane"),
                     False, prior)
-        points, normals, sigma = world[used], planes.normals[index[used]], sigma[used]
-        residual = np.einsum("ij,ij->i", points, normals) - planes.offsets[index[used]]
-        jacobian = np.column_stack([np.cross(points - pose[:3, 3], normals), normals])
-        weights = np.minimum(1.0, 1.5 * sigma / np.maximum(np.abs(residual), 1e-12)) / sigma ** 2
+        jacobian = np.column_stack([np.cross(world[used] - pose[:3, 3], normals[used]),
+                                    normals[used]])
+        weights = np.minimum(1.0, 1.5 * sigma[used] / np.maximum(np.abs(residual[used]), 1e-12)
+                             ) / sigma[used] ** 2
         hessian = jacobian.T @ (jacobian * weights[:, None]) + prior
-        gradient = jacobian.T @ (weights * residual) + prior @ offset
+        gradient = jacobian.T @ (weights * residual[used]) + prior @ offset
         step = -np.linalg.solve(hessian, gradient)
         pose, offset = stepped_pose(pose, step), offset + step
+    return _registered(frame, pose, hessian, index[used], planes, settings)
+
+
+def _registered(frame: Frame, pose: np.ndarray, hessian: np.ndarray, seen: np.ndarray,
+                planes: _Planes, settings: PoseRefinementSettings) -> Registration:
+    """A registration's result from its last Gauss-Newton system: the pose's information,
+    whether every direction is constrained, and the planes its points lay on."""
+    prior = _prior(settings)
     information = (hessian - prior) / settings.spread_inflation ** 2 + prior
     covariance = np.linalg.inv(information)
     spread_m = float(np.sqrt(np.linalg.eigvalsh(covariance[3:, 3:]).max()))
     spread_deg = float(np.degrees(np.sqrt(np.linalg.eigvalsh(covariance[:3, :3]).max())))
-    seen = [planes.names[i] for i in np.unique(index[used])
-            if np.sum(index[used] == i) >= 0.02 * used.sum()]
+    names = [planes.names[i] for i in np.unique(seen) if np.sum(seen == i) >= 0.02 * len(seen)]
     anchored = spread_m <= settings.anchored_translation_m and \
         spread_deg <= settings.anchored_rotation_deg
-    result = _result(frame, pose, REFINED, inliers=int(used.sum()), references=seen,
+    result = _result(frame, pose, REFINED, inliers=len(seen), references=names,
                      reason="" if anchored else
-                     f"registered to {', '.join(seen)}; {spread_m * 1000:.1f} mm, "
+                     f"registered to {', '.join(names)}; {spread_m * 1000:.1f} mm, "
                      f"{spread_deg:.3f} degrees unconstrained")
     if result.translation_m > settings.max_translation_m or \
             result.rotation_deg > settings.max_rotation_deg:
@@ -351,17 +358,17 @@ def _register(frame: Frame, planes: _Planes, settings: PoseRefinementSettings
 
 def _grey(frame: Frame, long_side: int, rgb: np.ndarray | None = None
           ) -> tuple[np.ndarray, float]:
-    """The frame's image in grey, scaled down to at most `long_side` pixels, and the scale;
-    from `rgb` (float 0..1, already decoded) when given, else read from its file."""
-    if rgb is not None:
-        image = (cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY) * 255 + 0.5).astype(np.uint8)
-    else:
-        image = cv2.imread(str(frame.image_path), cv2.IMREAD_GRAYSCALE)
+    """The frame's image in grey (uint8), scaled down to at most `long_side` pixels, and the
+    scale; from `rgb` (float 0..1, already decoded) when given, else read from its file. A
+    decoded photo is scaled before it is turned grey: fresh full-size arrays are slow here."""
+    image = rgb if rgb is not None else cv2.imread(str(frame.image_path), cv2.IMREAD_GRAYSCALE)
     if image is None:
         raise ScanFormatError(frame.image_path, "image is missing or unreadable")
-    scale = min(1.0, long_side / max(image.shape))
+    scale = min(1.0, long_side / max(image.shape[:2]))
     if scale < 1.0:
         image = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    if rgb is not None:
+        image = cv2.convertScaleAbs(cv2.cvtColor(image, cv2.COLOR_RGB2GRAY), alpha=255)
     return image, scale
 
 
@@ -413,7 +420,7 @@ def _footprint(photo: Frame, planes: _Planes, samples: int = 12) -> np.ndarray:
     return points[np.all(np.isfinite(points), axis=1)]
 
 
-def _sees(candidate: _Reference, points: np.ndarray, planes: _Planes,
+def _sees(candidate: _Candidate, points: np.ndarray, planes: _Planes,
           settings: PoseRefinementSettings) -> np.ndarray:
     """Which layout points the reference sees from its tracked pose: in its image, in range,
     not behind another plane, and not hidden by furniture in its depth."""
@@ -433,15 +440,15 @@ def _sees(candidate: _Reference, points: np.ndarray, planes: _Planes,
     return seen
 
 
-def _choose_references(photo: Frame, references: list[_Reference], planes: _Planes,
-                       settings: PoseRefinementSettings) -> list[_Reference]:
-    """Registered references that together see what the photo sees, each part twice if
-    possible: picked greedily by the footprint points they add least covered so far."""
+def _choose_references(photo: Frame, candidates: list[_Candidate], planes: _Planes,
+                       settings: PoseRefinementSettings) -> list[int]:
+    """Candidates that together see what the photo sees, each part twice if possible: picked
+    greedily by the footprint points they add least covered so far (indices)."""
     footprint = _footprint(photo, planes, settings.footprint_samples)
-    candidates = [r for r in references if r.tracked.image_path != photo.image_path]
-    if not len(footprint) or not candidates:
+    others = [i for i, c in enumerate(candidates) if c.tracked.image_path != photo.image_path]
+    if not len(footprint) or not others:
         return []
-    seen = np.array([_sees(r, footprint, planes, settings) for r in candidates])
+    seen = np.array([_sees(candidates[i], footprint, planes, settings) for i in others])
     coverage, chosen = np.zeros(len(footprint)), []
     for _ in range(settings.max_references):
         gain = (seen * (0.5 ** coverage)).sum(axis=1)
@@ -450,9 +457,8 @@ def _choose_references(photo: Frame, references: list[_Reference], planes: _Plan
         if gain[best] < settings.min_reference_overlap * len(footprint):
             break
         chosen.append(best)
-        if candidates[best].refinement.moved:
-            coverage += seen[best]
-    return [candidates[i] for i in chosen if candidates[i].refinement.moved]
+        coverage += seen[best]
+    return [others[i] for i in chosen]
 
 
 def _on_planes(frame: Frame, pose: np.ndarray, pixels: np.ndarray, normals: np.ndarray,
@@ -478,20 +484,35 @@ class _Matches:
     def __len__(self) -> int:
         return len(self.photo_pixels)
 
-    def subset(self, keep: np.ndarray) -> "_Matches":
-        return _Matches(self.reference, self.photo_pixels[keep], self.reference_pixels[keep],
-                        self.normals[keep], self.offsets[keep])
 
-    def residuals(self, photo: Frame, photo_pose: np.ndarray, reference_pose: np.ndarray
-                  ) -> np.ndarray:
-        """(N, 2) reprojection errors (px) of the reference's plane points in the photo."""
-        points = _on_planes(self.reference.frame, reference_pose, self.reference_pixels,
-                            self.normals, self.offsets)
-        return _project(photo, photo_pose, points) - self.photo_pixels
+@dataclass
+class _StackedMatches:
+    """The matches of a photo with all its references in one set of arrays, so the joint
+    solve is vectorised over them: each match's reference index, its ray in that reference's
+    camera and the plane it lies on."""
+
+    owner: np.ndarray
+    photo_pixels: np.ndarray
+    camera_rays: np.ndarray
+    normals: np.ndarray
+    offsets: np.ndarray
+
+    @classmethod
+    def of(cls, matches: list[_Matches]) -> "_StackedMatches":
+        owner = np.repeat(np.arange(len(matches)), [len(m) for m in matches])
+        pixels = np.concatenate([m.reference_pixels for m in matches])
+        k = np.array([[m.reference.frame.intrinsics.fx, m.reference.frame.intrinsics.fy,
+                       m.reference.frame.intrinsics.cx, m.reference.frame.intrinsics.cy]
+                      for m in matches])[owner]
+        rays = np.column_stack([(pixels[:, 0] - k[:, 2]) / k[:, 0],
+                                (pixels[:, 1] - k[:, 3]) / k[:, 1], np.ones(len(pixels))])
+        return cls(owner, np.concatenate([m.photo_pixels for m in matches]), rays,
+                   *(np.concatenate([getattr(m, name) for m in matches])
+                     for name in ("normals", "offsets")))
 
 
 def _solve_jointly(photo: Frame, matches: list[_Matches], photo_prior: np.ndarray,
-                   settings: PoseRefinementSettings) -> tuple[np.ndarray, list[np.ndarray]]:
+                   settings: PoseRefinementSettings) -> tuple[np.ndarray, np.ndarray]:
     """The photo's pose and its references' poses that best explain the matches.
 
     Gauss-Newton over all of them: each reference keeps its registration to the planes as a
@@ -499,60 +520,65 @@ def _solve_jointly(photo: Frame, matches: list[_Matches], photo_prior: np.ndarra
     directions its planes constrain, and the photo in turn corrects a reference along a
     direction its planes leave free. Matches are weighted by Huber IRLS, and those beyond 3
     robust widths are dropped after the first iteration. `photo_prior` is the information of
-    the photo's starting pose. Returns the photo pose and each reference's final reprojection
-    errors (px).
+    the photo's starting pose. Returns the photo pose and every match's final reprojection
+    error (px).
     """
+    stacked = _StackedMatches.of(matches)
     count = len(matches)
+    informations = np.array([m.reference.information for m in matches])
     pose = photo.camera_to_world
-    references = [m.reference.frame.camera_to_world for m in matches]
+    references = np.array([m.reference.frame.camera_to_world for m in matches])
     offsets = np.zeros((1 + count, 6))
+    rows = np.searchsorted(np.repeat(stacked.owner, 2), np.arange(count))
     for iteration in range(settings.solve_iterations):
+        error, jacobian = _linearised(photo, pose, stacked, references)
+        norm = np.linalg.norm(error.reshape(-1, 2), axis=1)
+        weight = np.minimum(1.0, settings.robust_px / np.maximum(norm, 1e-12))
+        if iteration:
+            weight[norm > 3 * settings.robust_px] = 0.0
+        weight = np.repeat(weight, 2) / settings.robust_px ** 2
+        blocks = np.add.reduceat(jacobian[:, :, None] * (jacobian * weight[:, None])[:, None, :],
+                                 rows, axis=0)
+        sums = np.add.reduceat(jacobian * (weight * error)[:, None], rows, axis=0)
         hessian = np.zeros((6 * (1 + count),) * 2)
         gradient = np.zeros(6 * (1 + count))
-        hessian[:6, :6] += photo_prior
-        gradient[:6] += photo_prior @ offsets[0]
-        for number, match in enumerate(matches):
+        hessian[:6, :6] = photo_prior + blocks[:, :6, :6].sum(axis=0)
+        gradient[:6] = photo_prior @ offsets[0] + sums[:, :6].sum(axis=0)
+        for number in range(count):
             block = slice(6 + 6 * number, 12 + 6 * number)
-            error, jacobian = _linearised(photo, pose, match, references[number])
-            norm = np.linalg.norm(error.reshape(-1, 2), axis=1)
-            weight = np.minimum(1.0, settings.robust_px / np.maximum(norm, 1e-12))
-            if iteration:
-                weight[norm > 3 * settings.robust_px] = 0.0
-            weight = np.repeat(weight, 2) / settings.robust_px ** 2
-            both = np.r_[0:6, 6 + 6 * number:12 + 6 * number]
-            hessian[np.ix_(both, both)] += jacobian.T @ (jacobian * weight[:, None])
-            gradient[both] += jacobian.T @ (weight * error)
-            information = match.reference.information
-            hessian[block, block] += information
-            gradient[block] += information @ offsets[1 + number]
+            hessian[block, block] = blocks[number, 6:, 6:] + informations[number]
+            hessian[block, :6] = blocks[number, 6:, :6]
+            hessian[:6, block] = blocks[number, :6, 6:]
+            gradient[block] = sums[number, 6:] + informations[number] @ offsets[1 + number]
         step = -np.linalg.solve(hessian, gradient).reshape(-1, 6)
         offsets += step
         pose = stepped_pose(pose, step[0])
-        references = [stepped_pose(r, d) for r, d in zip(references, step[1:])]
+        references = np.array([stepped_pose(r, d) for r, d in zip(references, step[1:])])
         if np.abs(step).max() < 1e-8:
             break
-    errors = [m.residuals(photo, pose, r) for m, r in zip(matches, references)]
-    return pose, [np.nan_to_num(e, nan=1e3) for e in errors]
+    error, _ = _linearised(photo, pose, stacked, references)
+    return pose, np.linalg.norm(error.reshape(-1, 2), axis=1)
 
 
-def _linearised(photo: Frame, pose: np.ndarray, match: _Matches, reference: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """Reprojection errors (flattened) and their analytic Jacobian (2N x 12) with respect to
-    steps of the photo's and the reference's poses (rotation vector about the centre in world
-    axes, then translation, as `_applied` takes them)."""
-    frame = match.reference.frame
-    k = frame.intrinsics
-    pixels = match.reference_pixels
-    rays = np.column_stack([(pixels[:, 0] - k.cx) / k.fx, (pixels[:, 1] - k.cy) / k.fy,
-                            np.ones(len(pixels))]) @ reference[:3, :3].T
-    facing = np.einsum("ij,ij->i", match.normals, rays)
-    depth = (match.offsets - match.normals @ reference[:3, 3]) / facing
-    points = reference[:3, 3] + depth[:, None] * rays
+def _linearised(photo: Frame, pose: np.ndarray, matches: _StackedMatches,
+                references: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Reprojection errors (flattened; 1e3 px where a point is behind the photo) and their
+    analytic Jacobian (2N x 12) with respect to steps of the photo's pose and of each match's
+    reference pose (rotation vector about the centre in world axes, then translation, as
+    `stepped_pose` takes them)."""
+    rotations, centres = references[matches.owner, :3, :3], references[matches.owner, :3, 3]
+    rays = np.einsum("nij,nj->ni", rotations, matches.camera_rays)
+    normals = matches.normals
+    facing = np.einsum("ij,ij->i", normals, rays)
+    depth = (matches.offsets - np.einsum("ij,ij->i", normals, centres)) / facing
+    points = centres + depth[:, None] * rays
     camera = (points - pose[:3, 3]) @ pose[:3, :3]
     kp = photo.intrinsics
     z = camera[:, 2]
+    valid = z > 0.05
+    z = np.where(valid, z, 1.0)
     error = np.column_stack([kp.fx * camera[:, 0] / z + kp.cx,
-                             kp.fy * camera[:, 1] / z + kp.cy]) - match.photo_pixels
+                             kp.fy * camera[:, 1] / z + kp.cy]) - matches.photo_pixels
     # d(pixel)/d(camera point), (N, 2, 3)
     d_pixel = np.zeros((len(z), 2, 3))
     d_pixel[:, 0, 0], d_pixel[:, 0, 2] = kp.fx / z, -kp.fx * camera[:, 0] / z ** 2
@@ -561,13 +587,12 @@ def _linearised(photo: Frame, pose: np.ndarray, match: _Matches, reference: np.n
     relative = points - pose[:3, 3]
     photo_rotation = np.cross(d_world, relative[:, None, :], axis=2)
     # A reference step moves the point along the plane: P (t + lambda * omega x ray).
-    slide = np.eye(3) - rays[:, :, None] * match.normals[:, None, :] / facing[:, None, None]
+    slide = np.eye(3) - rays[:, :, None] * normals[:, None, :] / facing[:, None, None]
     d_point = d_world @ slide
     reference_rotation = depth[:, None, None] * np.cross(rays[:, None, :], d_point, axis=2)
     jacobian = np.concatenate([photo_rotation, -d_world, reference_rotation, d_point], axis=2)
-    valid = (z > 0.05)[:, None]
-    error = np.where(valid, error, 0.0)
-    jacobian = np.where(valid[:, :, None], jacobian, 0.0)
+    error = np.where(valid[:, None], error, 1e3)
+    jacobian = np.where(valid[:, None, None], jacobian, 0.0)
     return error.ravel(), jacobian.reshape(-1, 12)
 
 
@@ -600,11 +625,11 @@ def _tiled_corners(grey: np.ndarray, settings: PoseRefinementSettings) -> np.nda
     return np.concatenate(found).astype(float) if found else np.zeros((0, 2))
 
 
-def _photo_image(photo: Frame, settings: PoseRefinementSettings, rgb: np.ndarray | None
-                 ) -> _PhotoImage:
-    """The photo at the matching scale (from `rgb` when decoded already) and its trackable
-    corners."""
-    grey, scale = _grey(photo, settings.feature_long_side_px, rgb)
+def _photo_image(photo: Frame, long_side: int, settings: PoseRefinementSettings,
+                 rgb: np.ndarray | None) -> _PhotoImage:
+    """The photo at most `long_side` pixels long (from `rgb` when decoded already) and its
+    trackable corners."""
+    grey, scale = _grey(photo, long_side, rgb)
     corners = _tiled_corners(grey, settings)
     return _PhotoImage(grey, scale, corners, np.linalg.inv(_to_scaled(scale)))
 
@@ -666,16 +691,18 @@ def _tracked_matches(photo: Frame, pose: np.ndarray, image: _PhotoImage, labels:
         right, bottom = np.minimum([width, height], np.ceil(corners.max(axis=0)).astype(int)
                                    + margin)
         shift = np.array([[1.0, 0, left], [0, 1, top], [0, 0, 1]])
-        grey, from_full = reference.grey
+        grey, from_full = reference.grey, reference.from_full
         warped = cv2.warpPerspective(grey, from_full @ homography @ shift,
                                      (right - left, bottom - top),
                                      flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
         crop = image.grey[top:bottom, left:right]
         start = (corners - [left, top]).astype(np.float32)
         tracked, ok, _ = cv2.calcOpticalFlowPyrLK(crop, warped, start, None,
-                                                  winSize=(window, window), maxLevel=3)
+                                                  winSize=(window, window),
+                                                  maxLevel=settings.track_levels)
         back, ok_back, _ = cv2.calcOpticalFlowPyrLK(warped, crop, tracked, None,
-                                                    winSize=(window, window), maxLevel=3)
+                                                    winSize=(window, window),
+                                                  maxLevel=settings.track_levels)
         good = (ok.ravel() > 0) & (ok_back.ravel() > 0) & \
             (np.linalg.norm(back - start, axis=1) < settings.track_consistency_px)
         reference_pixels = _apply_homography(homography @ shift, tracked[good].astype(float))
@@ -700,7 +727,8 @@ def _refine_photo(photo: Frame, references: list[_Reference], planes: _Planes,
                  settings: PoseRefinementSettings, start: Frame | None = None,
                  prior: np.ndarray | None = None, rgb: np.ndarray | None = None
                  ) -> PoseRefinement:
-    """Refine one photo (no depth needed) by corners tracked into references on the planes.
+    """Refine one photo (no depth needed) by corners tracked into its chosen references (those
+    registered to the planes).
 
     The solve starts from `start` (the photo itself by default) held by `prior` (by default
     the photo's expected error); the change is reported from the photo's own pose. `rgb` is
@@ -708,23 +736,24 @@ def _refine_photo(photo: Frame, references: list[_Reference], planes: _Planes,
     """
     start = start or photo
     prior = _photo_prior(settings) if prior is None else prior
-    chosen = _choose_references(photo, references, planes, settings)
+    chosen = [r for r in references if r.refinement.moved]
     if not chosen:
         return _kept(photo, "no registered reference frame sees what this photo sees")
-    image = _photo_image(photo, settings, rgb)
+    image = _photo_image(photo, settings.feature_long_side_px, settings, rgb)
     names = [r.frame.name for r in chosen]
     pose = start.camera_to_world
-    for _ in range(settings.rounds):
-        labels = _corner_planes(photo, pose, image, planes)
-        matches = [m for m in (_tracked_matches(photo, pose, image, labels, r, planes, settings)
+    for round_ in range(settings.rounds):
+        tracked = image if round_ == settings.rounds - 1 else \
+            replace(image, corners=image.corners[::settings.coarse_corner_stride])
+        labels = _corner_planes(photo, pose, tracked, planes)
+        matches = [m for m in (_tracked_matches(photo, pose, tracked, labels, r, planes, settings)
                                for r in chosen) if m is not None and len(m)]
         count = sum(len(m) for m in matches)
         if count < settings.min_matches:
             return _kept(photo, f"only {count} matches on the layout planes "
                                 f"(need {settings.min_matches})", inliers=count,
                          references=names)
-        pose, errors = _solve_jointly(start, matches, prior, settings)
-        norms = np.concatenate([np.linalg.norm(e, axis=1) for e in errors])
+        pose, norms = _solve_jointly(start, matches, prior, settings)
         inliers = int(np.sum(norms < 3 * settings.robust_px))
         if inliers < settings.min_matches:
             return _kept(photo, f"only {inliers} consistent matches", inliers=inliers,
@@ -745,24 +774,43 @@ def _refine_photo(photo: Frame, references: list[_Reference], planes: _Planes,
 
 
 def _refine_one(photo: Frame, references: list[_Reference], planes: _Planes,
-                settings: PoseRefinementSettings, rgb: np.ndarray | None = None
-                ) -> PoseRefinement:
-    """A photo with depth is registered to the planes first; then its corners are tracked
-    into the references, starting from that registration and held by its information (so the
-    planes it sees keep their say). When tracking finds too little, the registration alone
-    is used: the directions its planes leave free stay where they were."""
-    if photo.depth is None:
+                settings: PoseRefinementSettings,
+                registration: tuple[PoseRefinement, np.ndarray] | None,
+                rgb: np.ndarray | None = None) -> PoseRefinement:
+    """A photo with depth is registered to the planes first (`registration`); then its
+    corners are tracked into the references, starting from that registration and held by its
+    information (so the planes it sees keep their say). When tracking finds too little, the
+    registration alone is used: the directions its planes leave free stay where they were."""
+    if registration is None or not registration[0].moved:
         return _refine_photo(photo, references, planes, settings, rgb=rgb)
-    registration, _, information = _register(photo, planes, settings)
-    if not registration.moved:
-        return _refine_photo(photo, references, planes, settings, rgb=rgb)
-    tracked = _refine_photo(photo, references, planes, settings, registration.frame,
+    registered, information = registration
+    tracked = _refine_photo(photo, references, planes, settings, registered.frame,
                             information, rgb)
     if tracked.moved:
         return tracked
-    registration.reason = f"registered to the planes only ({tracked.reason}); " \
-                          + (registration.reason or "every direction constrained")
-    return registration
+    return replace(registered, reason=f"registered to the planes only ({tracked.reason}); "
+                                      + (registered.reason or "every direction constrained"))
+
+
+def _photo_registrations(photos: list[Frame], references: dict[int, _Reference],
+                         candidates: list[_Candidate], planes: _Planes,
+                         settings: PoseRefinementSettings
+                         ) -> list[tuple[PoseRefinement, np.ndarray] | None]:
+    """Each photo's registration to the planes by its depth map and its information (None
+    without depth); a photo that is a reference already (a scan frame) has them."""
+    known = {(str(candidates[i].tracked.image_path), candidates[i].tracked.camera_to_world
+              .tobytes()): (r.refinement, r.information) for i, r in references.items()}
+
+    def registration(photo: Frame) -> tuple[PoseRefinement, np.ndarray] | None:
+        if photo.depth is None:
+            return None
+        key = (str(photo.image_path), photo.camera_to_world.tobytes())
+        if key not in known:
+            refinement, _, information = _register(photo, photo.load_depth(), planes, settings)
+            return refinement, information
+        return known[key]
+
+    return parallel_map(registration, photos)
 
 
 def refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
@@ -771,21 +819,28 @@ def refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
                  images: list[np.ndarray] | None = None) -> list[PoseRefinement]:
     """Refine each photo's pose against the layout planes (one result per photo, in order).
 
-    `references` (frames with depth, typically the scan's) are registered to the planes
-    first. A photo with a depth map is registered the same way; when that leaves a direction
-    unconstrained (or it has no depth), its corners are tracked into the other references.
-    Scan frames may be passed as photos too (C_sampled): they have depth. `images` are the
-    photos' decoded RGB images (float 0..1) when the caller has them. Photos are refined in
-    parallel threads.
+    Each photo picks the `references` (frames with depth, typically the scan's) that see
+    what it sees; those are registered to the planes. A photo with a depth map is registered
+    the same way; when that leaves a direction unconstrained (or it has no depth), its
+    corners are tracked into its references. Scan frames may be passed as photos too
+    (C_sampled): they have depth. `images` are the photos' decoded RGB images (float 0..1)
+    when the caller has them. References and photos are processed in parallel threads.
     """
     planes = _Planes.of(layout)
-    registered = [_Reference(frame, planes, settings) for frame in references
-                  if frame.depth is not None]
+    candidates = parallel_map(lambda frame: _Candidate(frame, frame.load_depth()),
+                              [frame for frame in references if frame.depth is not None])
+    chosen = [_choose_references(photo, candidates, planes, settings) for photo in photos]
+    needed = sorted(set().union(*chosen))
+    progress(0.0, f"Registering {len(needed)} reference frames to the layout planes")
+    registered = dict(zip(needed, parallel_map(
+        lambda index: _Reference.of(candidates[index], planes, settings), needed)))
+    photo_registration = _photo_registrations(photos, registered, candidates, planes, settings)
     images = images if images is not None else [None] * len(photos)
     done, lock = [0], threading.Lock()
 
     def refine(number: int) -> PoseRefinement:
-        result = _refine_one(photos[number], registered, planes, settings, images[number])
+        result = _refine_one(photos[number], [registered[i] for i in chosen[number]], planes,
+                             settings, photo_registration[number], images[number])
         with lock:
             done[0] += 1
             progress(done[0] / max(1, len(photos)), f"Refined the pose of {photos[number].name}")
