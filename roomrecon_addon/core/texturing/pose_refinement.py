@@ -359,16 +359,16 @@ def _registered(frame: Frame, pose: np.ndarray, hessian: np.ndarray, seen: np.nd
 def _grey(frame: Frame, long_side: int, rgb: np.ndarray | None = None
           ) -> tuple[np.ndarray, float]:
     """The frame's image in grey (uint8), scaled down to at most `long_side` pixels, and the
-    scale; from `rgb` (float 0..1, already decoded) when given, else read from its file. A
-    decoded photo is scaled before it is turned grey: fresh full-size arrays are slow here."""
-    image = rgb if rgb is not None else cv2.imread(str(frame.image_path), cv2.IMREAD_GRAYSCALE)
+    scale; from `rgb` (float 0..1, already decoded) when given, else read from its file."""
+    if rgb is not None:
+        image = cv2.convertScaleAbs(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), alpha=255)
+    else:
+        image = cv2.imread(str(frame.image_path), cv2.IMREAD_GRAYSCALE)
     if image is None:
         raise ScanFormatError(frame.image_path, "image is missing or unreadable")
-    scale = min(1.0, long_side / max(image.shape[:2]))
+    scale = min(1.0, long_side / max(image.shape))
     if scale < 1.0:
         image = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-    if rgb is not None:
-        image = cv2.convertScaleAbs(cv2.cvtColor(image, cv2.COLOR_RGB2GRAY), alpha=255)
     return image, scale
 
 

@@ -113,8 +113,7 @@ class _Seams:
 @dataclass
 class _PatchTexels:
     """One patch's rectangle in its atlas, its faces, their corners in the rectangle (pixels)
-    and the texels they cover; per texel of the rectangle (flat), the nearest covered texel
-    (empty when no texel centre is covered)."""
+    and the texels they cover."""
 
     atlas: int
     x: int
@@ -122,7 +121,6 @@ class _PatchTexels:
     faces: np.ndarray
     corners: np.ndarray
     inside: np.ndarray
-    nearest: np.ndarray
 
     def region(self, image: np.ndarray) -> np.ndarray:
         """The patch's rectangle as a view into an atlas image."""
@@ -256,20 +254,19 @@ def _patch_texels(atlas: TextureAtlas, seams: _Seams) -> dict[int, _PatchTexels]
         width, height = patch.size
         x, y = patch.offset
         corners = seams.corners[patch.faces] - np.array([x, y], float)
-        _, _, _, inside, nearest = _covered(corners, width, height)
-        result[index] = _PatchTexels(patch.atlas, x, y, patch.faces, corners, inside, nearest)
+        result[index] = _PatchTexels(patch.atlas, x, y, patch.faces, corners,
+                                     _covered_mask(corners, width, height))
     return result
 
 
 def _covered(corners: np.ndarray, width: int, height: int) -> tuple[np.ndarray, ...]:
-    """_rasterise's texels, triangles and weights in a width x height rectangle, which texels
-    the triangles cover (by their centres), and per texel (flat) the nearest covered one
-    (empty when none is covered)."""
+    """_rasterise's texels, triangles and weights in a width x height rectangle, and per texel
+    (flat) the nearest covered one (empty when none is covered)."""
     texels, faces, weights = _rasterise(corners, width, height)
     inside = np.zeros((height, width), bool)
     inside.flat[texels] = True
     nearest = _nearest(inside)[0] if len(texels) else np.zeros(0, np.int64)
-    return texels, faces, weights, inside, nearest
+    return texels, faces, weights, nearest
 
 
 def _rasterise(corners: np.ndarray, width: int, height: int
@@ -278,18 +275,10 @@ def _rasterise(corners: np.ndarray, width: int, height: int
     centres they cover, the triangle of each and its barycentric weights of corners 1 and 2."""
     edge_1, edge_2 = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
     det = edge_1[:, 0] * edge_2[:, 1] - edge_1[:, 1] * edge_2[:, 0]
-    degenerate = np.abs(det) < 1e-12
-    first = np.maximum(np.ceil(corners[..., 1].min(axis=1) - _EDGE_TOLERANCE), 0)
-    last = np.minimum(np.floor(corners[..., 1].max(axis=1) + _EDGE_TOLERANCE), height - 1)
-    row_counts = np.where(degenerate, 0, np.maximum(last - first + 1, 0)).astype(np.int64)
-    triangle = np.repeat(np.arange(len(corners)), row_counts)
-    rows = first[triangle] + _ramp(row_counts)
-    left, right = _scanline_span(corners[triangle], rows)
-    left = np.maximum(np.ceil(left - _EDGE_TOLERANCE), 0)
-    right = np.minimum(np.floor(right + _EDGE_TOLERANCE), width - 1)
+    triangle, rows, left, right = _row_spans(corners, det, width, height)
     counts = np.maximum(right - left + 1, 0).astype(np.int64)
     # Along a row the weights are linear in the column: w = base + slope * column.
-    inverse = 1.0 / np.where(degenerate, 1.0, det)[triangle]
+    inverse = 1.0 / det[triangle]
     x0, dy = corners[triangle, 0, 0], rows - corners[triangle, 0, 1]
     e1x, e1y = edge_1[triangle, 0], edge_1[triangle, 1]
     e2x, e2y = edge_2[triangle, 0], edge_2[triangle, 1]
@@ -300,6 +289,37 @@ def _rasterise(corners: np.ndarray, width: int, height: int
     texels = column + np.repeat(rows * width, counts)
     weights = np.repeat(bases, counts, axis=0) + np.repeat(slopes, counts, axis=0) * column[:, None]
     return texels.astype(np.int64), np.repeat(triangle, counts), weights.astype(np.float32)
+
+
+def _row_spans(corners: np.ndarray, det: np.ndarray, width: int, height: int
+               ) -> tuple[np.ndarray, ...]:
+    """The rows of texel centres each non-degenerate triangle (signed double area `det`)
+    crosses: triangle, row, and the first and last column covered (last < first: none)."""
+    degenerate = np.abs(det) < 1e-12
+    first = np.maximum(np.ceil(corners[..., 1].min(axis=1) - _EDGE_TOLERANCE), 0)
+    last = np.minimum(np.floor(corners[..., 1].max(axis=1) + _EDGE_TOLERANCE), height - 1)
+    row_counts = np.where(degenerate, 0, np.maximum(last - first + 1, 0)).astype(np.int64)
+    triangle = np.repeat(np.arange(len(corners)), row_counts)
+    rows = first[triangle] + _ramp(row_counts)
+    left, right = _scanline_span(corners[triangle], rows)
+    left = np.maximum(np.ceil(left - _EDGE_TOLERANCE), 0)
+    right = np.minimum(np.floor(right + _EDGE_TOLERANCE), width - 1)
+    return triangle, rows, left, right
+
+
+def _covered_mask(corners: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Which texels of a width x height rectangle the triangles cover (the texels _rasterise
+    finds), from their row spans alone: no per-texel arrays, which are slow to allocate."""
+    edge_1, edge_2 = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
+    det = edge_1[:, 0] * edge_2[:, 1] - edge_1[:, 1] * edge_2[:, 0]
+    _, rows, left, right = _row_spans(corners, det, width, height)
+    spans = right >= left
+    rows, left, right = rows[spans].astype(np.int64), left[spans].astype(np.int64), \
+        right[spans].astype(np.int64)
+    steps = np.zeros((height, width + 1), np.int32)
+    np.add.at(steps, (rows, left), 1)
+    np.add.at(steps, (rows, right + 1), -1)
+    return np.cumsum(steps, axis=1, dtype=np.int32)[:, :width] > 0
 
 
 def _ramp(counts: np.ndarray) -> np.ndarray:
@@ -410,7 +430,7 @@ def _add_corrections(patch: _PatchTexels, region: np.ndarray, unknown: np.ndarra
     step = _CORRECTION_STEP_PX if min(height, width) >= 16 * _CORRECTION_STEP_PX else 1
     coarse_width, coarse_height = -(-width // step), -(-height // step)
     corners = (patch.corners + 0.5) / step - 0.5
-    texels, face, weights, _, nearest = _covered(corners, coarse_width, coarse_height)
+    texels, face, weights, nearest = _covered(corners, coarse_width, coarse_height)
     if not len(texels):
         region += corner.mean(axis=(0, 1))
         return
@@ -491,9 +511,10 @@ def _edit_patch(patch: _PatchTexels, region: np.ndarray, points: np.ndarray, sea
     if len(free):
         falloff = np.clip(1.0 - distance[free] / (strip_px + 1), 0.0, 1.0)
         fixed[free] = _harmonic(free, fixed, width, fixed[nearest[free]] * falloff[:, None])
-    edited = np.zeros(inside.size + 1, bool)
+    edited = np.zeros(inside.size, bool)
     edited[on_seam] = edited[free] = True
-    source = _window_index(patch, rows, columns)
+    # Every texel of the window, the padding too, takes its nearest covered texel's change.
+    source = _nearest(inside)[0]
     touched = np.flatnonzero(edited[source])
     region[rows, columns][touched // width, touched % width] += \
         fixed[source[touched]].astype(np.float32)
@@ -506,17 +527,6 @@ def _seam_window(shape: tuple[int, int], texels: np.ndarray, margin: int
     low = np.maximum(texels.min(axis=0) - margin, 0)
     high = np.minimum(texels.max(axis=0) + margin + 1, shape[::-1])
     return slice(int(low[1]), int(high[1])), slice(int(low[0]), int(high[0]))
-
-
-def _window_index(patch: _PatchTexels, rows: slice, columns: slice) -> np.ndarray:
-    """Per texel of the window (flat), its nearest covered texel's flat index in the window,
-    or the window's size when that texel lies outside it."""
-    full_width = patch.inside.shape[1]
-    nearest = patch.nearest.reshape(patch.inside.shape)[rows, columns].ravel()
-    near_row, near_column = nearest // full_width - rows.start, nearest % full_width - columns.start
-    height, width = rows.stop - rows.start, columns.stop - columns.start
-    inside = (near_row >= 0) & (near_row < height) & (near_column >= 0) & (near_column < width)
-    return np.where(inside, near_row * width + near_column, height * width)
 
 
 def _outline_changes(inside: np.ndarray, outline: np.ndarray, texels: np.ndarray,

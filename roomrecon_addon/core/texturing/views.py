@@ -108,7 +108,7 @@ def load_rgb(frame: Frame) -> np.ndarray:
     image = cv2.imread(str(frame.image_path), cv2.IMREAD_COLOR)
     if image is None:
         raise ScanFormatError(frame.image_path, "image is missing or unreadable")
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB).astype(np.float32) / 255.0
+    return np.divide(cv2.cvtColor(image, cv2.COLOR_BGR2RGB), np.float32(255), dtype=np.float32)
 
 
 def load_rgb_images(frames: list[Frame]) -> list[np.ndarray]:
