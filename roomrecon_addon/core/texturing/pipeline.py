@@ -6,6 +6,7 @@ planeopt, texels on the layout planes optimised jointly with the camera poses.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from typing import Callable
 
@@ -76,15 +77,21 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
     clock = StepClock()
     pose_changes: list[dict] = []
     images = None
-    if settings.method not in ("colormapopt", "planeopt"):
+    decodes = settings.method not in ("colormapopt", "planeopt")
+    if settings.refines_poses and layout is not None:
+        with clock.step("pose_refinement"), ThreadPoolExecutor(1) as reader:
+            progress(0.0, "Refining photo poses")
+            # The photos are decoded while the references are registered (mostly numpy
+            # holding the GIL, where decoding releases it).
+            decoded = reader.submit(load_rgb_images, photos) if decodes else None
+            photos, pose_changes = _refined(photos, layout, list(references),
+                                            decoded.result if decoded else None,
+                                            lambda f, t: progress(0.1 * f, t))
+            images = decoded.result() if decoded else None
+    elif decodes:
         with clock.step("loading_photos"):
             progress(0.0, f"Reading {len(photos)} photos")
             images = load_rgb_images(photos)
-    if settings.refines_poses and layout is not None:
-        with clock.step("pose_refinement"):
-            progress(0.0, "Refining photo poses")
-            photos, pose_changes = _refined(photos, layout, list(references), images,
-                                            lambda f, t: progress(0.1 * f, t))
     if settings.method == "colormapopt":
         from .colormap import colour_map_texture
 
@@ -135,7 +142,7 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
 
 
 def _refined(photos: list[Frame], layout: Layout, references: list[Frame],
-             images: list[np.ndarray] | None, progress: Progress
+             images: Callable[[], list[np.ndarray]] | None, progress: Progress
              ) -> tuple[list[Frame], list[dict]]:
     """The photos with refined poses, and the change made to each."""
     from .pose_refinement import PoseRefinementSettings, refine_poses

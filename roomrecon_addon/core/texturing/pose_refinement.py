@@ -816,7 +816,8 @@ def _photo_registrations(photos: list[Frame], references: dict[int, _Reference],
 def refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
                  settings: PoseRefinementSettings = PoseRefinementSettings(),
                  progress: Progress = lambda fraction, text: None,
-                 images: list[np.ndarray] | None = None) -> list[PoseRefinement]:
+                 images: list[np.ndarray] | Callable[[], list[np.ndarray]] | None = None
+                 ) -> list[PoseRefinement]:
     """Refine each photo's pose against the layout planes (one result per photo, in order).
 
     Each photo picks the `references` (frames with depth, typically the scan's) that see
@@ -824,7 +825,9 @@ def refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
     the same way; when that leaves a direction unconstrained (or it has no depth), its
     corners are tracked into its references. Scan frames may be passed as photos too
     (C_sampled): they have depth. `images` are the photos' decoded RGB images (float 0..1)
-    when the caller has them. References and photos are processed in parallel threads.
+    when the caller has them, or a function that returns them: it is called once the
+    references are ready, so the photos can be decoded meanwhile. References and photos are
+    processed in parallel threads.
     """
     planes = _Planes.of(layout)
     candidates = parallel_map(lambda frame: _Candidate(frame, frame.load_depth()),
@@ -835,6 +838,7 @@ def refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
     registered = dict(zip(needed, parallel_map(
         lambda index: _Reference.of(candidates[index], planes, settings), needed)))
     photo_registration = _photo_registrations(photos, registered, candidates, planes, settings)
+    images = images() if callable(images) else images
     images = images if images is not None else [None] * len(photos)
     done, lock = [0], threading.Lock()
 

@@ -10,6 +10,7 @@ projected face times its projected area) or the area alone, normalised to costs 
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from typing import Callable
 
@@ -71,10 +72,13 @@ def open3d_ray_blocker(mesh: TriangleMesh) -> RayBlocked:
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.core.Tensor(mesh.vertices.astype(np.float32)),
                         o3d.core.Tensor(mesh.faces.astype(np.uint32)))
+    # One cast at a time: the scene is built on its first cast, and each cast is parallel.
+    lock = threading.Lock()
 
     def blocked(origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray) -> np.ndarray:
         rays = np.hstack([origins, directions]).astype(np.float32)
-        hits = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+        with lock:
+            hits = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
         return hits < lengths
 
     return blocked
@@ -121,15 +125,22 @@ def view_candidates(mesh: TriangleMesh, frames: list[Frame], blocked: RayBlocked
                     progress: Callable[[float, str], None] = lambda f, t: None,
                     images: list[np.ndarray] | None = None) -> Candidates:
     """Every (face, view) pair that passes the candidate tests, with its data quality.
-    `images` are the frames' RGB images when already loaded (else each is read here)."""
+    `images` are the frames' RGB images when already loaded (else each is read here). The
+    frames are processed in parallel threads (`blocked` must be thread-safe)."""
     corners = mesh.vertices[mesh.faces]
     centroids, normals = corners.mean(axis=1), mesh.face_normals()
-    parts = []
-    for index, frame in enumerate(frames):
-        progress(index / max(1, len(frames)), f"Visibility in {frame.name}")
-        image = images[index] if images is not None else load_rgb(frame)
-        parts.append(_frame_candidates(mesh, corners, centroids, normals, frame, index,
-                                       blocked, settings, image))
+    done, lock = [0], threading.Lock()
+
+    def candidates_in(index: int) -> tuple[np.ndarray, ...]:
+        image = images[index] if images is not None else load_rgb(frames[index])
+        part = _frame_candidates(mesh, corners, centroids, normals, frames[index], index,
+                                 blocked, settings, image)
+        with lock:
+            done[0] += 1
+            progress(done[0] / len(frames), f"Visibility in {frames[index].name}")
+        return part
+
+    parts = parallel_map(candidates_in, range(len(frames)))
     return Candidates(*(np.concatenate([p[i] for p in parts]) for i in range(4)))
 
 
