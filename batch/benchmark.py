@@ -42,6 +42,8 @@ PAPER_TEXTURING_S = {"colormapopt": 78.50, "planeopt": 273.79, "mvstex": 8.48,
                      "seamlesstex": 32.62, "ours-mvstex": 3.23, "ours-seamlesstex": 4.44}
 OURS_MVSTEX_TARGET_S = 3.2
 SPEEDUP_TARGET = 2.5
+#: Pose refinement of the recaptured photos, from the default drift and placement noise.
+POSE_TARGET_MM, POSE_TARGET_DEG = 3.0, 0.05
 PLANE2IMAGE_TARGET_S = 4.0
 EXPORT_TARGET_S = 1.0
 
@@ -371,8 +373,8 @@ def _texture_room(room: str, methods: list[str], runs: int) -> None:
         cached_sample_scan(name, 120, width, height))
     references = [scan.frames[i] for i in sampled]
     print(f"{room} ({width}x{height} scan frames): {combined.face_count} faces, C_sampled "
-          f"{len(sampled)} frames, C_recaptured {len(recaptured)} photos; {runs} runs per "
-          "method", flush=True)
+          f"{len(sampled)} frames, C_recaptured {len(recaptured)} photos; median of {runs} "
+          "runs per method after a warm-up run", flush=True)
     medians = {}
     variants = [(m, TexturingSettings(method=m)) for m in methods]
     if "ours-mvstex" in methods:
@@ -381,16 +383,20 @@ def _texture_room(room: str, methods: list[str], runs: int) -> None:
     for method, settings in variants:
         photos = method_photos(settings, scan.frames, sampled, recaptured)
         durations = []
-        for _ in range(runs):
+        for _ in range(runs + 1):
             start = time.perf_counter()
             result = texture_mesh(combined, photos, settings, scan.layout,
                                   open3d_ray_blocker(combined), references)
             durations.append(time.perf_counter() - start)
-        medians[method] = statistics.median(durations)
+        # The first run is a warm-up: on these VMs memory a process touches for the first
+        # time costs up to 10 us a page, which made first runs up to 3x slower.
+        medians[method] = statistics.median(durations[1:])
         steps = ", ".join(f"{k} {v / 1000:.2f}" for k, v in result.timings_ms.items())
         print(f"  {method:32s} {len(photos):3d} photos  median {medians[method]:6.2f} s "
               f"(paper {PAPER_TEXTURING_S.get(method, float('nan')):5.2f} s)  walls "
               f"{wall_psnr(scan, result):5.2f} dB  [{steps}]", flush=True)
+        if settings.refines_poses and photos is recaptured:
+            print_pose_errors(scan.root, result.frames)
     for ours_name in ("ours-mvstex", "ours-mvstex, no pose refinement"):
         if ours_name not in medians:
             continue
@@ -401,6 +407,29 @@ def _texture_room(room: str, methods: list[str], runs: int) -> None:
             ratio = medians["mvstex"] / ours
             print(f"  mvstex / {ours_name}: {ratio:.2f}x; target >= {SPEEDUP_TARGET}x "
                   f"({'meets' if ratio >= SPEEDUP_TARGET else 'MISSES'}); paper 2.63x")
+
+
+def print_pose_errors(scan_dir: Path, refined: list) -> None:
+    """The refined photo poses against the simulator's true ones (gt/recaptured.json), walls
+    apart from floor and ceiling, with the target (3 mm and 0.05 degrees)."""
+    import numpy as np
+
+    from roomrecon_addon.core.texturing.pose_refinement import pose_change
+
+    truth_file = scan_dir.parent / f"{scan_dir.name}-recaptured" / "gt" / "recaptured.json"
+    truth = json.loads(truth_file.read_text())["true_camera_to_world"]
+    groups: dict[str, list[tuple[float, float]]] = {"walls": [], "floor/ceiling": []}
+    for photo, true_pose in zip(refined, truth):
+        looks_up_or_down = abs(photo.camera_to_world[2, 2]) > 0.7
+        groups["floor/ceiling" if looks_up_or_down else "walls"].append(
+            pose_change(np.array(true_pose), photo.camera_to_world))
+    for name, errors in groups.items():
+        if errors:
+            millimetres, degrees = (max(e[i] for e in errors) for i in (0, 1))
+            met = millimetres * 1000 <= POSE_TARGET_MM and degrees <= POSE_TARGET_DEG
+            print(f"    pose error of the {len(errors)} {name} photos: at most "
+                  f"{millimetres * 1000:.2f} mm, {degrees:.3f} deg; target <= {POSE_TARGET_MM} "
+                  f"mm, {POSE_TARGET_DEG} deg ({'meets' if met else 'MISSES'})", flush=True)
 
 
 def _verdict(value: float, target: float) -> str:

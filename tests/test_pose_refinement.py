@@ -118,3 +118,23 @@ def test_scan_frames_refined_as_photos_get_closer_to_the_truth(small_sample_scan
     assert sum(r.moved for r in results) >= 0.8 * len(frames)
     assert np.median(after[:, 0]) < 0.5 * np.median(before[:, 0])
     assert np.median(after[:, 1]) < 0.5 * np.median(before[:, 1])
+
+
+def test_images_given_as_a_function_are_fetched_once_and_refine_alike(recaptured):
+    """The texturing step decodes the photos while the references are registered: refine_poses
+    then takes a function that returns them."""
+    from roomrecon_addon.core.texturing.views import load_rgb_images
+
+    scan, photos, _ = recaptured
+    images, calls = load_rgb_images(photos[:2]), []
+
+    def fetch():
+        calls.append(1)
+        return images
+
+    from_function = refine_poses(photos[:2], scan.layout, scan.frames, images=fetch)
+    from_list = refine_poses(photos[:2], scan.layout, scan.frames, images=images)
+    assert calls == [1]
+    for a, b in zip(from_function, from_list):
+        np.testing.assert_allclose(a.frame.camera_to_world, b.frame.camera_to_world, atol=1e-9)
+        assert a.status == b.status

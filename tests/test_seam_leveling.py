@@ -286,3 +286,20 @@ def test_rasterised_texels_are_those_whose_centres_lie_in_each_triangle():
     a, b, c = (corners[triangles, k] for k in range(3))
     rebuilt = a + weights[:, :1] * (b - a) + weights[:, 1:] * (c - a)
     np.testing.assert_allclose(rebuilt, centres[texels], atol=1e-3)
+
+
+def test_the_covered_mask_holds_exactly_the_rasterised_texels():
+    """The mask built from row spans alone agrees texel for texel with the rasteriser, also
+    for corners on texel centres and triangles reaching past the rectangle."""
+    from roomrecon_addon.core.texturing.seam_leveling import _covered_mask, _rasterise
+
+    rng = np.random.default_rng(11)
+    for trial in range(12):
+        width, height = (int(v) for v in rng.integers(5, 120, 2))
+        corners = rng.uniform(-3, [width + 3, height + 3], size=(int(rng.integers(1, 80)), 3, 2))
+        if trial % 3 == 0:
+            corners = np.round(corners)
+        texels, _, _ = _rasterise(corners, width, height)
+        expected = np.zeros((height, width), bool)
+        expected.flat[texels] = True
+        np.testing.assert_array_equal(_covered_mask(corners, width, height), expected)

@@ -11,8 +11,9 @@ refined (6-DoF, small) against what the exact layout planes predict:
 2. A photo's corners (Shi-Tomasi, per tile) are tracked by Lucas-Kanade into references that
    are warped into the photo's view by the homography each layout plane induces, so only the
    small pose error is left to find, at any viewing angle and on repetitive tiles or planks.
-   References are picked greedily to cover what the photo sees; tracks must pass a backward
-   check, and reference points whose depth disagrees with the plane (furniture) are dropped.
+   References are picked greedily to cover what the photo sees (only the picked ones are
+   registered and read); tracks must pass a backward check, and reference points whose depth
+   disagrees with the plane (furniture) are dropped.
 3. One Gauss-Newton over the photo's pose and its references' poses (each held by its
    registration's information) minimises the reprojection of the references' plane points
    in the photo, with Huber weights; it is tracked and solved twice.
@@ -72,12 +73,15 @@ class PoseRefinementSettings:
     corner_quality: float = 0.01
     corner_spacing_px: float = 8.0
     track_window_px: int = 21
+    #: Pyramid levels above the image: the plane warps leave a few pixels to find (with 3
+    #: levels a third fewer tracks survived on the sample room).
     track_levels: int = 2
     track_consistency_px: float = 1.0
     rounds: int = 2
     #: Rounds before the last track every this-many-th corner only: they need only bring the
     #: plane warps within the tracker's reach.
     coarse_corner_stride: int = 3
+    #: References per photo (8 were as accurate as 12 on the sample room; 6 were not).
     max_references: int = 8
     footprint_samples: int = 16
     min_reference_overlap: float = 0.03
