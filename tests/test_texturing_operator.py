@@ -12,10 +12,17 @@ pytest.importorskip("open3d")
 def test_texture_operator_builds_m_textured_with_atlas_materials(addon, small_sample_scan):
     assert bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan)) == {"FINISHED"}
     assert bpy.ops.roomrecon.process_mesh() == {"FINISHED"}
+    assert bpy.ops.roomrecon.plan_capture() == {"FINISHED"}
+    from roomrecon_addon.blender.capture_planning import guides_collection, mark_captured
+
+    guides = guides_collection()
+    mark_captured(bpy.data.objects["Target_00"])
     props = bpy.context.scene.roomrecon
     props.texturing.method = "mvstex"
     props.texturing.local_leveling = False
     assert bpy.ops.roomrecon.texture() == {"FINISHED"}
+    # Texturing runs image acquisition again but leaves the guides and their marks alone.
+    assert guides_collection() == guides and bpy.data.objects["Target_00"]["rr_captured"]
     textured = bpy.data.objects["RoomRecon Textured"]
     materials = [m.name for m in textured.data.materials]
     assert materials[-1] == "RR untextured" and materials[0] == "RR atlas 00"

@@ -1,7 +1,8 @@
 """The capture plan on the Blender side: line of sight through Blender's BVH tree, and the
 AR-style guides (red targets with white edges, phone markers at X*, arrows along the walk).
 
-Both the operators and batch/run.py call `run_capture_planning`.
+Both the operators and batch/run.py call `run_capture_planning` and `run_acquisition`; the
+Texture operator calls the scene-free `acquire_images` in its worker.
 """
 
 from __future__ import annotations
@@ -141,15 +142,26 @@ def set_guides_visible(visible: bool) -> None:
 def run_capture_planning(scene: bpy.types.Scene, scan: Scan, settings: PlanSettings,
                          obstacles: TriangleMesh | None = None) -> CapturePlan:
     """Plan the capture for the scan's layout and show it as guides (replacing old ones)."""
+    plan = scan_capture_plan(scan, settings, obstacles)
+    show_guides(scene, plan)
+    return plan
+
+
+def scan_capture_plan(scan: Scan, settings: PlanSettings,
+                      obstacles: TriangleMesh | None = None) -> CapturePlan:
+    """The capture plan for the scan's layout (no bpy calls: it may run in a worker)."""
     start = scan.frames[0].camera_center if scan.frames else None
     line_of_sight = bvh_line_of_sight(obstacles) if obstacles is not None else None
-    plan = plan_capture(scan.layout, scan.k_average() if scan.frames else _default_camera(),
+    return plan_capture(scan.layout, scan.k_average() if scan.frames else _default_camera(),
                         settings, line_of_sight, start)
+
+
+def show_guides(scene: bpy.types.Scene, plan: CapturePlan) -> None:
+    """The plan's guides in the scene, replacing old ones (left as they were on failure)."""
     old = guides_collection()
     with undone_on_error():
         new = build_guides(scene, plan)
     replace_collection(old, new, GUIDES_COLLECTION)
-    return plan
 
 
 def _default_camera():
@@ -176,8 +188,24 @@ def run_acquisition(scene: bpy.types.Scene, scan: Scan, settings: AcquisitionSet
                     photos: Path | None = None,
                     progress: Callable[[float, str], None] = lambda f, t: None
                     ) -> AcquisitionResult:
-    """Blurriness and C_sampled, the capture plan with guides, and C_recaptured: the user's
-    photos assigned to sub-planes, or else the nearest sharp scan frames."""
+    """acquire_images, with the plan shown as guides and the targets that got a photo of
+    the user's marked captured."""
+    acquisition = acquire_images(scan, settings, clock, obstacles, photos, progress)
+    show_guides(scene, acquisition.plan)
+    for assignment in acquisition.assignments:
+        target = bpy.data.objects.get(f"Target_{assignment.subplane:02d}")
+        if target is not None and assignment.frame is not None and photos is not None:
+            mark_captured(target)
+    return acquisition
+
+
+def acquire_images(scan: Scan, settings: AcquisitionSettings, clock: StepClock,
+                   obstacles: TriangleMesh | None = None, photos: Path | None = None,
+                   progress: Callable[[float, str], None] = lambda f, t: None
+                   ) -> AcquisitionResult:
+    """Blurriness and C_sampled, the capture plan, and C_recaptured: the user's photos
+    assigned to sub-planes, or else the nearest sharp scan frames. No bpy calls: the Texture
+    operator runs it in its worker, leaving the scene's guides alone."""
     with clock.step("blur"):
         blurriness = []
         for number, frame in enumerate(scan.frames):
@@ -185,7 +213,7 @@ def run_acquisition(scene: bpy.types.Scene, scan: Scan, settings: AcquisitionSet
             blurriness.append(frame_blurriness(frame))
         sampled = sample_sharp_frames(scan.frames, blurriness, settings.sampling())
     with clock.step("capture_plan"):
-        plan = run_capture_planning(scene, scan, settings.plan(), obstacles)
+        plan = scan_capture_plan(scan, settings.plan(), obstacles)
     progress(0.6, "Assigning photos")
     if photos is not None:
         candidates = read_scan(photos, ImportSettings()).frames
@@ -196,10 +224,6 @@ def run_acquisition(scene: bpy.types.Scene, scan: Scan, settings: AcquisitionSet
         candidates, candidate_blur = scan.frames, blurriness
         assignments = nearest_frames(plan, candidates, candidate_blur, settings.assignment())
         source = "scan frames"
-    for assignment in assignments:
-        target = bpy.data.objects.get(f"Target_{assignment.subplane:02d}")
-        if target is not None and assignment.frame is not None and photos is not None:
-            mark_captured(target)
     chosen = sorted({a.frame for a in assignments if a.frame is not None})
     return AcquisitionResult(plan, blurriness, sampled, [candidates[i] for i in chosen],
                              [candidate_blur[i] for i in chosen], assignments,

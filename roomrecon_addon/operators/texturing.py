@@ -5,7 +5,7 @@ from pathlib import Path
 
 import bpy
 
-from ..blender.capture_planning import run_acquisition
+from ..blender.capture_planning import acquire_images
 from ..blender.scan_import import read_scan
 from ..blender.scene_reading import filtered_objects, object_triangles
 from ..blender.texturing import show_textured, show_textures, texturing_work
@@ -28,7 +28,8 @@ class ROOMRECON_OT_texture(ModalStep, bpy.types.Operator):
         return bool(context.scene.roomrecon.scan_path)
 
     def prepare(self, context, progress):
-        """Read the scan, M_combined and the photos (main thread); the texturing to run."""
+        """Read the scan, M_combined and the photos' folder (main thread); the work to run:
+        image acquisition again (without touching the scene's guides), then texturing."""
         props = context.scene.roomrecon
         combined = bpy.data.objects.get("M_combined")
         if combined is None:
@@ -37,13 +38,17 @@ class ROOMRECON_OT_texture(ModalStep, bpy.types.Operator):
         photos = Path(bpy.path.abspath(props.recaptured_path)) if props.recaptured_path \
             else None
         self._clock, self._layout = StepClock(), scan.layout
-        acquisition = run_acquisition(context.scene, scan, props.capture.to_settings(),
-                                      self._clock, filtered_objects(), photos,
-                                      lambda f, t: progress(0.2 * f, t))
-        work = texturing_work(scan.layout, object_triangles(combined), scan.frames,
-                              acquisition.sampled, acquisition.recaptured,
-                              props.texturing.to_settings(), self._clock)
-        return lambda report: work(lambda f, t: report(0.2 + 0.8 * f, t))
+        capture, texturing = props.capture.to_settings(), props.texturing.to_settings()
+        mesh, obstacles = object_triangles(combined), filtered_objects()
+
+        def work(report):
+            acquisition = acquire_images(scan, capture, self._clock, obstacles, photos,
+                                         lambda f, t: report(0.2 * f, t))
+            texture = texturing_work(scan.layout, mesh, scan.frames, acquisition.sampled,
+                                     acquisition.recaptured, texturing, self._clock)
+            return texture(lambda f, t: report(0.2 + 0.8 * f, t))
+
+        return work
 
     def apply(self, context, result) -> None:
         show_textured(context.scene, self._layout, result)
