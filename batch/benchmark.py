@@ -315,7 +315,7 @@ def texturing_inputs(scan_dir: Path):
     processed = process_mesh(scan.layout, fused_mesh(scan.frames), MeshProcessingSettings(),
                              mathutils_cdt, StepClock())
     sampled = sample_sharp_frames(scan.frames, [frame_blurriness(f) for f in scan.frames])
-    photos = scan_dir.parent / f"{scan_dir.name}-recaptured"
+    photos = recaptured_folder(scan_dir)
     if not (photos / "scan.json").is_file():
         plan = plan_capture(scan.layout, scan.k_average(),
                             line_of_sight=bvh_line_of_sight(processed.filtered))
@@ -323,6 +323,11 @@ def texturing_inputs(scan_dir: Path):
             write_plan(plan, Path(folder) / "capture_plan.json")
             recapture(scan_dir, Path(folder) / "capture_plan.json", photos, overwrite=True)
     return scan, processed.combined, sampled, load_scan(photos).frames
+
+
+def recaptured_folder(scan_dir: Path) -> Path:
+    """Where texturing_inputs caches a simulated scan's C_recaptured photos."""
+    return scan_dir.parent / f"{scan_dir.name}-recaptured"
 
 
 def wall_psnr(scan, result) -> float:
@@ -416,7 +421,7 @@ def print_pose_errors(scan_dir: Path, refined: list) -> None:
 
     from roomrecon_addon.core.texturing.pose_refinement import pose_change
 
-    truth_file = scan_dir.parent / f"{scan_dir.name}-recaptured" / "gt" / "recaptured.json"
+    truth_file = recaptured_folder(scan_dir) / "gt" / "recaptured.json"
     truth = json.loads(truth_file.read_text())["true_camera_to_world"]
     groups: dict[str, list[tuple[float, float]]] = {"walls": [], "floor/ceiling": []}
     for photo, true_pose in zip(refined, truth):
@@ -425,10 +430,10 @@ def print_pose_errors(scan_dir: Path, refined: list) -> None:
             pose_change(np.array(true_pose), photo.camera_to_world))
     for name, errors in groups.items():
         if errors:
-            millimetres, degrees = (max(e[i] for e in errors) for i in (0, 1))
-            met = millimetres * 1000 <= POSE_TARGET_MM and degrees <= POSE_TARGET_DEG
+            metres, degrees = (max(e[i] for e in errors) for i in (0, 1))
+            met = metres * 1000 <= POSE_TARGET_MM and degrees <= POSE_TARGET_DEG
             print(f"    pose error of the {len(errors)} {name} photos: at most "
-                  f"{millimetres * 1000:.2f} mm, {degrees:.3f} deg; target <= {POSE_TARGET_MM} "
+                  f"{metres * 1000:.2f} mm, {degrees:.3f} deg; target <= {POSE_TARGET_MM} "
                   f"mm, {POSE_TARGET_DEG} deg ({'meets' if met else 'MISSES'})", flush=True)
 
 

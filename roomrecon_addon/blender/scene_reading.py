@@ -34,5 +34,10 @@ def filtered_objects() -> TriangleMesh | None:
     combined = bpy.data.objects.get("M_combined")
     if combined is None:
         return None
-    mesh = object_triangles(combined)
-    return mesh.subset(mesh.labels == OBJECT_LABEL) if mesh.labels is not None else None
+    return object_faces(object_triangles(combined))
+
+
+def object_faces(combined: TriangleMesh) -> TriangleMesh | None:
+    """The object faces (M_filtered) of M_combined read back; None without semantic labels."""
+    return combined.subset(combined.labels == OBJECT_LABEL) if combined.labels is not None \
+        else None

@@ -7,7 +7,7 @@ import bpy
 
 from ..blender.capture_planning import acquire_images
 from ..blender.scan_import import read_scan
-from ..blender.scene_reading import filtered_objects, object_triangles
+from ..blender.scene_reading import object_faces, object_triangles
 from ..blender.texturing import show_textured, show_textures, texturing_work
 from ..core.errors import RoomReconError
 from ..core.timing import StepClock
@@ -39,7 +39,8 @@ class ROOMRECON_OT_texture(ModalStep, bpy.types.Operator):
             else None
         self._clock, self._layout = StepClock(), scan.layout
         capture, texturing = props.capture.to_settings(), props.texturing.to_settings()
-        mesh, obstacles = object_triangles(combined), filtered_objects()
+        mesh = object_triangles(combined)
+        obstacles = object_faces(mesh)
 
         def work(report):
             acquisition = acquire_images(scan, capture, self._clock, obstacles, photos,

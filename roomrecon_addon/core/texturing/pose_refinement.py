@@ -505,9 +505,8 @@ class _StackedMatches:
     def of(cls, matches: list[_Matches]) -> "_StackedMatches":
         owner = np.repeat(np.arange(len(matches)), [len(m) for m in matches])
         pixels = np.concatenate([m.reference_pixels for m in matches])
-        k = np.array([[m.reference.frame.intrinsics.fx, m.reference.frame.intrinsics.fy,
-                       m.reference.frame.intrinsics.cx, m.reference.frame.intrinsics.cy]
-                      for m in matches])[owner]
+        intrinsics = [m.reference.frame.intrinsics for m in matches]
+        k = np.array([[i.fx, i.fy, i.cx, i.cy] for i in intrinsics])[owner]
         rays = np.column_stack([(pixels[:, 0] - k[:, 2]) / k[:, 0],
                                 (pixels[:, 1] - k[:, 3]) / k[:, 1], np.ones(len(pixels))])
         return cls(owner, np.concatenate([m.photo_pixels for m in matches]), rays,
@@ -629,11 +628,11 @@ def _tiled_corners(grey: np.ndarray, settings: PoseRefinementSettings) -> np.nda
     return np.concatenate(found).astype(float) if found else np.zeros((0, 2))
 
 
-def _photo_image(photo: Frame, long_side: int, settings: PoseRefinementSettings,
-                 rgb: np.ndarray | None) -> _PhotoImage:
-    """The photo at most `long_side` pixels long (from `rgb` when decoded already) and its
-    trackable corners."""
-    grey, scale = _grey(photo, long_side, rgb)
+def _photo_image(photo: Frame, settings: PoseRefinementSettings, rgb: np.ndarray | None
+                 ) -> _PhotoImage:
+    """The photo at the matching scale (from `rgb` when decoded already) and its trackable
+    corners."""
+    grey, scale = _grey(photo, settings.feature_long_side_px, rgb)
     corners = _tiled_corners(grey, settings)
     return _PhotoImage(grey, scale, corners, np.linalg.inv(_to_scaled(scale)))
 
@@ -743,7 +742,7 @@ def _refine_photo(photo: Frame, references: list[_Reference], planes: _Planes,
     chosen = [r for r in references if r.refinement.moved]
     if not chosen:
         return _kept(photo, "no registered reference frame sees what this photo sees")
-    image = _photo_image(photo, settings.feature_long_side_px, settings, rgb)
+    image = _photo_image(photo, settings, rgb)
     names = [r.frame.name for r in chosen]
     pose = start.camera_to_world
     for round_ in range(settings.rounds):
@@ -796,25 +795,27 @@ def _refine_one(photo: Frame, references: list[_Reference], planes: _Planes,
                                       + (registered.reason or "every direction constrained"))
 
 
-def _photo_registrations(photos: list[Frame], references: dict[int, _Reference],
-                         candidates: list[_Candidate], planes: _Planes,
+def _photo_registrations(photos: list[Frame], references: list[_Reference], planes: _Planes,
                          settings: PoseRefinementSettings
                          ) -> list[tuple[PoseRefinement, np.ndarray] | None]:
     """Each photo's registration to the planes by its depth map and its information (None
     without depth); a photo that is a reference already (a scan frame) has them."""
-    known = {(str(candidates[i].tracked.image_path), candidates[i].tracked.camera_to_world
-              .tobytes()): (r.refinement, r.information) for i, r in references.items()}
+    known = {_frame_key(r.tracked): (r.refinement, r.information) for r in references}
 
     def registration(photo: Frame) -> tuple[PoseRefinement, np.ndarray] | None:
         if photo.depth is None:
             return None
-        key = (str(photo.image_path), photo.camera_to_world.tobytes())
-        if key not in known:
+        if _frame_key(photo) not in known:
             refinement, _, information = _register(photo, photo.load_depth(), planes, settings)
             return refinement, information
-        return known[key]
+        return known[_frame_key(photo)]
 
     return parallel_map(registration, photos)
+
+
+def _frame_key(frame: Frame) -> tuple[str, bytes]:
+    """What identifies a frame as a reference: its image and its pose."""
+    return str(frame.image_path), frame.camera_to_world.tobytes()
 
 
 def refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
@@ -841,7 +842,8 @@ def refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
     progress(0.0, f"Registering {len(needed)} reference frames to the layout planes")
     registered = dict(zip(needed, parallel_map(
         lambda index: _Reference.of(candidates[index], planes, settings), needed)))
-    photo_registration = _photo_registrations(photos, registered, candidates, planes, settings)
+    photo_registration = _photo_registrations(photos, list(registered.values()), planes,
+                                              settings)
     images = images() if callable(images) else images
     images = images if images is not None else [None] * len(photos)
     done, lock = [0], threading.Lock()

@@ -273,8 +273,7 @@ def _rasterise(corners: np.ndarray, width: int, height: int
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Scan-convert triangles (n, 3, 2 pixel coordinates): the texels (flat indices) whose
     centres they cover, the triangle of each and its barycentric weights of corners 1 and 2."""
-    edge_1, edge_2 = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
-    det = edge_1[:, 0] * edge_2[:, 1] - edge_1[:, 1] * edge_2[:, 0]
+    edge_1, edge_2, det = _edges(corners)
     triangle, rows, left, right = _row_spans(corners, det, width, height)
     counts = np.maximum(right - left + 1, 0).astype(np.int64)
     # Along a row the weights are linear in the column: w = base + slope * column.
@@ -289,6 +288,13 @@ def _rasterise(corners: np.ndarray, width: int, height: int
     texels = column + np.repeat(rows * width, counts)
     weights = np.repeat(bases, counts, axis=0) + np.repeat(slopes, counts, axis=0) * column[:, None]
     return texels.astype(np.int64), np.repeat(triangle, counts), weights.astype(np.float32)
+
+
+def _edges(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each triangle's edges from corner 0 to corners 1 and 2, and their cross product (the
+    signed double area)."""
+    edge_1, edge_2 = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
+    return edge_1, edge_2, edge_1[:, 0] * edge_2[:, 1] - edge_1[:, 1] * edge_2[:, 0]
 
 
 def _row_spans(corners: np.ndarray, det: np.ndarray, width: int, height: int
@@ -310,9 +316,7 @@ def _row_spans(corners: np.ndarray, det: np.ndarray, width: int, height: int
 def _covered_mask(corners: np.ndarray, width: int, height: int) -> np.ndarray:
     """Which texels of a width x height rectangle the triangles cover (the texels _rasterise
     finds), from their row spans alone: no per-texel arrays, which are slow to allocate."""
-    edge_1, edge_2 = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
-    det = edge_1[:, 0] * edge_2[:, 1] - edge_1[:, 1] * edge_2[:, 0]
-    _, rows, left, right = _row_spans(corners, det, width, height)
+    _, rows, left, right = _row_spans(corners, _edges(corners)[2], width, height)
     spans = right >= left
     rows, left, right = rows[spans].astype(np.int64), left[spans].astype(np.int64), \
         right[spans].astype(np.int64)
