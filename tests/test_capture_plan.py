@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 from conftest import realdata_path
-from roomrecon_addon.core.capture_plan import (PlanSettings, _Room, divide_wall, optimal_distance,
-                                               plan_capture, portrait_fov_deg, read_plan,
-                                               walking_order, walk_length, write_plan)
+from roomrecon_addon.core.capture_plan import (PlanSettings, RoomCorners, _Room, divide_wall,
+                                               optimal_distance, plan_capture, portrait_fov_deg,
+                                               read_plan, walking_order, walk_length,
+                                               write_plan)
 from roomrecon_addon.core.frame_sampling import sample_sharp_frames
 from roomrecon_addon.core.layout import layout_from_corners
 from roomrecon_addon.core.loop_check import check_loop
@@ -87,6 +88,55 @@ def test_the_sample_room_plan_has_8_to_20_sub_planes():
     walls = [s for s in plan.subplanes if s.plane.startswith("wall_")]
     for s in walls:
         np.testing.assert_allclose(s.position[2], 1.3, atol=1e-9)  # mid-wall height
+
+
+def _samples(plan):
+    return {s.plane: s for s in plan.subplanes if "sample" in s.flags}
+
+
+@pytest.mark.parametrize("name", ["sample", "lshape", "open"])
+def test_floor_and_ceiling_samples_stand_in_a_corner_and_see_its_two_walls(name):
+    """So that the sample photo's depth pins its pose to three planes: the camera is as far
+    from both walls of a corner where two walls meet, and the walls are in its view."""
+    layout = load_room(name).layout()
+    plan = plan_capture(layout, PHONE)
+    walls = [(w.start, w.end) for w in layout.walls]
+    for sample in _samples(plan).values():
+        half_width = sample.distance * np.tan(np.radians(sample.fov_deg[0]) / 2)
+        distances = [_distance_to_segment(sample.position[:2], a, b) for a, b in walls]
+        near = sorted(distances)[:2]
+        assert near[0] == pytest.approx(near[1], abs=1e-9)
+        assert PlanSettings().wall_clearance_m <= near[0] < half_width
+        assert sample.position[2] == pytest.approx(layout.floor_height + 1.5)
+
+
+def _distance_to_segment(point, a, b):
+    t = np.clip((point - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+    return float(np.linalg.norm(point - a - t * (b - a)))
+
+
+def test_only_convex_corners_where_two_walls_meet_hold_samples():
+    lshape, open_room = load_room("lshape").layout(), load_room("open").layout()
+    corners = RoomCorners.of(lshape, check_loop(lshape).outline)
+    assert len(corners.points) == 5 and not np.any(np.all(corners.points == [3, 2.5], axis=1))
+    spots = corners.spots(0.4)
+    for spot, corner in zip(spots, corners.points):
+        np.testing.assert_allclose(np.abs(spot - corner), [0.4, 0.4], atol=1e-9)
+    open_corners = RoomCorners.of(open_room, check_loop(open_room).outline)
+    np.testing.assert_allclose(sorted(open_corners.points.tolist()), [[0, 4], [5, 4]])
+
+
+def test_furniture_moves_the_sample_to_another_corner_or_back_to_the_middle():
+    layout = load_room("sample").layout()
+    free = _samples(plan_capture(layout, PHONE))["floor"].position
+
+    def box_in_that_corner(position, points):
+        return float(np.linalg.norm(position[:2] - free[:2]) < 0.5)
+
+    moved = _samples(plan_capture(layout, PHONE, line_of_sight=box_in_that_corner))["floor"]
+    assert np.linalg.norm(moved.position[:2] - free[:2]) > 2.0
+    crowded = _samples(plan_capture(layout, PHONE, line_of_sight=lambda p, t: 1.0))["floor"]
+    np.testing.assert_allclose(crowded.position[:2], [2.5, 2.0])
 
 
 def test_a_narrow_corridor_falls_back_and_flags_it():

@@ -138,3 +138,31 @@ def test_images_given_as_a_function_are_fetched_once_and_refine_alike(recaptured
     for a, b in zip(from_function, from_list):
         np.testing.assert_allclose(a.frame.camera_to_world, b.frame.camera_to_world, atol=1e-9)
         assert a.status == b.status
+
+
+def test_floor_and_ceiling_samples_register_to_the_issue_target(small_sample_scan, tmp_path):
+    """No scan frame sees the middle of a ceiling, so the plan takes the floor and ceiling
+    samples in a corner: their depth then pins every direction of the pose to the floor or
+    ceiling and the two walls. From the default drift (1 cm, 0.2 degrees) they land within
+    3 mm and 0.05 degrees of the truth."""
+    from roomrecon_addon.blender.simulated_scan import recapture
+    from roomrecon_addon.core.capture_plan import plan_capture, write_plan
+    from roomrecon_addon.core.simulation.capture import RecaptureSettings
+
+    scan = load_scan(small_sample_scan)
+    plan = plan_capture(scan.layout, scan.k_average())
+    plan.subplanes = [s for s in plan.subplanes if "sample" in s.flags]
+    write_plan(plan, tmp_path / "capture_plan.json")
+    out = recapture(small_sample_scan, tmp_path / "capture_plan.json", tmp_path / "photos",
+                    seed=5, settings=RecaptureSettings(width=600, height=800),
+                    pixels_per_metre=100)
+    truth = json.loads((out / "gt" / "recaptured.json").read_text())["true_camera_to_world"]
+    photos = load_scan(out).frames
+    for result, photo, true_pose in zip(refine_poses(photos, scan.layout, scan.frames), photos,
+                                        truth):
+        plane = "floor" if photo.camera_to_world[2, 2] < 0 else "ceiling"
+        registration, anchored = register_to_planes(photo, scan.layout)
+        assert anchored and set(registration.references) == {"wall_00", "wall_03", plane}
+        before = pose_error(photo.camera_to_world, np.array(true_pose))
+        after = pose_error(result.frame.camera_to_world, np.array(true_pose))
+        assert before[0] > 0.005 and after[0] <= 0.003 and after[1] <= 0.05, (before, after)

@@ -7,7 +7,8 @@ infeasible at the smallest size falls back to the nearest feasible position with
 view and is flagged; and furniture between X* and the sub-plane (a line-of-sight test against
 M_filtered) makes a position infeasible. Floor and ceiling are planned from a standing
 height, looking straight down or up: one sample photo each (for SampleMode), or full cover.
-Targets are ordered so that the walk between them is short.
+A sample is taken in a corner where two walls meet, so that its photo's depth also sees the
+walls and pose refinement can pin it to the layout. Targets are ordered so that the walk between them is short.
 """
 
 from __future__ import annotations
@@ -157,6 +158,38 @@ class _Room:
         return np.array([best[0], best[1], point[2]])
 
 
+@dataclass(frozen=True)
+class RoomCorners:
+    """The convex corners of the outline where two walls meet, each with its diagonal: the
+    bisector, scaled so that point + d * diagonal is d metres from both walls."""
+
+    points: np.ndarray
+    diagonals: np.ndarray
+
+    @classmethod
+    def of(cls, layout: Layout, outline: np.ndarray) -> "RoomCorners":
+        """The corners of a clockwise outline (reflex corners skipped: their walls face away,
+        and so are open sides of an open room, which have one wall or none)."""
+        ends = np.array([end for wall in layout.walls for end in (wall.start, wall.end)])
+        points, diagonals = [], []
+        for previous, corner, following in zip(np.roll(outline, 1, axis=0), outline,
+                                               np.roll(outline, -1, axis=0)):
+            back, ahead = previous - corner, following - corner
+            back, ahead = back / np.linalg.norm(back), ahead / np.linalg.norm(ahead)
+            walls_meeting = np.sum(np.linalg.norm(ends - corner, axis=1) < 1e-6)
+            if back[0] * ahead[1] - back[1] * ahead[0] <= 1e-9 or walls_meeting < 2:
+                continue
+            bisector = (back + ahead) / np.linalg.norm(back + ahead)
+            half_angle = np.arccos(np.clip(back @ ahead, -1.0, 1.0)) / 2
+            points.append(corner)
+            diagonals.append(bisector / np.sin(half_angle))
+        return cls(np.array(points).reshape(-1, 2), np.array(diagonals).reshape(-1, 2))
+
+    def spots(self, offset: float) -> np.ndarray:
+        """(N, 2) points `offset` metres from both walls of each corner."""
+        return self.points + offset * self.diagonals
+
+
 def divide_wall(frame: PlaneFrame, room: _Room, fov_deg, settings: PlanSettings,
                 line_of_sight: LineOfSight | None = None,
                 extent: tuple[float, float, float, float] | None = None) -> list[SubPlane]:
@@ -205,23 +238,64 @@ def _fallback(plane, extent, corners, ideal, up, fov_deg, room: _Room, blocked, 
                     float(np.linalg.norm(direction)), fov_deg, flags)
 
 
-def plan_horizontal(frame: PlaneFrame, room: _Room, fov_deg, settings: PlanSettings,
-                    camera_height: float, line_of_sight: LineOfSight | None = None) -> list[SubPlane]:
-    """Floor or ceiling from a standing camera looking straight down or up."""
+def plan_horizontal(frame: PlaneFrame, room: _Room, corners: RoomCorners, fov_deg,
+                    settings: PlanSettings, camera_height: float,
+                    line_of_sight: LineOfSight | None = None) -> list[SubPlane]:
+    """Floor or ceiling from a standing camera looking straight down or up: one sample photo
+    at a corner (`corners`), or full cover."""
     distance = abs(camera_height - frame.center[2])
     footprint = (2 * distance * np.tan(np.radians(fov_deg[0]) / 2),
                  2 * distance * np.tan(np.radians(fov_deg[1]) / 2))
     if not settings.full_floor_ceiling:
-        spot = room.nearest_allowed(np.array([*frame.center[:2], camera_height]))
-        spot = spot if spot is not None else np.array([*frame.center[:2], camera_height])
-        s, t = _plane_coordinates(frame, spot)
-        extent = (max(0.0, s - footprint[0] / 2), min(frame.width, s + footprint[0] / 2),
-                  max(0.0, t - footprint[1] / 2), min(frame.height, t + footprint[1] / 2))
+        spot = _sample_spot(frame, room, corners, footprint, camera_height, line_of_sight,
+                            settings)
+        extent = _sample_extent(frame, spot, footprint)
         whole = _rectangle(frame, (0.0, frame.width, 0.0, frame.height))
         return [SubPlane(frame.name, extent, _rectangle(frame, extent), spot, -frame.normal,
                          frame.up, distance, fov_deg, ["sample"], whole)]
     return _cover_horizontal(frame, room, fov_deg, footprint, camera_height, distance,
                              (0.0, frame.width, 0.0, frame.height), line_of_sight, settings)
+
+
+#: How far a sample photo's camera stands from the two walls of its corner, as a share of
+#: the shorter side of what it covers: the walls fill the outer 15 % of the photo.
+SAMPLE_CORNER_SHARE = 0.35
+
+
+def _sample_spot(frame: PlaneFrame, room: _Room, corners: RoomCorners, footprint,
+                 camera_height: float, line_of_sight: LineOfSight | None,
+                 settings: PlanSettings) -> np.ndarray:
+    """Where a floor or ceiling sample is taken: near a corner of the room, so that the photo
+    also shows the two walls there and its depth pins all six directions of its pose to the
+    layout (nothing else sees the middle of a ceiling: scan frames look across the room).
+
+    The corner where furniture blocks least of the view and of the floor under the camera
+    (someone stands there) is taken; with none clear, the allowed spot nearest the centre.
+    """
+    offset = max(room.clearance, SAMPLE_CORNER_SHARE * min(footprint))
+    floor_height = camera_height - settings.eye_height_m
+    best, least_blocked = None, np.inf
+    for spot in corners.spots(offset):
+        position = np.array([*spot, camera_height])
+        if not room.allows(position):
+            continue
+        seen = grid_points(_rectangle(frame, _sample_extent(frame, position, footprint)))
+        blocked = 0.0 if line_of_sight is None else line_of_sight(
+            position, np.vstack([seen, [[*spot, floor_height + 0.05]]]))
+        if blocked < least_blocked:
+            best, least_blocked = position, blocked
+    if best is not None and least_blocked <= settings.max_blocked:
+        return best
+    spot = room.nearest_allowed(np.array([*frame.center[:2], camera_height]))
+    return spot if spot is not None else np.array([*frame.center[:2], camera_height])
+
+
+def _sample_extent(frame: PlaneFrame, position: np.ndarray, footprint
+                   ) -> tuple[float, float, float, float]:
+    """The part of the plane that a photo from `position`, looking straight at it, covers."""
+    s, t = _plane_coordinates(frame, position)
+    return (max(0.0, s - footprint[0] / 2), min(frame.width, s + footprint[0] / 2),
+            max(0.0, t - footprint[1] / 2), min(frame.height, t + footprint[1] / 2))
 
 
 def _plane_coordinates(frame: PlaneFrame, point: np.ndarray) -> tuple[float, float]:
@@ -293,12 +367,14 @@ def divide_room(layout: Layout, k_average: Intrinsics, settings: PlanSettings = 
     fov = portrait_fov_deg(k_average)
     loop = check_loop(layout)
     room = _Room(loop.outline, settings.wall_clearance_m)
+    corners = RoomCorners.of(layout, loop.outline)
     frames = layout_plane_frames(layout, layout_bounding_box(layout))
     eye = layout.floor_height + settings.eye_height_m
     subplanes = []
     for frame in frames:
         if frame.name == "floor" or frame.name == "ceiling":
-            subplanes += plan_horizontal(frame, room, fov, settings, eye, line_of_sight)
+            subplanes += plan_horizontal(frame, room, corners, fov, settings, eye,
+                                         line_of_sight)
         else:
             subs = divide_wall(frame, room, fov, settings, line_of_sight)
             if frame.width < settings.min_subplane_m:
