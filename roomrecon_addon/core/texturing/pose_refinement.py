@@ -49,8 +49,9 @@ class PoseRefinementSettings:
     """How far poses may be off, how features are matched and when a pose is trusted."""
 
     #: Registration of reference frames to the planes by their depth maps, on about this
-    #: many of their pixels (a regular subsample).
-    depth_points: int = 6000
+    #: many of their pixels (a regular subsample: every other pixel of a 256x192 LiDAR map;
+    #: twice as many as every third pixel made the photos' pose errors about 40 % smaller).
+    depth_points: int = 12000
     icp_iterations: int = 7
     icp_start_distance_m: float = 0.10
     icp_final_distance_m: float = 0.03
@@ -89,6 +90,10 @@ class PoseRefinementSettings:
     depth_agreement_m: float = 0.04
     robust_px: float = 1.0
     min_matches: int = 25
+    #: A photo whose own depth registration constrains every direction (a floor sample in a
+    #: corner) leaves it only for this many matches: a few, from references that see its
+    #: spot at grazing angles, are noisier than the three planes in its depth.
+    anchored_min_matches: int = 100
     #: A solve whose median reprojection error is above this is not trusted (wrong matches).
     max_median_residual_px: float = 1.4
     #: The photos' expected pose error: a weak prior that keeps the joint solve well posed.
@@ -198,6 +203,8 @@ class _Reference:
     refinement: PoseRefinement
     #: 6x6 information (inverse covariance) of the registered rotation and translation.
     information: np.ndarray
+    #: Whether the registration constrains every direction.
+    anchored: bool
     grey: np.ndarray
     #: The map from full-resolution pixels to those of `grey`.
     from_full: np.ndarray
@@ -206,10 +213,10 @@ class _Reference:
     def of(cls, candidate: _Candidate, planes: "_Planes", settings: "PoseRefinementSettings"
            ) -> "_Reference":
         """The candidate registered to the planes, and its grey image read."""
-        refinement, _, information = _register(candidate.tracked, candidate.depth, planes,
-                                               settings)
+        refinement, anchored, information = _register(candidate.tracked, candidate.depth,
+                                                      planes, settings)
         grey, scale = _grey(candidate.tracked, settings.feature_long_side_px)
-        return cls(candidate.tracked, candidate.depth, refinement, information, grey,
+        return cls(candidate.tracked, candidate.depth, refinement, information, anchored, grey,
                    _to_scaled(scale))
 
     @property
@@ -305,36 +312,51 @@ Registration = tuple[PoseRefinement, bool, np.ndarray]
 def _register(frame: Frame, depth: np.ndarray, planes: _Planes,
               settings: PoseRefinementSettings) -> Registration:
     """The ICP of register_to_planes on one frame. Each point's plane and noise are found at
-    the first iteration and again halfway: after that the pose moves by millimetres only."""
+    the first iteration and again halfway: after that the pose moves by millimetres only. The
+    first half runs on every other point: it need only bring the pose near. Points are held
+    as (3, N) rows and unused ones weighted 0 (not indexed out): several times quicker."""
     prior = _prior(settings)
     local = _depth_points(frame, depth, settings.depth_points)
     if len(local) < 100:
         return _kept(frame, "too little depth to register to the planes"), False, prior
+    rows = np.ascontiguousarray(local.T)
     pose, offset = frame.camera_to_world.copy(), np.zeros(6)
     decay = (settings.icp_final_distance_m / settings.icp_start_distance_m) ** (
         1 / max(1, settings.icp_iterations - 1))
+    half = settings.icp_iterations // 2
     for iteration in range(settings.icp_iterations):
-        world = local @ pose[:3, :3].T + pose[:3, 3]
-        if iteration in (0, settings.icp_iterations // 2):
-            index, distance = planes.nearest(world, 0.1)
-            on_plane, normals, plane_offsets = np.isfinite(distance), planes.normals[index], \
-                planes.offsets[index]
-            sigma = _residual_sigma(local, pose, normals, plane_offsets, settings)
-        residual = np.einsum("ij,ij->i", world, normals) - plane_offsets
+        if iteration in (0, half):
+            index, distance = planes.nearest(local @ pose[:3, :3].T + pose[:3, 3], 0.1)
+            on_plane = np.isfinite(distance)
+            normals = np.ascontiguousarray(planes.normals[index].T)
+            plane_offsets = planes.offsets[index]
+            sigma = _residual_sigma(local, pose, normals.T, plane_offsets, settings)
+        take = slice(None, None, 2) if iteration < half else slice(None)
+        turned = pose[:3, :3] @ rows[:, take]
+        seen_normals = normals[:, take]
+        residual = np.einsum("ij,ij->j", seen_normals, turned) + pose[:3, 3] @ seen_normals \
+            - plane_offsets[take]
         threshold = settings.icp_start_distance_m * decay ** iteration
-        used = on_plane & (np.abs(residual) < np.maximum(threshold, 2.5 * sigma))
+        seen_sigma = sigma[take]
+        used = on_plane[take] & (np.abs(residual) < np.maximum(threshold, 2.5 * seen_sigma))
         if used.sum() < 100:
             return (_kept(frame, f"only {int(used.sum())} depth points near a layout plane"),
                     False, prior)
-        jacobian = np.column_stack([np.cross(world[used] - pose[:3, 3], normals[used]),
-                                    normals[used]])
-        weights = np.minimum(1.0, 1.5 * sigma[used] / np.maximum(np.abs(residual[used]), 1e-12)
-                             ) / sigma[used] ** 2
-        hessian = jacobian.T @ (jacobian * weights[:, None]) + prior
-        gradient = jacobian.T @ (weights * residual[used]) + prior @ offset
+        weights = np.where(used, np.minimum(1.0, 1.5 * seen_sigma / np.maximum(
+            np.abs(residual), 1e-12)) / seen_sigma ** 2, 0.0)
+        jacobian = np.concatenate([_cross_rows(turned, seen_normals), seen_normals])
+        weighted = jacobian * weights
+        hessian = weighted @ jacobian.T + prior
+        gradient = weighted @ residual + prior @ offset
         step = -np.linalg.solve(hessian, gradient)
         pose, offset = stepped_pose(pose, step), offset + step
     return _registered(frame, pose, hessian, index[used], planes, settings)
+
+
+def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross products of the columns of two (3, N) arrays."""
+    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
 
 
 def _registered(frame: Frame, pose: np.ndarray, hessian: np.ndarray, seen: np.ndarray,
@@ -777,37 +799,38 @@ def _refine_photo(photo: Frame, references: list[_Reference], planes: _Planes,
 
 
 def _refine_one(photo: Frame, references: list[_Reference], planes: _Planes,
-                settings: PoseRefinementSettings,
-                registration: tuple[PoseRefinement, np.ndarray] | None,
+                settings: PoseRefinementSettings, registration: Registration | None,
                 rgb: np.ndarray | None = None) -> PoseRefinement:
     """A photo with depth is registered to the planes first (`registration`); then its
     corners are tracked into the references, starting from that registration and held by its
-    information (so the planes it sees keep their say). When tracking finds too little, the
+    information (so the planes it sees keep their say). When tracking finds too little (for
+    a registration that constrains every direction: fewer than `anchored_min_matches`), the
     registration alone is used: the directions its planes leave free stay where they were."""
     if registration is None or not registration[0].moved:
         return _refine_photo(photo, references, planes, settings, rgb=rgb)
-    registered, information = registration
+    registered, anchored, information = registration
     tracked = _refine_photo(photo, references, planes, settings, registered.frame,
                             information, rgb)
-    if tracked.moved:
+    if tracked.moved and (not anchored or tracked.inliers >= settings.anchored_min_matches):
         return tracked
-    return replace(registered, reason=f"registered to the planes only ({tracked.reason}); "
+    why = tracked.reason if not tracked.moved else \
+        f"only {tracked.inliers} matches, {settings.anchored_min_matches} needed to leave it"
+    return replace(registered, reason=f"registered to the planes only ({why}); "
                                       + (registered.reason or "every direction constrained"))
 
 
 def _photo_registrations(photos: list[Frame], references: list[_Reference], planes: _Planes,
-                         settings: PoseRefinementSettings
-                         ) -> list[tuple[PoseRefinement, np.ndarray] | None]:
-    """Each photo's registration to the planes by its depth map and its information (None
-    without depth); a photo that is a reference already (a scan frame) has them."""
-    known = {_frame_key(r.tracked): (r.refinement, r.information) for r in references}
+                         settings: PoseRefinementSettings) -> list[Registration | None]:
+    """Each photo's registration to the planes by its depth map (None without depth); a
+    photo that is a reference already (a scan frame) has it."""
+    known = {_frame_key(r.tracked): (r.refinement, r.anchored, r.information)
+             for r in references}
 
-    def registration(photo: Frame) -> tuple[PoseRefinement, np.ndarray] | None:
+    def registration(photo: Frame) -> Registration | None:
         if photo.depth is None:
             return None
         if _frame_key(photo) not in known:
-            refinement, _, information = _register(photo, photo.load_depth(), planes, settings)
-            return refinement, information
+            return _register(photo, photo.load_depth(), planes, settings)
         return known[_frame_key(photo)]
 
     return parallel_map(registration, photos)
