@@ -68,8 +68,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     texture.add_argument("--methods", default=",".join(PAPER_TEXTURING_S),
                          help="comma-separated methods (default: all)")
     texture.add_argument("--rooms", default=",".join(TEXTURE_ROOMS),
-                         help="sample (640x480 scan frames), sample-phone (1920x1440, as an "
-                              "iPhone records them); default both")
+                         help="sample (640x480 PNG scan frames), sample-phone (1920x1440 "
+                              "JPEG, as an iPhone records them); default both")
     plane2image = commands.add_parser("plane2image", help="time Plane2Image of the sample room")
     plane2image.add_argument("--runs", type=int, default=3)
     plane2image.add_argument("--engines", default="WORKBENCH,CYCLES_BAKE")
@@ -140,7 +140,8 @@ def run_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def cached_sample_scan(name: str, frames: int, width: int = 640, height: int = 480) -> Path:
+def cached_sample_scan(name: str, frames: int, width: int = 640, height: int = 480,
+                       image_format: str = "png") -> Path:
     """A simulated sample-room scan under .cache/, generated the first time it is needed."""
     from roomrecon_addon.blender.simulated_scan import generate_scan
     from roomrecon_addon.core.simulation.capture import CaptureSettings
@@ -149,7 +150,9 @@ def cached_sample_scan(name: str, frames: int, width: int = 640, height: int = 4
     if not (folder / "scan.json").is_file():
         print(f"simulating {folder} ({frames} frames) ...", flush=True)
         generate_scan("sample", folder, 0, CaptureSettings(frames=frames, width=width,
-                                                           height=height), overwrite=True)
+                                                           height=height,
+                                                           image_format=image_format),
+                      overwrite=True)
     return folder
 
 
@@ -350,11 +353,11 @@ def wall_psnr(scan, result) -> float:
     return statistics.mean(scores)
 
 
-#: The texture benchmark's rooms: the sample room as the simulator scans it by default, and
-#: the same room scanned at the real iPhone capture's resolution (../shared/realdata:
-#: 1920x1440 keyframes), the size of the paper's C_sampled frames.
-TEXTURE_ROOMS = {"sample": ("sample-room", 640, 480),
-                 "sample-phone": ("sample-room-1920", 1920, 1440)}
+#: The texture benchmark's rooms (cache folder, frame size, keyframe files): the sample room
+#: as the simulator scans it by default, and the same room scanned as the real iPhone capture
+#: records it (../shared/realdata: 1920x1440 JPEG keyframes), the paper's C_sampled frames.
+TEXTURE_ROOMS = {"sample": ("sample-room", 640, 480, "png"),
+                 "sample-phone": ("sample-room-1920-jpg", 1920, 1440, "jpg")}
 
 
 def run_texture(args: argparse.Namespace) -> int:
@@ -373,11 +376,12 @@ def _texture_room(room: str, methods: list[str], runs: int) -> None:
     from roomrecon_addon.core.texturing.pipeline import method_photos, texture_mesh
     from roomrecon_addon.core.texturing.views import open3d_ray_blocker
 
-    name, width, height = TEXTURE_ROOMS[room]
+    name, width, height, image_format = TEXTURE_ROOMS[room]
     scan, combined, sampled, recaptured = texturing_inputs(
-        cached_sample_scan(name, 120, width, height))
+        cached_sample_scan(name, 120, width, height, image_format))
     references = [scan.frames[i] for i in sampled]
-    print(f"{room} ({width}x{height} scan frames): {combined.face_count} faces, C_sampled "
+    print(f"{room} ({width}x{height} {image_format.upper()} scan frames): "
+          f"{combined.face_count} faces, C_sampled "
           f"{len(sampled)} frames, C_recaptured {len(recaptured)} photos; median of {runs} "
           "runs per method after a warm-up run", flush=True)
     medians = {}

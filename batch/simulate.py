@@ -31,6 +31,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     generate.add_argument("--frames", type=int, help="keyframes (default 120)")
     generate.add_argument("--width", type=int, help="frame width in pixels (default 640)")
     generate.add_argument("--height", type=int, help="frame height in pixels (default 480)")
+    generate.add_argument("--image-format", choices=("png", "jpg"),
+                          help="keyframe files (default png; jpg as a phone writes them)")
     generate.add_argument("--pixels-per-metre", type=float, default=500.0,
                           help="ground-truth plane image resolution")
     generate.add_argument("--overwrite", action="store_true", help="replace an existing scan")
@@ -71,7 +73,9 @@ def main(argv: list[str]) -> int:
         if args.command == "generate":
             overrides = {key: value for key, value in (("frames", args.frames),
                                                       ("width", args.width),
-                                                      ("height", args.height)) if value}
+                                                      ("height", args.height),
+                                                      ("image_format", args.image_format))
+                         if value}
             out = generate_scan(args.room, args.out, args.seed, CaptureSettings(**overrides),
                                 args.pixels_per_metre, args.overwrite, progress_printer())
         else:

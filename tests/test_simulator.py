@@ -43,11 +43,11 @@ def small_room():
     return room_from_document(json.loads(json.dumps(SMALL_ROOM)), "small")
 
 
-def generate(folder: Path, seed: int = 3) -> Path:
+def generate(folder: Path, seed: int = 3, capture: CaptureSettings = CAPTURE) -> Path:
     from roomrecon_addon.blender.simulated_scan import generate_scan
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    return generate_scan(small_room(), folder, seed=seed, capture=CAPTURE)
+    return generate_scan(small_room(), folder, seed=seed, capture=capture)
 
 
 @pytest.fixture(scope="module")
@@ -81,6 +81,21 @@ def test_same_seed_gives_a_byte_identical_scan(scan, tmp_path):
 def test_another_seed_gives_another_walk(scan, tmp_path):
     other = generate(tmp_path / "other", seed=4)
     assert (other / "scan.json").read_bytes() != (scan / "scan.json").read_bytes()
+
+
+def test_jpeg_keyframes_are_the_same_frames_compressed_as_a_phone_does(scan, tmp_path):
+    from dataclasses import replace
+
+    jpeg = load_scan(generate(tmp_path / "jpeg", capture=replace(CAPTURE, image_format="jpg")))
+    png = load_scan(scan)
+    assert [f.image_path.suffix for f in jpeg.frames] == [".jpg"] * len(png.frames)
+    assert not list((tmp_path / "jpeg" / "images").glob("*.png"))
+    for a, b in zip(jpeg.frames, png.frames):
+        np.testing.assert_array_equal(a.camera_to_world, b.camera_to_world)
+        compressed, lossless = (cv2.imread(str(f.image_path)) / 255.0 for f in (a, b))
+        assert 35.0 <= psnr(compressed, lossless) < 60.0, a.name
+    with pytest.raises(ValueError, match="image_format"):
+        CaptureSettings(image_format="tiff")
 
 
 def test_scan_is_a_roomrecon_scan_with_the_exact_layout(scan):

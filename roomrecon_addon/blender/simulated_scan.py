@@ -25,7 +25,7 @@ from ..core.formats.roomrecon_scan import write_document
 from ..core.plane_frames import PIXELS_PER_METRE, layout_plane_frames
 from ..core.scan import DepthSource, Frame, Intrinsics
 from ..core.simulation.appearance import PlaneAppearance, plane_appearance
-from ..core.simulation.capture import (CaptureSettings, RecaptureSettings,
+from ..core.simulation.capture import (JPEG_QUALITY, CaptureSettings, RecaptureSettings,
                                        base_intrinsics, soften,
                                        lidar_depth, motion_blur, perturb_pose, sample_frames)
 from ..core.simulation.geometry import RoomGeometry, room_geometry
@@ -160,10 +160,16 @@ def room_document(room: Room) -> dict:
 def _capture_frame(scene, geometry: RoomGeometry, frame, capture: CaptureSettings,
                    rng: np.random.Generator, folder: Path) -> Frame:
     """Render, blur and write one keyframe and its depth; return it as the scan reports it."""
-    image_path = folder / "images" / f"{frame.name}.png"
-    simulation.render_view(scene, frame.intrinsics, frame.true_pose, image_path)
-    image = soften(cv2.imread(str(image_path)), capture.video_softening_px)
-    cv2.imwrite(str(image_path), motion_blur(image, frame.blur_px))
+    rendered = folder / "images" / f"{frame.name}.png"
+    simulation.render_view(scene, frame.intrinsics, frame.true_pose, rendered)
+    image = motion_blur(soften(cv2.imread(str(rendered)), capture.video_softening_px),
+                        frame.blur_px)
+    image_path = rendered.with_suffix(f".{capture.image_format}")
+    if capture.image_format == "jpg":
+        rendered.unlink()
+        cv2.imwrite(str(image_path), image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    else:
+        cv2.imwrite(str(image_path), image)
     depth_path = folder / "depth" / f"{frame.name}.png"
     write_uint16_png(depth_path, lidar_depth(geometry, frame.intrinsics, frame.true_pose,
                                              capture, rng), 0.001)

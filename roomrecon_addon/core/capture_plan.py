@@ -8,7 +8,8 @@ view and is flagged; and furniture between X* and the sub-plane (a line-of-sight
 M_filtered) makes a position infeasible. Floor and ceiling are planned from a standing
 height, looking straight down or up: one sample photo each (for SampleMode), or full cover.
 A sample is taken in a corner where two walls meet, so that its photo's depth also sees the
-walls and pose refinement can pin it to the layout. Targets are ordered so that the walk between them is short.
+walls and pose refinement can pin it to the layout. Targets are ordered so that the walk
+between them is short.
 """
 
 from __future__ import annotations
@@ -258,7 +259,7 @@ def plan_horizontal(frame: PlaneFrame, room: _Room, corners: RoomCorners, fov_de
 
 
 #: How far a sample photo's camera stands from the two walls of its corner, as a share of
-#: the shorter side of what it covers: the walls fill the outer 15 % of the photo.
+#: the shorter side of what it covers: the walls show in the outer 15 % of that side.
 SAMPLE_CORNER_SHARE = 0.35
 
 

@@ -42,6 +42,17 @@ class CaptureSettings:
     #: Video keyframes are softer than still photos (demosaicing, noise reduction and
     #: compression in the phone's video pipeline): a Gaussian PSF of this sigma (px).
     video_softening_px: float = 1.0
+    #: Keyframe files: "png" (lossless), or "jpg" as a phone writes them (the real iPhone
+    #: capture's keyframes are JPEG), at JPEG_QUALITY.
+    image_format: str = "png"
+
+    def __post_init__(self) -> None:
+        if self.image_format not in ("png", "jpg"):
+            raise ValueError(f"image_format must be 'png' or 'jpg', not {self.image_format!r}")
+
+
+#: The quality simulated JPEG keyframes are written at.
+JPEG_QUALITY = 95
 
 
 @dataclass
