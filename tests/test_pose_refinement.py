@@ -166,3 +166,16 @@ def test_floor_and_ceiling_samples_register_to_the_issue_target(small_sample_sca
         before = pose_error(photo.camera_to_world, np.array(true_pose))
         after = pose_error(result.frame.camera_to_world, np.array(true_pose))
         assert before[0] > 0.005 and after[0] <= 0.003 and after[1] <= 0.05, (before, after)
+
+
+def test_a_sliver_of_a_plane_does_not_count_as_seen():
+    """A plane holding under 2 % of the depth points (seen edge-on, or points misassigned
+    near a corner) must not anchor the direction along it: those points are dropped."""
+    from roomrecon_addon.core.texturing.pose_refinement import _well_supported
+
+    index = np.array([0] * 990 + [1] * 10 + [2] * 60)
+    on_plane = np.ones(len(index), bool)
+    on_plane[:5] = False
+    kept = _well_supported(index, on_plane)
+    assert not kept[:5].any() and kept[5:990].all()
+    assert not kept[990:1000].any() and kept[1000:].all()

@@ -327,7 +327,7 @@ def _register(frame: Frame, depth: np.ndarray, planes: _Planes,
     for iteration in range(settings.icp_iterations):
         if iteration in (0, half):
             index, distance = planes.nearest(local @ pose[:3, :3].T + pose[:3, 3], 0.1)
-            on_plane = np.isfinite(distance)
+            on_plane = _well_supported(index, np.isfinite(distance))
             normals = np.ascontiguousarray(planes.normals[index].T)
             plane_offsets = planes.offsets[index]
             sigma = _residual_sigma(local, pose, normals.T, plane_offsets, settings)
@@ -351,6 +351,15 @@ def _register(frame: Frame, depth: np.ndarray, planes: _Planes,
         step = -np.linalg.solve(hessian, gradient)
         pose, offset = stepped_pose(pose, step), offset + step
     return _registered(frame, pose, hessian, index[used], planes, settings)
+
+
+def _well_supported(index: np.ndarray, on_plane: np.ndarray, share: float = 0.02
+                    ) -> np.ndarray:
+    """`on_plane` without the points of planes that hold less than `share` of them: a sliver
+    of a plane seen edge-on (or points misassigned near a corner) would claim a direction
+    is constrained that is not."""
+    counts = np.bincount(index[on_plane], minlength=index.max() + 1)
+    return on_plane & (counts[index] >= share * on_plane.sum())
 
 
 def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
