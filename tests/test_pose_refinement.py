@@ -163,6 +163,7 @@ def test_floor_and_ceiling_samples_register_to_the_issue_target(small_sample_sca
         plane = "floor" if photo.camera_to_world[2, 2] < 0 else "ceiling"
         registration, anchored = register_to_planes(photo, scan.layout)
         assert anchored and set(registration.references) == {"wall_00", "wall_03", plane}
+        assert "pins every direction" in result.reason, result.reason
         before = pose_error(photo.camera_to_world, np.array(true_pose))
         after = pose_error(result.frame.camera_to_world, np.array(true_pose))
         assert before[0] > 0.005 and after[0] <= 0.003 and after[1] <= 0.05, (before, after)

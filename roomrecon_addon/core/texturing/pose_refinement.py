@@ -90,10 +90,12 @@ class PoseRefinementSettings:
     depth_agreement_m: float = 0.04
     robust_px: float = 1.0
     min_matches: int = 25
-    #: A photo whose own depth registration constrains every direction (a floor sample in a
-    #: corner) leaves it only for this many matches: a few, from references that see its
-    #: spot at grazing angles, are noisier than the three planes in its depth.
-    anchored_min_matches: int = 100
+    #: A photo whose own depth registration has a posterior spread below these (a floor
+    #: sample in a corner: three planes that meet) keeps it and is not tracked: on the
+    #: simulated rooms such registrations were within 0.9 mm, and the few matches of
+    #: references that see its spot at grazing angles only added noise.
+    pinned_translation_m: float = 0.002
+    pinned_rotation_deg: float = 0.06
     #: A solve whose median reprojection error is above this is not trusted (wrong matches).
     max_median_residual_px: float = 1.4
     #: The photos' expected pose error: a weak prior that keeps the joint solve well posed.
@@ -203,20 +205,19 @@ class _Reference:
     refinement: PoseRefinement
     #: 6x6 information (inverse covariance) of the registered rotation and translation.
     information: np.ndarray
-    #: Whether the registration constrains every direction.
-    anchored: bool
     grey: np.ndarray
     #: The map from full-resolution pixels to those of `grey`.
     from_full: np.ndarray
 
     @classmethod
-    def of(cls, candidate: _Candidate, planes: "_Planes", settings: "PoseRefinementSettings"
-           ) -> "_Reference":
-        """The candidate registered to the planes, and its grey image read."""
-        refinement, anchored, information = _register(candidate.tracked, candidate.depth,
-                                                      planes, settings)
+    def of(cls, candidate: _Candidate, planes: "_Planes", settings: "PoseRefinementSettings",
+           registration: "Registration | None" = None) -> "_Reference":
+        """The candidate registered to the planes (unless `registration` is given: it was
+        registered as a photo already), and its grey image read."""
+        refinement, _, information = registration or _register(
+            candidate.tracked, candidate.depth, planes, settings)
         grey, scale = _grey(candidate.tracked, settings.feature_long_side_px)
-        return cls(candidate.tracked, candidate.depth, refinement, information, anchored, grey,
+        return cls(candidate.tracked, candidate.depth, refinement, information, grey,
                    _to_scaled(scale))
 
     @property
@@ -810,39 +811,41 @@ def _refine_photo(photo: Frame, references: list[_Reference], planes: _Planes,
 def _refine_one(photo: Frame, references: list[_Reference], planes: _Planes,
                 settings: PoseRefinementSettings, registration: Registration | None,
                 rgb: np.ndarray | None = None) -> PoseRefinement:
-    """A photo with depth is registered to the planes first (`registration`); then its
-    corners are tracked into the references, starting from that registration and held by its
-    information (so the planes it sees keep their say). When tracking finds too little (for
-    a registration that constrains every direction: fewer than `anchored_min_matches`), the
-    registration alone is used: the directions its planes leave free stay where they were."""
+    """A photo with depth is registered to the planes first (`registration`); a pinned
+    registration is the result. Otherwise its corners are tracked into the references,
+    starting from that registration and held by its information (so the planes it sees keep
+    their say). When tracking finds too little, the registration alone is used: the
+    directions its planes leave free stay where they were."""
     if registration is None or not registration[0].moved:
         return _refine_photo(photo, references, planes, settings, rgb=rgb)
-    registered, anchored, information = registration
+    registered, _, information = registration
+    if _pinned(registration, settings):
+        return replace(registered, reason="registered to the planes: its depth pins every "
+                                          "direction")
     tracked = _refine_photo(photo, references, planes, settings, registered.frame,
                             information, rgb)
-    if tracked.moved and (not anchored or tracked.inliers >= settings.anchored_min_matches):
+    if tracked.moved:
         return tracked
-    why = tracked.reason if not tracked.moved else \
-        f"only {tracked.inliers} matches, {settings.anchored_min_matches} needed to leave it"
-    return replace(registered, reason=f"registered to the planes only ({why}); "
+    return replace(registered, reason=f"registered to the planes only ({tracked.reason}); "
                                       + (registered.reason or "every direction constrained"))
 
 
-def _photo_registrations(photos: list[Frame], references: list[_Reference], planes: _Planes,
+def _pinned(registration: Registration | None, settings: PoseRefinementSettings) -> bool:
+    """Whether a photo's registration to the planes is tight enough to keep untracked."""
+    if registration is None or not registration[0].moved:
+        return False
+    covariance = np.linalg.inv(registration[2])
+    spread_m = np.sqrt(np.linalg.eigvalsh(covariance[3:, 3:]).max())
+    spread_deg = np.degrees(np.sqrt(np.linalg.eigvalsh(covariance[:3, :3]).max()))
+    return bool(spread_m <= settings.pinned_translation_m
+                and spread_deg <= settings.pinned_rotation_deg)
+
+
+def _photo_registrations(photos: list[Frame], planes: _Planes,
                          settings: PoseRefinementSettings) -> list[Registration | None]:
-    """Each photo's registration to the planes by its depth map (None without depth); a
-    photo that is a reference already (a scan frame) has it."""
-    known = {_frame_key(r.tracked): (r.refinement, r.anchored, r.information)
-             for r in references}
-
-    def registration(photo: Frame) -> Registration | None:
-        if photo.depth is None:
-            return None
-        if _frame_key(photo) not in known:
-            return _register(photo, photo.load_depth(), planes, settings)
-        return known[_frame_key(photo)]
-
-    return parallel_map(registration, photos)
+    """Each photo's registration to the planes by its depth map (None without depth)."""
+    return parallel_map(lambda photo: None if photo.depth is None else
+                        _register(photo, photo.load_depth(), planes, settings), photos)
 
 
 def _frame_key(frame: Frame) -> tuple[str, bytes]:
@@ -869,13 +872,18 @@ def refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
     planes = _Planes.of(layout)
     candidates = parallel_map(lambda frame: _Candidate(frame, frame.load_depth()),
                               [frame for frame in references if frame.depth is not None])
-    chosen = [_choose_references(photo, candidates, planes, settings) for photo in photos]
+    photo_registration = _photo_registrations(photos, planes, settings)
+    known = {_frame_key(photo): registration
+             for photo, registration in zip(photos, photo_registration) if registration}
+    chosen = [[] if _pinned(registration, settings) else
+              _choose_references(photo, candidates, planes, settings)
+              for photo, registration in zip(photos, photo_registration)]
     needed = sorted(set().union(*chosen))
     progress(0.0, f"Registering {len(needed)} reference frames to the layout planes")
     registered = dict(zip(needed, parallel_map(
-        lambda index: _Reference.of(candidates[index], planes, settings), needed)))
-    photo_registration = _photo_registrations(photos, list(registered.values()), planes,
-                                              settings)
+        lambda index: _Reference.of(candidates[index], planes, settings,
+                                    known.get(_frame_key(candidates[index].tracked))),
+        needed)))
     images = images() if callable(images) else images
     images = images if images is not None else [None] * len(photos)
     done, lock = [0], threading.Lock()
