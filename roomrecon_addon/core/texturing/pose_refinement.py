@@ -7,7 +7,8 @@ refined (6-DoF, small) against what the exact layout planes predict:
    robust point-to-plane ICP (furniture and clutter rejected by distance, noise weighted by
    the depth the plane predicts). Directions the seen planes leave free (along a wall when no
    second wall is seen) stay at the tracked pose through a prior; the result is a pose and its
-   information matrix.
+   information matrix. A photo with depth is registered the same way first; when that pins
+   every direction (a floor sample in a corner sees three planes that meet), it is the result.
 2. A photo's corners (Shi-Tomasi, per tile) are tracked by Lucas-Kanade into references that
    are warped into the photo's view by the homography each layout plane induces, so only the
    small pose error is left to find, at any viewing angle and on repetitive tiles or planks.
@@ -315,7 +316,7 @@ def _register(frame: Frame, depth: np.ndarray, planes: _Planes,
     """The ICP of register_to_planes on one frame. Each point's plane and noise are found at
     the first iteration and again halfway: after that the pose moves by millimetres only. The
     first half runs on every other point: it need only bring the pose near. Points are held
-    as (3, N) rows and unused ones weighted 0 (not indexed out): several times quicker."""
+    as (3, N) rows and unused ones weighted 0 (not indexed out): twice as quick."""
     prior = _prior(settings)
     local = _depth_points(frame, depth, settings.depth_points)
     if len(local) < 100:
