@@ -280,9 +280,10 @@ def _sample_spot(frame: PlaneFrame, room: _Room, corners: RoomCorners, footprint
         position = np.array([*spot, camera_height])
         if not room.allows(position):
             continue
+        if line_of_sight is None:
+            return position
         seen = grid_points(_rectangle(frame, _sample_extent(frame, position, footprint)))
-        blocked = 0.0 if line_of_sight is None else line_of_sight(
-            position, np.vstack([seen, [[*spot, floor_height + 0.05]]]))
+        blocked = line_of_sight(position, np.vstack([seen, [[*spot, floor_height + 0.05]]]))
         if blocked < least_blocked:
             best, least_blocked = position, blocked
     if best is not None and least_blocked <= settings.max_blocked:
