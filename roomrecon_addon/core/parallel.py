@@ -5,6 +5,7 @@ make a difference."""
 from __future__ import annotations
 
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from typing import Callable, Iterable, TypeVar
 
@@ -20,10 +21,23 @@ def worker_count() -> int:
     return max(1, min(MAX_WORKERS, os.cpu_count() or 1))
 
 
-def parallel_map(function: Callable[[Item], Result], items: Iterable[Item]) -> list[Result]:
-    """`function` over `items` in a thread pool, results in order; exceptions propagate."""
+def parallel_map(function: Callable[[Item], Result], items: Iterable[Item],
+                 on_done: Callable[[int, Item], None] | None = None) -> list[Result]:
+    """`function` over `items` in a thread pool, results in order; exceptions propagate.
+    `on_done(count, item)` is told of each finished item (count: how many are done so far),
+    one call at a time: for progress reports."""
     items = list(items)
+    done, lock = [0], threading.Lock()
+
+    def run(item: Item) -> Result:
+        result = function(item)
+        if on_done is not None:
+            with lock:
+                done[0] += 1
+                on_done(done[0], item)
+        return result
+
     if len(items) < 2 or worker_count() == 1:
-        return [function(item) for item in items]
+        return [run(item) for item in items]
     with ThreadPoolExecutor(max_workers=worker_count()) as pool:
-        return list(pool.map(function, items))
+        return list(pool.map(run, items))

@@ -25,7 +25,6 @@ was kept (too few matches, matches that disagree, or an implausibly large change
 
 from __future__ import annotations
 
-import threading
 from dataclasses import dataclass, field, replace
 from typing import Callable
 
@@ -376,9 +375,7 @@ def _registered(frame: Frame, pose: np.ndarray, hessian: np.ndarray, seen: np.nd
     whether every direction is constrained, and the planes its points lay on."""
     prior = _prior(settings)
     information = (hessian - prior) / settings.spread_inflation ** 2 + prior
-    covariance = np.linalg.inv(information)
-    spread_m = float(np.sqrt(np.linalg.eigvalsh(covariance[3:, 3:]).max()))
-    spread_deg = float(np.degrees(np.sqrt(np.linalg.eigvalsh(covariance[:3, :3]).max())))
+    spread_m, spread_deg = _spread(information)
     names = [planes.names[i] for i in np.unique(seen) if np.sum(seen == i) >= 0.02 * len(seen)]
     anchored = spread_m <= settings.anchored_translation_m and \
         spread_deg <= settings.anchored_rotation_deg
@@ -391,6 +388,14 @@ def _registered(frame: Frame, pose: np.ndarray, hessian: np.ndarray, seen: np.nd
         return (_kept(frame, "registration to the planes moved the pose implausibly far"),
                 False, prior)
     return result, anchored, information
+
+
+def _spread(information: np.ndarray) -> tuple[float, float]:
+    """The largest posterior spread of a pose with this information: translation (m) and
+    rotation (degrees)."""
+    covariance = np.linalg.inv(information)
+    return (float(np.sqrt(np.linalg.eigvalsh(covariance[3:, 3:]).max())),
+            float(np.degrees(np.sqrt(np.linalg.eigvalsh(covariance[:3, :3]).max()))))
 
 
 def _grey(frame: Frame, long_side: int, rgb: np.ndarray | None = None
@@ -835,18 +840,25 @@ def _pinned(registration: Registration | None, settings: PoseRefinementSettings)
     """Whether a photo's registration to the planes is tight enough to keep untracked."""
     if registration is None or not registration[0].moved:
         return False
-    covariance = np.linalg.inv(registration[2])
-    spread_m = np.sqrt(np.linalg.eigvalsh(covariance[3:, 3:]).max())
-    spread_deg = np.degrees(np.sqrt(np.linalg.eigvalsh(covariance[:3, :3]).max()))
-    return bool(spread_m <= settings.pinned_translation_m
-                and spread_deg <= settings.pinned_rotation_deg)
+    spread_m, spread_deg = _spread(registration[2])
+    return spread_m <= settings.pinned_translation_m and \
+        spread_deg <= settings.pinned_rotation_deg
 
 
-def _photo_registrations(photos: list[Frame], planes: _Planes,
+def _photo_registrations(photos: list[Frame], candidates: list[_Candidate], planes: _Planes,
                          settings: PoseRefinementSettings) -> list[Registration | None]:
-    """Each photo's registration to the planes by its depth map (None without depth)."""
-    return parallel_map(lambda photo: None if photo.depth is None else
-                        _register(photo, photo.load_depth(), planes, settings), photos)
+    """Each photo's registration to the planes by its depth map (None without depth); a
+    photo that is also a candidate reference (a scan frame) has its depth read already."""
+    depths = {_frame_key(c.tracked): c.depth for c in candidates}
+
+    def registration(photo: Frame) -> Registration | None:
+        if photo.depth is None:
+            return None
+        depth = depths.get(_frame_key(photo))
+        return _register(photo, photo.load_depth() if depth is None else depth, planes,
+                         settings)
+
+    return parallel_map(registration, photos)
 
 
 def _frame_key(frame: Frame) -> tuple[str, bytes]:
@@ -861,11 +873,11 @@ def refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
                  ) -> list[PoseRefinement]:
     """Refine each photo's pose against the layout planes (one result per photo, in order).
 
-    Each photo picks the `references` (frames with depth, typically the scan's) that see
-    what it sees; those are registered to the planes. A photo with a depth map is registered
-    the same way; when that leaves a direction unconstrained (or it has no depth), its
-    corners are tracked into its references. Scan frames may be passed as photos too
-    (C_sampled): they have depth. `images` are the photos' decoded RGB images (float 0..1)
+    A photo with a depth map is first registered to the planes; when that pins every
+    direction, it is the result. Otherwise (or without depth) the photo picks the
+    `references` (frames with depth, typically the scan's) that see what it sees, those are
+    registered the same way, and its corners are tracked into them. Scan frames may be passed
+    as photos too (C_sampled): they have depth. `images` are the photos' decoded RGB images (float 0..1)
     when the caller has them, or a function that returns them: it is called once the
     references are ready, so the photos can be decoded meanwhile. References and photos are
     processed in parallel threads.
@@ -873,7 +885,7 @@ def refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
     planes = _Planes.of(layout)
     candidates = parallel_map(lambda frame: _Candidate(frame, frame.load_depth()),
                               [frame for frame in references if frame.depth is not None])
-    photo_registration = _photo_registrations(photos, planes, settings)
+    photo_registration = _photo_registrations(photos, candidates, planes, settings)
     known = {_frame_key(photo): registration
              for photo, registration in zip(photos, photo_registration) if registration}
     chosen = [[] if _pinned(registration, settings) else
@@ -887,17 +899,13 @@ def refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
         needed)))
     images = images() if callable(images) else images
     images = images if images is not None else [None] * len(photos)
-    done, lock = [0], threading.Lock()
 
     def refine(number: int) -> PoseRefinement:
-        result = _refine_one(photos[number], [registered[i] for i in chosen[number]], planes,
-                             settings, photo_registration[number], images[number])
-        with lock:
-            done[0] += 1
-            progress(done[0] / max(1, len(photos)), f"Refined the pose of {photos[number].name}")
-        return result
+        return _refine_one(photos[number], [registered[i] for i in chosen[number]], planes,
+                           settings, photo_registration[number], images[number])
 
     progress(0.0, f"Refining the poses of {len(photos)} photos")
-    results = parallel_map(refine, range(len(photos)))
+    results = parallel_map(refine, range(len(photos)), lambda count, number: progress(
+        count / len(photos), f"Refined the pose of {photos[number].name}"))
     progress(1.0, "Poses refined")
     return results

@@ -129,18 +129,14 @@ def view_candidates(mesh: TriangleMesh, frames: list[Frame], blocked: RayBlocked
     frames are processed in parallel threads (`blocked` must be thread-safe)."""
     corners = mesh.vertices[mesh.faces]
     centroids, normals = corners.mean(axis=1), mesh.face_normals()
-    done, lock = [0], threading.Lock()
 
     def candidates_in(index: int) -> tuple[np.ndarray, ...]:
         image = images[index] if images is not None else load_rgb(frames[index])
-        part = _frame_candidates(mesh, corners, centroids, normals, frames[index], index,
+        return _frame_candidates(mesh, corners, centroids, normals, frames[index], index,
                                  blocked, settings, image)
-        with lock:
-            done[0] += 1
-            progress(done[0] / len(frames), f"Visibility in {frames[index].name}")
-        return part
 
-    parts = parallel_map(candidates_in, range(len(frames)))
+    parts = parallel_map(candidates_in, range(len(frames)), lambda count, index: progress(
+        count / len(frames), f"Visibility in {frames[index].name}"))
     return Candidates(*(np.concatenate([p[i] for p in parts]) for i in range(4)))
 
 
