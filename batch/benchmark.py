@@ -319,13 +319,25 @@ def texturing_inputs(scan_dir: Path):
                              mathutils_cdt, StepClock())
     sampled = sample_sharp_frames(scan.frames, [frame_blurriness(f) for f in scan.frames])
     photos = recaptured_folder(scan_dir)
-    if not (photos / "scan.json").is_file():
+    if not _current_recapture(photos):
         plan = plan_capture(scan.layout, scan.k_average(),
                             line_of_sight=bvh_line_of_sight(processed.filtered))
         with tempfile.TemporaryDirectory() as folder:
             write_plan(plan, Path(folder) / "capture_plan.json")
             recapture(scan_dir, Path(folder) / "capture_plan.json", photos, overwrite=True)
     return scan, processed.combined, sampled, load_scan(photos).frames
+
+
+def _current_recapture(photos: Path) -> bool:
+    """Whether a cached C_recaptured exists and was taken with today's default settings
+    (a cache from older settings, say PNG photos, is taken again)."""
+    from dataclasses import asdict
+
+    from roomrecon_addon.core.simulation.capture import RecaptureSettings
+
+    truth = photos / "gt" / "recaptured.json"
+    return (photos / "scan.json").is_file() and truth.is_file() and \
+        json.loads(truth.read_text()).get("settings") == asdict(RecaptureSettings())
 
 
 def recaptured_folder(scan_dir: Path) -> Path:

@@ -96,6 +96,8 @@ def test_jpeg_keyframes_are_the_same_frames_compressed_as_a_phone_does(scan, tmp
         assert 35.0 <= psnr(compressed, lossless) < 60.0, a.name
     with pytest.raises(ValueError, match="image_format"):
         CaptureSettings(image_format="tiff")
+    with pytest.raises(ValueError, match="image_format"):
+        RecaptureSettings(image_format="tiff")
 
 
 def test_scan_is_a_roomrecon_scan_with_the_exact_layout(scan):
@@ -216,6 +218,8 @@ def test_recapture_renders_sharp_portrait_photos_at_the_plan(scan, tmp_path):
     out = recapture(scan, plan, tmp_path / "recaptured", seed=1, settings=settings)
     photos = load_scan(out)
     assert [f.image_size for f in photos.frames] == [(240, 320)] * 2
+    assert [f.image_path.suffix for f in photos.frames] == [".jpg"] * 2, "JPEG, as a phone"
+    assert not list((out / "images").glob("*.png"))
     truth = [np.array(p) for p in
              json.loads((out / "gt" / "recaptured.json").read_text())["true_camera_to_world"]]
     for frame, true in zip(photos.frames, truth):

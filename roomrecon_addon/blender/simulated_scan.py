@@ -164,18 +164,27 @@ def _capture_frame(scene, geometry: RoomGeometry, frame, capture: CaptureSetting
     simulation.render_view(scene, frame.intrinsics, frame.true_pose, rendered)
     image = motion_blur(soften(cv2.imread(str(rendered)), capture.video_softening_px),
                         frame.blur_px)
-    image_path = rendered.with_suffix(f".{capture.image_format}")
-    if capture.image_format == "jpg":
-        rendered.unlink()
-        cv2.imwrite(str(image_path), image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-    else:
-        cv2.imwrite(str(image_path), image)
+    image_path = _stored(rendered, capture.image_format, image)
     depth_path = folder / "depth" / f"{frame.name}.png"
     write_uint16_png(depth_path, lidar_depth(geometry, frame.intrinsics, frame.true_pose,
                                              capture, rng), 0.001)
     return Frame(frame.name, image_path, frame.intrinsics, frame.reported_pose, frame.timestamp,
                  DepthSource(depth_path, "uint16_png", capture.depth_width,
                              capture.depth_height, 0.001))
+
+
+def _stored(rendered: Path, image_format: str, image: np.ndarray | None = None) -> Path:
+    """`image` (by default the rendered PNG's own) stored in `image_format`: over the PNG, or
+    beside it as JPEG with the PNG removed; the path it is in."""
+    if image_format != "jpg":
+        if image is not None:
+            cv2.imwrite(str(rendered), image)
+        return rendered
+    image = cv2.imread(str(rendered)) if image is None else image
+    path = rendered.with_suffix(".jpg")
+    cv2.imwrite(str(path), image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    rendered.unlink()
+    return path
 
 
 def _write_local_views(scene, geometry: RoomGeometry, layout, capture: CaptureSettings,
@@ -254,8 +263,9 @@ def recapture(scan: Path, plan: Path, out: Path | None = None, seed: int = 0,
                 planned = plan_pose(camera["position"], camera["view_direction"], camera["up"])
                 true_pose = _jittered(planned, rng, settings.placement_m, settings.placement_deg)
                 reported = _jittered(true_pose, rng, settings.pose_error_m, settings.pose_error_deg)
-                path = staging / "images" / f"photo_{number:03d}.png"
-                simulation.render_view(scene, k, true_pose, path)
+                rendered = staging / "images" / f"photo_{number:03d}.png"
+                simulation.render_view(scene, k, true_pose, rendered)
+                path = _stored(rendered, settings.image_format)
                 depth_path = staging / "depth" / f"photo_{number:03d}.png"
                 write_uint16_png(depth_path, lidar_depth(geometry, k, true_pose, depth_capture,
                                                          depth_rng), 0.001)

@@ -47,12 +47,18 @@ class CaptureSettings:
     image_format: str = "png"
 
     def __post_init__(self) -> None:
-        if self.image_format not in ("png", "jpg"):
-            raise ValueError(f"image_format must be 'png' or 'jpg', not {self.image_format!r}")
+        _check_image_format(self.image_format)
 
 
-#: The quality simulated JPEG keyframes are written at.
+#: The quality simulated JPEG keyframes and photos are written at.
 JPEG_QUALITY = 95
+IMAGE_FORMATS = ("png", "jpg")
+
+
+def _check_image_format(image_format: str) -> None:
+    """Refuse an image file format the simulator does not write."""
+    if image_format not in IMAGE_FORMATS:
+        raise ValueError(f"image_format must be 'png' or 'jpg', not {image_format!r}")
 
 
 @dataclass
@@ -67,6 +73,11 @@ class RecaptureSettings:
     pose_error_deg: float = 0.2
     depth_width: int = 192
     depth_height: int = 256
+    #: Photo files: "jpg" as a phone's camera writes them (at JPEG_QUALITY), or "png".
+    image_format: str = "jpg"
+
+    def __post_init__(self) -> None:
+        _check_image_format(self.image_format)
 
 
 @dataclass
