@@ -31,3 +31,19 @@ def test_an_exception_in_an_item_reaches_the_caller():
 
     with pytest.raises(ValueError, match="three"):
         parallel_map(fails_on_three, range(6))
+
+
+def test_blas_runs_on_one_thread_inside_the_block_and_as_before_after_it():
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    import numpy  # noqa: F401  (loads the OpenBLAS whose threads are limited)
+
+    from roomrecon_addon.core.parallel import single_threaded_blas
+
+    def blas_threads() -> list[int]:
+        return [pool["num_threads"] for pool in threadpoolctl.threadpool_info()
+                if pool["user_api"] == "blas"]
+
+    before = blas_threads()
+    with single_threaded_blas():
+        assert blas_threads() and set(blas_threads()) == {1}
+    assert blas_threads() == before

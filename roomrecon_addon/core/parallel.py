@@ -7,7 +7,8 @@ from __future__ import annotations
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from typing import Callable, Iterable, TypeVar
+from contextlib import contextmanager
+from typing import Callable, Iterable, Iterator, TypeVar
 
 Item = TypeVar("Item")
 Result = TypeVar("Result")
@@ -41,3 +42,21 @@ def parallel_map(function: Callable[[Item], Result], items: Iterable[Item],
         return [run(item) for item in items]
     with ThreadPoolExecutor(max_workers=worker_count()) as pool:
         return list(pool.map(run, items))
+
+
+@contextmanager
+def single_threaded_blas() -> Iterator[None]:
+    """BLAS (the OpenBLAS under numpy and scipy) on one thread while the block runs.
+
+    Pose refinement does many small matrix products, from its own threads: OpenBLAS's threads
+    gain nothing on them, and while idle they spin on the cores that OpenCV and the other
+    threads need (on two cores: a third of the run spent in the kernel, 1.4x slower).
+    Without threadpoolctl (an add-on install may lack it) BLAS keeps its threads.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        yield
+        return
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
