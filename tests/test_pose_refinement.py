@@ -28,7 +28,10 @@ def pose_error(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
 @pytest.fixture(scope="module")
 def recaptured(small_sample_scan, tmp_path_factory):
     """Photos at the plan's cameras, reported 2 cm and 0.4 degrees off their true poses (no
-    depth, as a phone's still photos)."""
+    depth, as a phone's still photos). Lossless PNG, so that the tests measure the refinement
+    alone: from JPEG photos the frontal photo of the far wall ends at 7 mm and 0.15 degrees
+    instead of 4 mm and 0.09 (its references see that wall alone: a pan of the camera and a
+    slide along the wall look alike)."""
     from roomrecon_addon.blender.simulated_scan import recapture
     from roomrecon_addon.core.simulation.capture import RecaptureSettings
 
@@ -36,7 +39,8 @@ def recaptured(small_sample_scan, tmp_path_factory):
     plan = folder / "capture_plan.json"
     plan.write_text(json.dumps({"subplanes": [
         {"position": p, "view_direction": d, "up": [0, 0, 1]} for p, d in PLAN]}))
-    settings = RecaptureSettings(width=600, height=800, pose_error_m=0.02, pose_error_deg=0.4)
+    settings = RecaptureSettings(width=600, height=800, pose_error_m=0.02, pose_error_deg=0.4,
+                                 image_format="png")
     out = recapture(small_sample_scan, plan, folder / "photos", seed=3, settings=settings,
                     pixels_per_metre=200)
     truth = json.loads((out / "gt" / "recaptured.json").read_text())["true_camera_to_world"]
@@ -59,6 +63,34 @@ def test_refined_photo_poses_are_much_closer_to_the_truth(recaptured):
             assert after[0] < 0.01 and after[1] < 0.15, after
             assert result.translation_m > 0 and result.inliers >= 25
         assert photo.camera_to_world is not result.frame.camera_to_world
+
+
+def test_a_photo_far_off_is_tracked_again_from_its_first_solve(recaptured):
+    """7 cm and 2 degrees off, the plane warps start many pixels wrong: the corners are
+    tracked again from the first solve. Tracked once, the worst photo stayed 8 mm and 0.18
+    degrees off; tracked again, every photo is within 6 mm and 0.12 degrees."""
+    from roomrecon_addon.core.simulation.capture import perturb_pose
+    from roomrecon_addon.core.texturing.pose_refinement import PoseRefinementSettings
+
+    scan, photos, truth = recaptured
+    rng = np.random.default_rng(7)
+
+    def unit() -> np.ndarray:
+        vector = rng.normal(size=3)
+        return vector / np.linalg.norm(vector)
+
+    far = [replace(p, camera_to_world=perturb_pose(t, 0.07 * unit(), np.radians(2.0) * unit()))
+           for p, t in zip(photos, truth)]
+    errors = {}
+    for rounds in (1, 2):
+        results = refine_poses(far, scan.layout, scan.frames,
+                               replace(PoseRefinementSettings(), rounds=rounds))
+        assert all(r.moved for r in results), [r.reason for r in results]
+        errors[rounds] = np.array([pose_error(r.frame.camera_to_world, t)
+                                   for r, t in zip(results, truth)])
+    assert errors[2][:, 0].max() < 0.006 and errors[2][:, 1].max() < 0.12, errors[2]
+    assert np.all(errors[2].mean(axis=0) < errors[1].mean(axis=0)), errors
+    assert errors[2][:, 0].max() < errors[1][:, 0].max(), errors
 
 
 def test_an_exact_photo_pose_stays_put(recaptured):
@@ -180,3 +212,25 @@ def test_a_sliver_of_a_plane_does_not_count_as_seen():
     kept = _well_supported(index, on_plane)
     assert not kept[:5].any() and kept[5:990].all()
     assert not kept[990:1000].any() and kept[1000:].all()
+
+
+def test_a_large_jpeg_is_decoded_reduced_to_the_matching_scale(tmp_path):
+    """A 1920x1440 JPEG is matched at 960x720: decoded at half size (several times quicker
+    than decoding it whole), the same image as the whole one scaled down."""
+    import cv2
+
+    from roomrecon_addon.core.scan import Frame, Intrinsics
+    from roomrecon_addon.core.texturing.pose_refinement import _grey
+
+    rng = np.random.default_rng(0)
+    texture = cv2.GaussianBlur(rng.uniform(0, 255, (1440, 1920)).astype(np.uint8), (0, 0), 3)
+    path = tmp_path / "frame.jpg"
+    cv2.imwrite(str(path), texture, [cv2.IMWRITE_JPEG_QUALITY, 95])
+    frame = Frame("frame", path, Intrinsics(1400, 1400, 959.5, 719.5, 1920, 1440), np.eye(4), 0)
+    grey, scale = _grey(frame, 960)
+    whole = cv2.resize(cv2.imread(str(path), cv2.IMREAD_GRAYSCALE), (960, 720),
+                       interpolation=cv2.INTER_AREA)
+    assert grey.shape == (720, 960) and scale == 0.5
+    assert np.abs(grey.astype(float) - whole).mean() < 1.0
+    small, small_scale = _grey(frame, 700)
+    assert small.shape == (525, 700) and small_scale == pytest.approx(700 / 1920)

@@ -34,7 +34,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import ScanFormatError
 from ..layout import Layout
-from ..parallel import parallel_map
+from ..parallel import parallel_map, single_threaded_blas
 from ..plane_frames import layout_plane_frames
 from ..scan import Frame
 
@@ -73,15 +73,19 @@ class PoseRefinementSettings:
     corner_tiles: int = 6
     corner_quality: float = 0.01
     corner_spacing_px: float = 8.0
+    #: Corners are detected on the photo smoothed by a Gaussian of this sigma (tracked on the
+    #: sharp one): corners of the scene's texture, not of pixel noise or JPEG's 8x8 blocks
+    #: (on a small scan's frontal photo, 11 -> 7 mm from JPEG photos, 6 -> 4 mm from PNG).
+    corner_smoothing_px: float = 1.2
     track_window_px: int = 21
     #: Pyramid levels above the image: the plane warps leave a few pixels to find (with 3
     #: levels a third fewer tracks survived on the sample room).
     track_levels: int = 2
     track_consistency_px: float = 1.0
+    #: Corners are tracked again (at most `rounds` times in all) when a solve moved the photo's
+    #: view by more than `retrack_px` at the matching scale: the plane warps were that far off.
     rounds: int = 2
-    #: Rounds before the last track every this-many-th corner only: they need only bring the
-    #: plane warps within the tracker's reach.
-    coarse_corner_stride: int = 3
+    retrack_px: float = 1.0
     #: References per photo (8 were as accurate as 12 on the sample room; 6 were not).
     max_references: int = 8
     footprint_samples: int = 16
@@ -402,16 +406,30 @@ def _grey(frame: Frame, long_side: int, rgb: np.ndarray | None = None
           ) -> tuple[np.ndarray, float]:
     """The frame's image in grey (uint8), scaled down to at most `long_side` pixels, and the
     scale; from `rgb` (float 0..1, already decoded) when given, else read from its file."""
+    reduction = 1
     if rgb is not None:
         image = cv2.convertScaleAbs(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), alpha=255)
     else:
-        image = cv2.imread(str(frame.image_path), cv2.IMREAD_GRAYSCALE)
+        reduction = _decode_reduction(max(frame.image_size), long_side)
+        image = cv2.imread(str(frame.image_path), _REDUCED_GREY[reduction])
     if image is None:
         raise ScanFormatError(frame.image_path, "image is missing or unreadable")
-    scale = min(1.0, long_side / max(image.shape))
-    if scale < 1.0:
-        image = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    scale = min(1.0, long_side / max(frame.image_size))
+    if scale * reduction < 1.0:
+        image = cv2.resize(image, None, fx=scale * reduction, fy=scale * reduction,
+                           interpolation=cv2.INTER_AREA)
     return image, scale
+
+
+#: OpenCV's grey decoding at 1/1, 1/2, 1/4 and 1/8 size (JPEGs are decoded at that size,
+#: several times faster; other files are decoded whole and scaled).
+_REDUCED_GREY = {1: cv2.IMREAD_GRAYSCALE, 2: cv2.IMREAD_REDUCED_GRAYSCALE_2,
+                 4: cv2.IMREAD_REDUCED_GRAYSCALE_4, 8: cv2.IMREAD_REDUCED_GRAYSCALE_8}
+
+
+def _decode_reduction(size: int, long_side: int) -> int:
+    """The largest decoding reduction that keeps at least `long_side` pixels of `size`."""
+    return max(r for r in _REDUCED_GREY if size // r >= long_side or r == 1)
 
 
 def _rays(frame: Frame, pixels: np.ndarray) -> np.ndarray:
@@ -649,9 +667,10 @@ class _PhotoImage:
 
 
 def _tiled_corners(grey: np.ndarray, settings: PoseRefinementSettings) -> np.ndarray:
-    """Shi-Tomasi corners picked per tile, so faint texture (paint) away from strong edges
-    (furniture, doors) gets its share."""
+    """Shi-Tomasi corners of the smoothed image picked per tile, so faint texture (paint) away
+    from strong edges (furniture, doors) gets its share."""
     tiles = settings.corner_tiles
+    grey = cv2.GaussianBlur(grey, (0, 0), settings.corner_smoothing_px)
     height, width = grey.shape
     found = []
     for row in range(tiles):
@@ -758,6 +777,17 @@ def _tracked_matches(photo: Frame, pose: np.ndarray, image: _PhotoImage, labels:
     return _Matches(reference, *(np.concatenate(part) for part in zip(*found)))
 
 
+def _view_shift_px(photo: Frame, before: np.ndarray, after: np.ndarray,
+                   matches: list[_Matches]) -> float:
+    """How far (median, full-resolution pixels) the matched plane points moved in the photo
+    from pose `before` to `after`."""
+    pixels = np.concatenate([m.photo_pixels for m in matches])
+    normals = np.concatenate([m.normals for m in matches])
+    offsets = np.concatenate([m.offsets for m in matches])
+    points = _on_planes(photo, before, pixels, normals, offsets)
+    return float(np.nanmedian(np.linalg.norm(_project(photo, after, points) - pixels, axis=1)))
+
+
 def _photo_prior(settings: PoseRefinementSettings) -> np.ndarray:
     """The information of a photo's reported pose: its expected rotation and translation error."""
     return np.diag(np.concatenate([np.full(3, np.radians(settings.photo_prior_rotation_deg) ** -2),
@@ -783,22 +813,24 @@ def _refine_photo(photo: Frame, references: list[_Reference], planes: _Planes,
     image = _photo_image(photo, settings, rgb)
     names = [r.frame.name for r in chosen]
     pose = start.camera_to_world
-    for round_ in range(settings.rounds):
-        tracked = image if round_ == settings.rounds - 1 else \
-            replace(image, corners=image.corners[::settings.coarse_corner_stride])
-        labels = _corner_planes(photo, pose, tracked, planes)
-        matches = [m for m in (_tracked_matches(photo, pose, tracked, labels, r, planes, settings)
+    for _ in range(settings.rounds):
+        labels = _corner_planes(photo, pose, image, planes)
+        matches = [m for m in (_tracked_matches(photo, pose, image, labels, r, planes, settings)
                                for r in chosen) if m is not None and len(m)]
         count = sum(len(m) for m in matches)
         if count < settings.min_matches:
             return _kept(photo, f"only {count} matches on the layout planes "
                                 f"(need {settings.min_matches})", inliers=count,
                          references=names)
-        pose, norms = _solve_jointly(start, matches, prior, settings)
+        solved, norms = _solve_jointly(start, matches, prior, settings)
         inliers = int(np.sum(norms < 3 * settings.robust_px))
         if inliers < settings.min_matches:
             return _kept(photo, f"only {inliers} consistent matches", inliers=inliers,
                          references=names)
+        shift = _view_shift_px(photo, pose, solved, matches) * image.scale
+        pose = solved
+        if shift <= settings.retrack_px:
+            break
     names = [m.reference.frame.name for m in matches]
     result = _result(photo, pose, REFINED, inliers=inliers,
                      residual_px=float(np.median(norms[norms < 3 * settings.robust_px])),
@@ -880,8 +912,16 @@ def refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
     as photos too (C_sampled): they have depth. `images` are the photos' decoded RGB images (float 0..1)
     when the caller has them, or a function that returns them: it is called once the
     references are ready, so the photos can be decoded meanwhile. References and photos are
-    processed in parallel threads.
+    processed in parallel threads, BLAS on one thread (single_threaded_blas).
     """
+    with single_threaded_blas():
+        return _refine_poses(photos, layout, references, settings, progress, images)
+
+
+def _refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
+                  settings: PoseRefinementSettings, progress: Progress,
+                  images: list[np.ndarray] | Callable[[], list[np.ndarray]] | None
+                  ) -> list[PoseRefinement]:
     planes = _Planes.of(layout)
     candidates = parallel_map(lambda frame: _Candidate(frame, frame.load_depth()),
                               [frame for frame in references if frame.depth is not None])
