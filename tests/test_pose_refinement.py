@@ -28,10 +28,10 @@ def pose_error(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
 @pytest.fixture(scope="module")
 def recaptured(small_sample_scan, tmp_path_factory):
     """Photos at the plan's cameras, reported 2 cm and 0.4 degrees off their true poses (no
-    depth, as a phone's still photos). Lossless PNG, so that the tests measure the refinement
-    alone: from JPEG photos the frontal photo of the far wall ends at 7 mm and 0.15 degrees
-    instead of 4 mm and 0.09 (its references see that wall alone: a pan of the camera and a
-    slide along the wall look alike)."""
+    depth, as a phone's still photos), lossless like the scan's keyframes: from JPEG photos
+    the frontal photo of the far wall ends at 7 mm and 0.15 degrees instead of 4 mm and 0.09
+    (its references see that wall alone: a pan of the camera and a slide along the wall look
+    alike)."""
     from roomrecon_addon.blender.simulated_scan import recapture
     from roomrecon_addon.core.simulation.capture import RecaptureSettings
 
@@ -39,8 +39,7 @@ def recaptured(small_sample_scan, tmp_path_factory):
     plan = folder / "capture_plan.json"
     plan.write_text(json.dumps({"subplanes": [
         {"position": p, "view_direction": d, "up": [0, 0, 1]} for p, d in PLAN]}))
-    settings = RecaptureSettings(width=600, height=800, pose_error_m=0.02, pose_error_deg=0.4,
-                                 image_format="png")
+    settings = RecaptureSettings(width=600, height=800, pose_error_m=0.02, pose_error_deg=0.4)
     out = recapture(small_sample_scan, plan, folder / "photos", seed=3, settings=settings,
                     pixels_per_metre=200)
     truth = json.loads((out / "gt" / "recaptured.json").read_text())["true_camera_to_world"]

@@ -55,6 +55,15 @@ def scan(tmp_path_factory) -> Path:
     return generate(tmp_path_factory.mktemp("sim") / "small")
 
 
+@pytest.fixture(scope="module")
+def jpeg_scan(tmp_path_factory) -> Path:
+    """The same scan with its keyframes written as JPEG, as a phone does."""
+    from dataclasses import replace
+
+    return generate(tmp_path_factory.mktemp("sim") / "jpeg",
+                    capture=replace(CAPTURE, image_format="jpg"))
+
+
 def ground_truth_images(folder: Path, frames) -> dict:
     images = {}
     for frame in frames:
@@ -83,13 +92,11 @@ def test_another_seed_gives_another_walk(scan, tmp_path):
     assert (other / "scan.json").read_bytes() != (scan / "scan.json").read_bytes()
 
 
-def test_jpeg_keyframes_are_the_same_frames_compressed_as_a_phone_does(scan, tmp_path):
-    from dataclasses import replace
-
-    jpeg = load_scan(generate(tmp_path / "jpeg", capture=replace(CAPTURE, image_format="jpg")))
+def test_jpeg_keyframes_are_the_same_frames_compressed_as_a_phone_does(scan, jpeg_scan):
+    jpeg = load_scan(jpeg_scan)
     png = load_scan(scan)
     assert [f.image_path.suffix for f in jpeg.frames] == [".jpg"] * len(png.frames)
-    assert not list((tmp_path / "jpeg" / "images").glob("*.png"))
+    assert not list((jpeg_scan / "images").glob("*.png"))
     for a, b in zip(jpeg.frames, png.frames):
         np.testing.assert_array_equal(a.camera_to_world, b.camera_to_world)
         compressed, lossless = (cv2.imread(str(f.image_path)) / 255.0 for f in (a, b))
@@ -98,6 +105,25 @@ def test_jpeg_keyframes_are_the_same_frames_compressed_as_a_phone_does(scan, tmp
         CaptureSettings(image_format="tiff")
     with pytest.raises(ValueError, match="image_format"):
         RecaptureSettings(image_format="tiff")
+
+
+def test_recaptured_photos_are_stored_like_the_keyframes_unless_told(scan, jpeg_scan,
+                                                                    tmp_path):
+    """A phone-like (JPEG) scan gets JPEG photos, a lossless one PNG; a setting overrides."""
+    from dataclasses import replace
+
+    from roomrecon_addon.blender.simulated_scan import recapture
+
+    plan = tmp_path / "capture_plan.json"
+    plan.write_text(json.dumps({"subplanes": [
+        {"position": [1.5, 1.0, 1.2], "view_direction": [0, 1, 0], "up": [0, 0, 1]}]}))
+    small = RecaptureSettings(width=120, height=160)
+    cases = [(jpeg_scan, small, ".jpg"), (scan, replace(small, image_format="jpg"), ".jpg"),
+             (jpeg_scan, replace(small, image_format="png"), ".png")]
+    for number, (source, settings, suffix) in enumerate(cases):
+        out = recapture(source, plan, tmp_path / f"photos_{number}", settings=settings)
+        assert [f.image_path.suffix for f in load_scan(out).frames] == [suffix], number
+        assert [p.suffix for p in (out / "images").iterdir()] == [suffix], number
 
 
 def test_scan_is_a_roomrecon_scan_with_the_exact_layout(scan):
@@ -218,8 +244,7 @@ def test_recapture_renders_sharp_portrait_photos_at_the_plan(scan, tmp_path):
     out = recapture(scan, plan, tmp_path / "recaptured", seed=1, settings=settings)
     photos = load_scan(out)
     assert [f.image_size for f in photos.frames] == [(240, 320)] * 2
-    assert [f.image_path.suffix for f in photos.frames] == [".jpg"] * 2, "JPEG, as a phone"
-    assert not list((out / "images").glob("*.png"))
+    assert [f.image_path.suffix for f in photos.frames] == [".png"] * 2, "as the keyframes"
     truth = [np.array(p) for p in
              json.loads((out / "gt" / "recaptured.json").read_text())["true_camera_to_world"]]
     for frame, true in zip(photos.frames, truth):

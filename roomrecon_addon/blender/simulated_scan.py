@@ -236,7 +236,7 @@ def recapture(scan: Path, plan: Path, out: Path | None = None, seed: int = 0,
               pixels_per_metre: float = PIXELS_PER_METRE, overwrite: bool = False,
               progress: Progress = _no_progress) -> Path:
     """Render sharp portrait photos, with the phone's LiDAR depth, at a capture plan's camera
-    positions.
+    positions (stored as PNG or JPEG like the scan's keyframes unless `settings` say).
 
     The camera stands a little off each planned pose (placement), and the pose written to
     scan.json is off the true one by the tracking error; gt/recaptured.json keeps the truth.
@@ -250,6 +250,7 @@ def recapture(scan: Path, plan: Path, out: Path | None = None, seed: int = 0,
     depth_capture = CaptureSettings(depth_width=settings.depth_width,
                                     depth_height=settings.depth_height)
     capture = json.loads((scan / "gt" / "frames.json").read_text())["capture"]
+    image_format = settings.image_format or capture.get("image_format", "png")
     k = _portrait_intrinsics(settings, capture["horizontal_fov_deg"])
     geometry = room_geometry(room)
     with written_whole(out, overwrite) as staging, tempfile.TemporaryDirectory() as texture_dir:
@@ -265,7 +266,7 @@ def recapture(scan: Path, plan: Path, out: Path | None = None, seed: int = 0,
                 reported = _jittered(true_pose, rng, settings.pose_error_m, settings.pose_error_deg)
                 rendered = staging / "images" / f"photo_{number:03d}.png"
                 simulation.render_view(scene, k, true_pose, rendered)
-                path = _stored(rendered, settings.image_format)
+                path = _stored(rendered, image_format)
                 depth_path = staging / "depth" / f"photo_{number:03d}.png"
                 write_uint16_png(depth_path, lidar_depth(geometry, k, true_pose, depth_capture,
                                                          depth_rng), 0.001)

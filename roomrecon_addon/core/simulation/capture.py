@@ -73,11 +73,14 @@ class RecaptureSettings:
     pose_error_deg: float = 0.2
     depth_width: int = 192
     depth_height: int = 256
-    #: Photo files: "jpg" as a phone's camera writes them (at JPEG_QUALITY), or "png".
-    image_format: str = "jpg"
+    #: Photo files: "png", or "jpg" as a phone's camera writes them (at JPEG_QUALITY); None:
+    #: as the scan's keyframes, so a lossless simulation stays lossless and a phone-like one
+    #: is JPEG throughout.
+    image_format: str | None = None
 
     def __post_init__(self) -> None:
-        _check_image_format(self.image_format)
+        if self.image_format is not None:
+            _check_image_format(self.image_format)
 
 
 @dataclass

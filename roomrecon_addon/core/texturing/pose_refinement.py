@@ -17,7 +17,9 @@ refined (6-DoF, small) against what the exact layout planes predict:
    disagrees with the plane (furniture) are dropped.
 3. One Gauss-Newton over the photo's pose and its references' poses (each held by its
    registration's information) minimises the reprojection of the references' plane points
-   in the photo, with Huber weights; it is tracked and solved twice.
+   in the photo, with Huber weights. When the solve moved the photo's view by more than a
+   pixel, the warps were that far off: the corners are tracked again from the new pose and
+   solved once more.
 
 The refinement never mutates its inputs; each result says how far the pose moved and why a pose
 was kept (too few matches, matches that disagree, or an implausibly large change).
