@@ -58,7 +58,8 @@ IMAGE_FORMATS = ("png", "jpg")
 def _check_image_format(image_format: str) -> None:
     """Refuse an image file format the simulator does not write."""
     if image_format not in IMAGE_FORMATS:
-        raise ValueError(f"image_format must be 'png' or 'jpg', not {image_format!r}")
+        raise ValueError(f"image_format must be one of {', '.join(IMAGE_FORMATS)}, not "
+                         f"{image_format!r}")
 
 
 @dataclass
