@@ -154,10 +154,10 @@ def test_scan_frames_refined_as_photos_get_closer_to_the_truth(small_sample_scan
 def test_images_given_as_a_function_are_fetched_once_and_refine_alike(recaptured):
     """The texturing step decodes the photos while the references are registered: refine_poses
     then takes a function that returns them."""
-    from roomrecon_addon.core.texturing.views import load_rgb_images
+    from roomrecon_addon.core.texturing.views import read_rgb8_images
 
     scan, photos, _ = recaptured
-    images, calls = load_rgb_images(photos[:2]), []
+    images, calls = read_rgb8_images(photos[:2]), []
 
     def fetch():
         calls.append(1)

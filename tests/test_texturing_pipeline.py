@@ -17,7 +17,7 @@ from roomrecon_addon.core.settings import TexturingSettings, load_settings
 from roomrecon_addon.core.simulation.capture import base_intrinsics
 from roomrecon_addon.core.simulation.trajectory import looking_at
 from roomrecon_addon.core.texturing.pipeline import method_photos
-from roomrecon_addon.core.texturing.views import load_rgb, project_points
+from roomrecon_addon.core.texturing.views import load_rgb, project_points, read_rgb8
 from test_texturing_views import wall
 
 K = base_intrinsics(320, 320, 80.0)
@@ -75,7 +75,7 @@ def split_wall(tmp_path, second_pose: np.ndarray):
         frames.append(Frame(f"view{index}", tmp_path / f"view{index}.png", K, pose, 0.0))
     mesh = wall(cells=16)
     labels = np.where(mesh.face_centroids()[:, 1] < 1.2, 1, 2)
-    return mesh, labels, frames, [load_rgb(f) for f in frames]
+    return mesh, labels, frames, [read_rgb8(f) for f in frames]
 
 
 def test_chart_alignment_leaves_registered_charts_where_they_are(tmp_path):

@@ -212,6 +212,30 @@ def test_an_atlas_holds_one_patch_per_view_region_and_maps_faces_back(tmp_path):
         np.testing.assert_allclose(from_atlas, from_view, atol=1e-5)
 
 
+def test_8_bit_photos_give_what_float_photos_give(tmp_path):
+    """Texturing holds its photos as 8-bit RGB (read_rgb8, a quarter of float32's memory):
+    the candidates, their colours and data terms, and the atlas are those of 0..1 floats."""
+    from roomrecon_addon.core.texturing.atlas import build_atlas
+    from roomrecon_addon.core.texturing.views import load_rgb, read_rgb8, view_candidates
+
+    mesh = wall()
+    frames = [frame(tmp_path, "left", (3.0, 0.5, 1)), frame(tmp_path, "right", (3.0, 1.5, 1))]
+    eight_bit, floats = [read_rgb8(f) for f in frames], [load_rgb(f) for f in frames]
+    assert all(image.dtype == np.uint8 for image in eight_bit)
+    from_8_bit = view_candidates(mesh, frames, None, images=eight_bit)
+    from_float = view_candidates(mesh, frames, None, images=floats)
+    assert len(from_8_bit.faces) > mesh.face_count
+    np.testing.assert_array_equal(from_8_bit.faces, from_float.faces)
+    np.testing.assert_allclose(from_8_bit.colours, from_float.colours, atol=1e-6)
+    # The grey of 8-bit RGB is rounded to 8 bits: the data terms agree to that rounding.
+    np.testing.assert_allclose(from_8_bit.quality, from_float.quality, rtol=0.02)
+    labels = np.where(mesh.face_centroids()[:, 1] < 1.0, 1, 2)
+    atlas_8_bit = build_atlas(mesh, labels, frames, eight_bit)
+    atlas_float = build_atlas(mesh, labels, frames, floats)
+    assert atlas_8_bit.images[0].dtype == np.float32
+    np.testing.assert_array_equal(atlas_8_bit.images[0], atlas_float.images[0])
+
+
 def test_a_long_thin_patch_gets_an_atlas_it_fits_in():
     """A strip of faces seen across a whole photo: small in area, wider than the atlas the
     area alone would ask for."""

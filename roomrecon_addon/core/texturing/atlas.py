@@ -15,7 +15,7 @@ from ..errors import RoomReconError
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh, face_adjacency
 from .mrf import NONE
-from .views import project_points
+from .views import project_points, unit_float
 
 PADDING_PX = 2
 MIN_ATLAS = 256
@@ -112,8 +112,9 @@ def build_atlas(mesh: TriangleMesh, labels: np.ndarray, frames: list[Frame],
                 ) -> TextureAtlas:
     """Cut every patch from its view, pack them, and give each textured face its UVs.
 
-    `images[i]` is frame i's RGB image (None for frames no face chose); `shifts` (F, 2) moves
-    each face's projection in its view by that many pixels (seamlesstex's chart alignment).
+    `images[i]` is frame i's RGB image, 8-bit or 0..1 float (None for frames no face chose);
+    `shifts` (F, 2) moves each face's projection in its view by that many pixels (seamlesstex's
+    chart alignment).
     """
     pixels = np.zeros((mesh.face_count, 3, 2))
     textured = np.nonzero(labels != NONE)[0]
@@ -137,7 +138,8 @@ def build_atlas(mesh: TriangleMesh, labels: np.ndarray, frames: list[Frame],
         x0, y0, x1, y1 = patch.window
         ox, oy = patch.offset
         side = sizes[patch.atlas]
-        atlases[patch.atlas][oy:oy + y1 - y0, ox:ox + x1 - x0] = images[patch.label - 1][y0:y1, x0:x1]
+        atlases[patch.atlas][oy:oy + y1 - y0, ox:ox + x1 - x0] = unit_float(
+            images[patch.label - 1][y0:y1, x0:x1])
         uvs[patch.faces, :, 0] = (pixels[patch.faces, :, 0] - x0 + ox + 0.5) / side
         uvs[patch.faces, :, 1] = 1.0 - (pixels[patch.faces, :, 1] - y0 + oy + 0.5) / side
         face_atlas[patch.faces] = patch.atlas

@@ -20,7 +20,7 @@ from ..timing import StepClock
 from ..triangle_mesh import TriangleMesh
 from .atlas import TextureAtlas, build_atlas
 from .view_selection import SelectionSettings, ViewSelection, select_face_views
-from .views import RayBlocked, ViewSettings, load_rgb_images
+from .views import RayBlocked, ViewSettings, read_rgb8_images
 
 Progress = Callable[[float, str], None]
 
@@ -83,7 +83,7 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
             progress(0.0, "Refining photo poses")
             # The photos are decoded while the references are registered (mostly numpy
             # holding the GIL, where decoding releases it).
-            decoded = reader.submit(load_rgb_images, photos) if decodes else None
+            decoded = reader.submit(read_rgb8_images, photos) if decodes else None
             photos, pose_changes = _refined(photos, layout, list(references),
                                             decoded.result if decoded else None,
                                             lambda f, t: progress(0.1 * f, t))
@@ -91,7 +91,7 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
     elif decodes:
         with clock.step("loading_photos"):
             progress(0.0, f"Reading {len(photos)} photos")
-            images = load_rgb_images(photos)
+            images = read_rgb8_images(photos)
     if settings.method == "colormapopt":
         from .colormap import colour_map_texture
 

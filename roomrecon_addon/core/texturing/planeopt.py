@@ -26,13 +26,14 @@ from scipy.ndimage import distance_transform_edt
 
 from ..errors import RoomReconError
 from ..layout import Layout
+from ..parallel import parallel_map
 from ..plane_frames import layout_plane_frames
 from ..scan import Frame, Intrinsics
 from ..triangle_mesh import TriangleMesh
 from .atlas import MAX_ATLAS, TextureAtlas
 from .colormap import vertex_colour_atlas
 from .pose_refinement import stepped_pose
-from .views import load_rgb_images
+from .views import load_rgb
 
 Progress = Callable[[float, str], None]
 
@@ -195,7 +196,7 @@ def _loaded_photos(photos: list[Frame]) -> list[_Photo]:
     if not posed:
         raise RoomReconError(f"PlaneOpt needs photos with finite camera poses, but none of "
                              f"the {len(photos)} photos given has one")
-    images = load_rgb_images(posed)
+    images = parallel_map(load_rgb, posed)
     return [_Photo(frame, np.array(frame.camera_to_world, float), image,
                    frame.load_depth() if frame.depth is not None else None)
             for frame, image in zip(posed, images)]

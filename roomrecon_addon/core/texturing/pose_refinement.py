@@ -407,10 +407,13 @@ def _spread(information: np.ndarray) -> tuple[float, float]:
 def _grey(frame: Frame, long_side: int, rgb: np.ndarray | None = None
           ) -> tuple[np.ndarray, float]:
     """The frame's image in grey (uint8), scaled down to at most `long_side` pixels, and the
-    scale; from `rgb` (float 0..1, already decoded) when given, else read from its file."""
+    scale; from `rgb` (8-bit or 0..1 float, already decoded) when given, else read from its
+    file."""
     reduction = 1
     if rgb is not None:
-        image = cv2.convertScaleAbs(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), alpha=255)
+        image = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+        if image.dtype != np.uint8:
+            image = cv2.convertScaleAbs(image, alpha=255)
     else:
         reduction = _decode_reduction(max(frame.image_size), long_side)
         image = cv2.imread(str(frame.image_path), _REDUCED_GREY[reduction])
@@ -911,10 +914,10 @@ def refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
     direction, it is the result. Otherwise (or without depth) the photo picks the
     `references` (frames with depth, typically the scan's) that see what it sees, those are
     registered the same way, and its corners are tracked into them. Scan frames may be passed
-    as photos too (C_sampled): they have depth. `images` are the photos' decoded RGB images (float 0..1)
-    when the caller has them, or a function that returns them: it is called once the
-    references are ready, so the photos can be decoded meanwhile. References and photos are
-    processed in parallel threads, BLAS on one thread (single_threaded_blas).
+    as photos too (C_sampled): they have depth. `images` are the photos' decoded RGB images
+    (8-bit or 0..1 float) when the caller has them, or a function that returns them: it is
+    called once the references are ready, so the photos can be decoded meanwhile. References and
+    photos are processed in parallel threads, BLAS on one thread (single_threaded_blas).
     """
     with single_threaded_blas():
         return _refine_poses(photos, layout, references, settings, progress, images)

@@ -95,10 +95,12 @@ def project_points(frame: Frame, points: np.ndarray) -> tuple[np.ndarray, np.nda
 
 
 def gradient_magnitude(image: np.ndarray) -> np.ndarray:
-    """Sobel gradient magnitude of the grey image (0..1 input)."""
+    """Sobel gradient magnitude of the grey image, in units of 0..1 intensity (8-bit or
+    0..1 float input)."""
     grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
-    dx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
-    dy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
+    scale = 1.0 / 255 if grey.dtype == np.uint8 else 1.0
+    dx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3, scale=scale)
+    dy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3, scale=scale)
     return np.sqrt(dx * dx + dy * dy)
 
 
@@ -107,17 +109,30 @@ def _sample(image: np.ndarray, pixels: np.ndarray) -> np.ndarray:
     return sample_bilinear(values, pixels[..., 0], pixels[..., 1])
 
 
-def load_rgb(frame: Frame) -> np.ndarray:
-    """A frame's image as float32 RGB in 0..1."""
+def read_rgb8(frame: Frame) -> np.ndarray:
+    """A frame's image as 8-bit RGB (H, W, 3 uint8), as texturing holds its photos: a
+    quarter of the memory of float32, which a phone scan's dozens of 1920x1440 frames need."""
     image = cv2.imread(str(frame.image_path), cv2.IMREAD_COLOR)
     if image is None:
         raise ScanFormatError(frame.image_path, "image is missing or unreadable")
-    return np.divide(cv2.cvtColor(image, cv2.COLOR_BGR2RGB), np.float32(255), dtype=np.float32)
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
-def load_rgb_images(frames: list[Frame]) -> list[np.ndarray]:
-    """Every frame's image (load_rgb), decoded in parallel: OpenCV decodes without the GIL."""
-    return parallel_map(load_rgb, frames)
+def read_rgb8_images(frames: list[Frame]) -> list[np.ndarray]:
+    """Every frame's image (read_rgb8), decoded in parallel: OpenCV decodes without the GIL."""
+    return parallel_map(read_rgb8, frames)
+
+
+def unit_float(image: np.ndarray) -> np.ndarray:
+    """An 8-bit image as float32 in 0..1; a float image as float32, unchanged."""
+    if image.dtype == np.uint8:
+        return np.divide(image, np.float32(255), dtype=np.float32)
+    return image.astype(np.float32, copy=False)
+
+
+def load_rgb(frame: Frame) -> np.ndarray:
+    """A frame's image as float32 RGB in 0..1."""
+    return unit_float(read_rgb8(frame))
 
 
 def view_candidates(mesh: TriangleMesh, frames: list[Frame], blocked: RayBlocked | None,
@@ -125,13 +140,13 @@ def view_candidates(mesh: TriangleMesh, frames: list[Frame], blocked: RayBlocked
                     progress: Callable[[float, str], None] = lambda f, t: None,
                     images: list[np.ndarray] | None = None) -> Candidates:
     """Every (face, view) pair that passes the candidate tests, with its data quality.
-    `images` are the frames' RGB images when already loaded (else each is read here). The
-    frames are processed in parallel threads (`blocked` must be thread-safe)."""
+    `images` are the frames' RGB images (read_rgb8) when already loaded (else each is read
+    here). The frames are processed in parallel threads (`blocked` must be thread-safe)."""
     corners = mesh.vertices[mesh.faces]
     centroids, normals = corners.mean(axis=1), mesh.face_normals()
 
     def candidates_in(index: int) -> tuple[np.ndarray, ...]:
-        image = images[index] if images is not None else load_rgb(frames[index])
+        image = images[index] if images is not None else read_rgb8(frames[index])
         return _frame_candidates(mesh, corners, centroids, normals, frames[index], index,
                                  blocked, settings, image)
 
@@ -160,7 +175,7 @@ def _frame_candidates(mesh, corners, centroids, normals, frame: Frame, index: in
     if len(faces) and frame.depth is not None:
         faces = faces[_depth_consistent(frame, centroids[faces], settings)]
     samples = np.einsum("sk,fkd->fsd", _SAMPLES, pixels[faces])
-    colours = _sample(image, samples).mean(axis=1)
+    colours = _sample(image, samples).mean(axis=1) / (255 if image.dtype == np.uint8 else 1)
     area = 0.5 * np.abs(np.cross(pixels[faces, 1] - pixels[faces, 0],
                                  pixels[faces, 2] - pixels[faces, 0]))
     if settings.data_term == "area":
