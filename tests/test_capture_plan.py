@@ -216,31 +216,23 @@ def test_the_real_scan_plan_covers_all_six_walls_and_every_sub_plane_gets_a_fram
     assert all(entry["covered"] == entry["total"] for entry in report.values())
 
 
-@pytest.fixture(scope="module")
-def simulated(tmp_path_factory):
-    """A small simulated sample room (fewer, smaller frames than the demo)."""
-    from roomrecon_addon.blender.simulated_scan import generate_scan
-    from roomrecon_addon.core.simulation.capture import CaptureSettings
-
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    folder = tmp_path_factory.mktemp("capture") / "sample"
-    return generate_scan("sample", folder, seed=0, capture=CaptureSettings(frames=48),
-                         pixels_per_metre=100)
-
-
-def test_recaptured_photos_are_sharper_than_sampled_frames(simulated, tmp_path):
-    """Photos at the plan (simulated recapture) against C_sampled: mean blur lower by 0.08."""
+def test_recaptured_photos_are_sharper_than_sampled_frames(small_sample_scan, tmp_path):
+    """Photos at the plan (simulated recapture, smaller than a phone's) against C_sampled:
+    mean blur lower by 0.08."""
     from roomrecon_addon.blender.simulated_scan import recapture
     from roomrecon_addon.core.formats import load_scan
     from roomrecon_addon.core.frame_sampling import frame_blurriness
     from roomrecon_addon.core.recapture import assign_photos
+    from roomrecon_addon.core.simulation.capture import RecaptureSettings
 
-    scan = load_scan(simulated)
+    scan = load_scan(small_sample_scan)
     blur = [frame_blurriness(f) for f in scan.frames]
     sampled = sample_sharp_frames(scan.frames, blur)
     plan = plan_capture(scan.layout, scan.k_average())
     write_plan(plan, tmp_path / "capture_plan.json")
-    photos = load_scan(recapture(simulated, tmp_path / "capture_plan.json", tmp_path / "photos",
+    photos = load_scan(recapture(small_sample_scan, tmp_path / "capture_plan.json",
+                                 tmp_path / "photos",
+                                 settings=RecaptureSettings(width=480, height=640),
                                  pixels_per_metre=100))
     photo_blur = [frame_blurriness(f) for f in photos.frames]
     assignments = assign_photos(plan, photos.frames, photo_blur)
@@ -248,8 +240,8 @@ def test_recaptured_photos_are_sharper_than_sampled_frames(simulated, tmp_path):
     assert np.mean([blur[i] for i in sampled]) - np.mean(photo_blur) >= 0.08
 
 
-def test_plan_operator_shows_guides_and_marks_targets_captured(addon, simulated):
-    assert bpy.ops.roomrecon.import_scan(filepath=str(simulated)) == {"FINISHED"}
+def test_plan_operator_shows_guides_and_marks_targets_captured(addon, small_sample_scan):
+    assert bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan)) == {"FINISHED"}
     assert bpy.ops.roomrecon.plan_capture() == {"FINISHED"}
     guides = bpy.data.collections["Capture Plan"]
     targets = sorted(o.name for o in guides.objects if o.name.startswith("Target_"))

@@ -157,17 +157,15 @@ def _box_distance(box, points):
     return np.abs(np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0))
 
 
-def test_filtering_the_fused_sample_room_removes_planes_and_keeps_furniture(small_sample_scan):
+def test_filtering_the_fused_sample_room_removes_planes_and_keeps_furniture(small_sample_scan,
+                                                                           small_sample_fused):
     """Against the simulator's truth: >= 99 % of faces on the true planes removed, >= 95 % of
     furniture faces farther than 10 cm from every plane kept."""
-    from roomrecon_addon.core.formats import load_scan
-    from roomrecon_addon.core.fusion import fused_mesh
     from roomrecon_addon.core.mesh_filtering import plane_distances
     from roomrecon_addon.core.simulation.geometry import room_geometry
     from roomrecon_addon.core.simulation.room import room_from_document
 
-    scan = load_scan(small_sample_scan)
-    original = fused_mesh(scan.frames)
+    scan, original = small_sample_fused
     room = room_from_document(json.loads((small_sample_scan / "gt" / "room.json").read_text()))
     truth = room.layout()
     centroids = original.face_centroids()
@@ -182,13 +180,11 @@ def test_filtering_the_fused_sample_room_removes_planes_and_keeps_furniture(smal
     assert keep[furniture].mean() >= 0.95
 
 
-def test_fused_sample_room_agrees_with_its_layout(small_sample_scan):
-    from roomrecon_addon.core.formats import load_scan
-    from roomrecon_addon.core.fusion import fused_mesh
+def test_fused_sample_room_agrees_with_its_layout(small_sample_fused):
     from roomrecon_addon.core.plane_agreement import plane_agreement
 
-    scan = load_scan(small_sample_scan)
-    report = plane_agreement(fused_mesh(scan.frames), scan.layout)
+    scan, original = small_sample_fused
+    report = plane_agreement(original, scan.layout)
     for name, row in report.items():
         assert row["faces"] > 1000 and row["median_m"] < 0.02, (name, row)
 

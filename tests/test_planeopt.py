@@ -322,22 +322,16 @@ def test_impossible_inputs_say_what_is_missing(tmp_path):
 
 
 def test_the_sample_room_is_textured_nearly_everywhere_and_near_its_true_planes(
-        small_sample_scan):
+        small_sample_scan, small_sample_processed):
     """End to end on the simulated sample room (M_combined from its fused depth, C_sampled):
     nearly every layout face is textured, and the plane images (where not hidden by
     furniture) come clearly closer to the true planes with the pose optimisation than
     without; a wrong texel mapping scores about 19 dB here."""
     pytest.importorskip("open3d")
-    from roomrecon_addon.blender.mesh_processing import mathutils_cdt
-    from roomrecon_addon.core.formats import load_scan
     from roomrecon_addon.core.frame_sampling import frame_blurriness, sample_sharp_frames
-    from roomrecon_addon.core.fusion import fused_mesh
-    from roomrecon_addon.core.mesh_processing import MeshProcessingSettings, process_mesh
-    from roomrecon_addon.core.timing import StepClock
 
-    scan = load_scan(small_sample_scan)
-    combined = process_mesh(scan.layout, fused_mesh(scan.frames), MeshProcessingSettings(),
-                            mathutils_cdt, StepClock()).combined
+    scan, processed = small_sample_processed
+    combined = processed.combined
     sampled = sample_sharp_frames(scan.frames, [frame_blurriness(f) for f in scan.frames])
     photos = [scan.frames[i] for i in sampled]
     frames = layout_plane_frames(scan.layout)

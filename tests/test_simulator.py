@@ -121,7 +121,8 @@ def test_recaptured_photos_are_stored_like_the_keyframes_unless_told(scan, jpeg_
     cases = [(jpeg_scan, small, ".jpg"), (scan, replace(small, image_format="jpg"), ".jpg"),
              (jpeg_scan, replace(small, image_format="png"), ".png")]
     for number, (source, settings, suffix) in enumerate(cases):
-        out = recapture(source, plan, tmp_path / f"photos_{number}", settings=settings)
+        out = recapture(source, plan, tmp_path / f"photos_{number}", settings=settings,
+                        pixels_per_metre=50)
         assert [f.image_path.suffix for f in load_scan(out).frames] == [suffix], number
         assert [p.suffix for p in (out / "images").iterdir()] == [suffix], number
 

@@ -17,16 +17,9 @@ pytest.importorskip("open3d")
 
 
 @pytest.fixture(scope="module")
-def processed(small_sample_scan):
+def processed(small_sample_processed):
     """The small sample scan and its mesh processing result."""
-    from roomrecon_addon.blender.mesh_processing import mathutils_cdt
-    from roomrecon_addon.core.fusion import fused_mesh
-    from roomrecon_addon.core.mesh_processing import MeshProcessingSettings, process_mesh
-    from roomrecon_addon.core.timing import StepClock
-
-    scan = load_scan(small_sample_scan)
-    return scan, process_mesh(scan.layout, fused_mesh(scan.frames), MeshProcessingSettings(),
-                              mathutils_cdt, StepClock())
+    return small_sample_processed
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +38,8 @@ def selection_and_truth(small_sample_scan, processed):
 
 @pytest.fixture(scope="module")
 def exact_photos(small_sample_scan, processed, tmp_path_factory):
-    """One sharp photo per planned sub-plane, with exact poses (placement noise only)."""
+    """One sharp photo per planned sub-plane, with exact poses (placement noise only),
+    rendered from textures at 200 px/m (finer than the scan's 100 px/m truth)."""
     from roomrecon_addon.blender.capture_planning import bvh_line_of_sight
     from roomrecon_addon.blender.simulated_scan import recapture
     from roomrecon_addon.core.capture_plan import plan_capture, write_plan
@@ -58,7 +52,8 @@ def exact_photos(small_sample_scan, processed, tmp_path_factory):
     write_plan(plan, folder / "plan.json")
     photos = recapture(small_sample_scan, folder / "plan.json", folder / "photos",
                        settings=RecaptureSettings(width=480, height=640, pose_error_m=0.0,
-                                                  pose_error_deg=0.0))
+                                                  pose_error_deg=0.0),
+                       pixels_per_metre=200)
     return load_scan(photos).frames
 
 
