@@ -51,6 +51,7 @@ def test_run_all_runs_the_remaining_steps_and_exports_the_room(addon, small_samp
 
     props = bpy.context.scene.roomrecon
     assert bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan)) == {"FINISHED"}
+    props.mesh.voxel_size = 0.04  # a quarter of the faces: the batch test fuses at 2 cm
     props.plane2image.pixels_per_metre = 100.0
     props.texturing.pose_refinement = "off"
     props.export_path = str(tmp_path / "out" / "room.glb")
@@ -73,6 +74,7 @@ def test_the_real_scan_runs_end_to_end_through_the_ui_operators(addon, tmp_path)
     props = bpy.context.scene.roomrecon
     assert bpy.ops.roomrecon.import_scan(
         filepath=str(realdata_path("roomscanalpha"))) == {"FINISHED"}
+    props.mesh.voxel_size = 0.04  # a quarter of the faces: the batch test fuses at 2 cm
     props.plane2image.pixels_per_metre = 100.0
     props.texturing.pose_refinement = "off"
     props.export_path = str(tmp_path / "real" / "room.glb")
