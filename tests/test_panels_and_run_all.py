@@ -83,3 +83,34 @@ def test_the_real_scan_runs_end_to_end_through_the_ui_operators(addon, tmp_path)
     assert room.mesh_count == 8
     assert "RoomRecon Textured" in bpy.data.objects
     assert "% of faces textured" in props.texturing_status
+
+
+def test_while_a_step_runs_in_the_background_no_other_starts(addon, small_sample_scan,
+                                                             monkeypatch):
+    """In the UI a step's work runs in a worker thread and changes the scene when it ends:
+    while one runs, invoking another step or Run All is refused with a message and changes
+    nothing. Loading a file (which ends modal operators) forgets the running one.
+
+    Background Blender has no window, so bpy.ops never invokes: the invoke methods are
+    called here directly, on an object that records the operator's reports."""
+    from types import SimpleNamespace
+
+    from roomrecon_addon.operators import modal_step, plane2image, run_all
+
+    assert bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan)) == {"FINISHED"}
+    for module in (modal_step, plane2image, run_all):
+        monkeypatch.setattr(module, "modal_wanted", lambda context: True)
+    monkeypatch.setattr(modal_step, "_running", ["Texture"])
+    reports = []
+    operator = SimpleNamespace(report=lambda kind, text: reports.append((kind, text)))
+    objects, steps = sorted(bpy.data.objects.keys()), bpy.context.scene.roomrecon.steps
+    states = [steps.mesh, steps.texturing]
+    for invoke in (bpy.types.ROOMRECON_OT_process_mesh.invoke,
+                   bpy.types.ROOMRECON_OT_plane_to_image.invoke,
+                   bpy.types.ROOMRECON_OT_run_all.invoke):
+        assert invoke(operator, bpy.context, None) == {"CANCELLED"}
+    assert reports == [({"ERROR"}, "Texture is still running: wait for it, or press Esc to "
+                                   "cancel it")] * 3
+    assert sorted(bpy.data.objects.keys()) == objects and [steps.mesh, steps.texturing] == states
+    bpy.ops.wm.read_homefile(use_empty=True)
+    assert modal_step.running_operator() is None

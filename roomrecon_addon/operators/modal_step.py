@@ -10,21 +10,60 @@ from ..core.errors import RoomReconError
 from .progress import run_step
 
 
+#: The label of the RoomRecon operator running modally now, if any. One runs at a time: each
+#: changes the scene when it ends, from what it read when it began.
+_running: list[str] = []
+
+
+def running_operator() -> str | None:
+    """The label of the RoomRecon operator running modally now, or None."""
+    return _running[0] if _running else None
+
+
+def refused_while_busy(operator) -> bool:
+    """Whether another RoomRecon operator is running modally (then `operator` says so and
+    must not start)."""
+    busy = running_operator()
+    if busy is not None:
+        operator.report({"ERROR"}, f"{busy} is still running: wait for it, or press Esc to "
+                                   "cancel it")
+    return busy is not None
+
+
 def start_modal(operator, context, interval_s: float) -> set:
     """Start a modal operator's timer and the status-bar progress."""
     window_manager = context.window_manager
     operator._timer = window_manager.event_timer_add(interval_s, window=context.window)
     window_manager.modal_handler_add(operator)
     window_manager.progress_begin(0, 100)
+    _running[:] = [operator.bl_label]
     return {"RUNNING_MODAL"}
 
 
 def stop_modal(operator, context) -> None:
     """Remove the timer, the progress and the status text that start_modal set up."""
+    _running.clear()
     window_manager = context.window_manager
     window_manager.event_timer_remove(operator._timer)
     window_manager.progress_end()
     context.workspace.status_text_set(None)
+
+
+@bpy.app.handlers.persistent
+def _forget_running(*args) -> None:
+    """Loading a file ends the modal operators without telling them."""
+    _running.clear()
+
+
+def register() -> None:
+    """Forget the running operator when a file is loaded."""
+    bpy.app.handlers.load_pre.append(_forget_running)
+
+
+def unregister() -> None:
+    """Remove the file-load handler."""
+    if _forget_running in bpy.app.handlers.load_pre:
+        bpy.app.handlers.load_pre.remove(_forget_running)
 
 
 def modal_wanted(context) -> bool:
@@ -55,6 +94,8 @@ class ModalStep:
     def invoke(self, context, event):
         if not modal_wanted(context):
             return self.execute(context)
+        if refused_while_busy(self):
+            return {"CANCELLED"}
         try:
             work = self.prepare(context, lambda fraction, text: None)
         except (RoomReconError, OSError) as error:

@@ -10,7 +10,7 @@ from ..blender.step_status import mark_failed, mark_finished
 from ..blender.scan_import import read_scan
 from ..core.errors import RoomReconError
 from ..core.plane_frames import PIXELS_PER_METRE, layout_plane_frames
-from .modal_step import modal_wanted, start_modal, stop_modal
+from .modal_step import modal_wanted, refused_while_busy, start_modal, stop_modal
 from .progress import run_step
 
 ENGINE_ITEMS = (
@@ -75,6 +75,8 @@ class ROOMRECON_OT_plane_to_image(bpy.types.Operator):
         """In the UI: one plane per timer tick, progress in the status bar, Esc cancels."""
         if not modal_wanted(context):
             return self.execute(context)
+        if refused_while_busy(self):
+            return {"CANCELLED"}
         try:
             self._generator, self._done = self._steps(context), 0
         except (RoomReconError, OSError) as error:

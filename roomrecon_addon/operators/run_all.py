@@ -8,7 +8,7 @@ import bpy
 
 from ..blender.step_status import step_states
 from ..core.pipeline_steps import STEPS, to_run
-from .modal_step import modal_wanted, start_modal, stop_modal
+from .modal_step import modal_wanted, refused_while_busy, start_modal, stop_modal
 
 #: The operators that make up each step when run in order.
 STEP_OPERATORS = {"import": ("import_scan",), "mesh": ("process_mesh",),
@@ -73,6 +73,8 @@ class ROOMRECON_OT_run_all(bpy.types.Operator):
     def invoke(self, context, event):
         if not modal_wanted(context):
             return self.execute(context)
+        if refused_while_busy(self):
+            return {"CANCELLED"}
         self._steps = to_run(step_states(context.scene))
         self._total = max(1, len(self._steps))
         return start_modal(self, context, 0.1)
