@@ -98,10 +98,15 @@ def gradient_magnitude(image: np.ndarray) -> np.ndarray:
     """Sobel gradient magnitude of the grey image, in units of 0..1 intensity (8-bit or
     0..1 float input)."""
     grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
-    scale = 1.0 / 255 if grey.dtype == np.uint8 else 1.0
+    scale = _unit_scale(grey)
     dx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3, scale=scale)
     dy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3, scale=scale)
     return np.sqrt(dx * dx + dy * dy)
+
+
+def _unit_scale(image: np.ndarray) -> float:
+    """The factor that takes an image's values to 0..1 intensity (8-bit or 0..1 float)."""
+    return 1.0 / 255 if image.dtype == np.uint8 else 1.0
 
 
 def _sample(image: np.ndarray, pixels: np.ndarray) -> np.ndarray:
@@ -175,7 +180,7 @@ def _frame_candidates(mesh, corners, centroids, normals, frame: Frame, index: in
     if len(faces) and frame.depth is not None:
         faces = faces[_depth_consistent(frame, centroids[faces], settings)]
     samples = np.einsum("sk,fkd->fsd", _SAMPLES, pixels[faces])
-    colours = _sample(image, samples).mean(axis=1) / (255 if image.dtype == np.uint8 else 1)
+    colours = _sample(image, samples).mean(axis=1) * _unit_scale(image)
     area = 0.5 * np.abs(np.cross(pixels[faces, 1] - pixels[faces, 0],
                                  pixels[faces, 2] - pixels[faces, 0]))
     if settings.data_term == "area":
