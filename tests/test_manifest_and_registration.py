@@ -37,7 +37,7 @@ def test_manifest_declares_the_required_fields():
     assert all(part.isdigit() for part in (major, minor, patch))
 
 
-def test_extension_build_makes_an_installable_zip(tmp_path):
+def test_the_bare_source_builds_a_zip_without_the_repositorys_tooling(tmp_path):
     result = subprocess.run([sys.executable, str(BLENDER_EXT), "build", "--source-dir", str(REPO),
                              "--output-dir", str(tmp_path)], capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
@@ -77,3 +77,26 @@ def test_core_imports_without_bpy():
             "import roomrecon_addon.core.layout_assembly, roomrecon_addon.core.camera_model")
     result = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
+
+
+def test_registering_imports_no_heavy_module():
+    """cv2, scipy, open3d, skimage and onnxruntime load when a step first needs them."""
+    code = ("import sys, bpy, roomrecon_addon; roomrecon_addon.register(); "
+            "print([m for m in ('cv2', 'scipy', 'open3d', 'skimage', 'onnxruntime') "
+            "if m in sys.modules])")
+    result = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True,
+                            text=True)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_a_lazy_module_imports_on_first_use_and_names_what_to_install():
+    from roomrecon_addon.core.errors import MissingDependencyError
+    from roomrecon_addon.core.lazy_import import lazy_module
+
+    colorsys = lazy_module("colorsys", "the standard library")
+    assert colorsys.rgb_to_hsv(1.0, 0.0, 0.0) == (0.0, 1.0, 1.0)
+    assert "rgb_to_hsv" in vars(colorsys)
+    absent = lazy_module("roomrecon_no_such_module", "roomrecon-no-such-package")
+    with pytest.raises(MissingDependencyError, match="install roomrecon-no-such-package"):
+        absent.anything

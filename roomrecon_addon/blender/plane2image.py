@@ -21,12 +21,12 @@ from pathlib import Path
 from typing import Callable, Generator, Iterator
 
 import bpy
-import cv2
 import numpy as np
 
 from ..core import conventions
 from ..core.errors import RoomReconError
 from ..core.layout import Layout
+from ..core.lazy_import import lazy_module
 from ..core.plane2image import (ENGINES, bake_quad, orthographic_view, plane_labels,
                                 srgb_from_linear)
 from ..core.plane_frames import PIXELS_PER_METRE, PlaneFrame, layout_plane_frames
@@ -35,6 +35,8 @@ from .datablocks import remove_created_since, snapshot, undone_on_error
 from .plane_images import image_pixels, new_plane_image, plane_image_from_file
 from .simulation import quiet_stdout
 from .texturing import TEXTURED_OBJECT, UNTEXTURED_MATERIAL
+
+cv2 = lazy_module("cv2", "opencv-python-headless")
 
 Progress = Callable[[float, str], None]
 SCENE_NAME = "RoomRecon Plane2Image"

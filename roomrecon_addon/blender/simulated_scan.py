@@ -15,13 +15,13 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Callable, Iterator
 
-import cv2
 import numpy as np
 
 from ..core.errors import RoomReconError, ScanFormatError
 from ..core.formats.depth import write_uint16_png
 from ..core.formats.jsondoc import load_json, malformed_as_format_error, require
 from ..core.formats.roomrecon_scan import write_document
+from ..core.lazy_import import lazy_module
 from ..core.plane_frames import PIXELS_PER_METRE, layout_plane_frames
 from ..core.scan import DepthSource, Frame, Intrinsics
 from ..core.simulation.appearance import PlaneAppearance, plane_appearance
@@ -32,6 +32,8 @@ from ..core.simulation.geometry import RoomGeometry, room_geometry
 from ..core.simulation.room import Room, load_room, room_from_document
 from ..core.simulation.trajectory import EYE_HEIGHT, handheld_walk, looking_at
 from . import simulation
+
+cv2 = lazy_module("cv2", "opencv-python-headless")
 
 Progress = Callable[[float, str], None]
 ROOM_FILE = "gt/room.json"

@@ -14,16 +14,18 @@ from pathlib import Path
 from typing import Iterator
 
 import bpy
-import cv2
 import numpy as np
 
 from ..core import conventions
 from ..core.camera_model import blender_camera_settings
+from ..core.lazy_import import lazy_module
 from ..core.scan import Intrinsics
 from ..core.simulation.appearance import PlaneAppearance, irradiance
 from ..core.simulation.geometry import Box, RoomGeometry
 from ..core.simulation.textures import evaluate
 from .datablocks import remove_created_since, snapshot
+
+cv2 = lazy_module("cv2", "opencv-python-headless")
 
 SCENE_NAME = "RoomRecon simulation"
 FURNITURE_TEXELS_PER_METRE = 256

@@ -10,11 +10,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from .errors import ScanFormatError
+from .lazy_import import lazy_module
 from .scan import Frame
+
+cv2 = lazy_module("cv2", "opencv-python-headless")
 
 DOWNSCALED_WIDTH = 320
 

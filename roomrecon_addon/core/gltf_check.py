@@ -13,10 +13,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import unquote
 
-import cv2
 import numpy as np
 
 from .errors import ScanFormatError
+from .lazy_import import lazy_module
+
+cv2 = lazy_module("cv2", "opencv-python-headless")
 
 GLB_MAGIC = b"glTF"
 JSON_CHUNK = 0x4E4F534A

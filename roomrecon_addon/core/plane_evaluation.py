@@ -10,11 +10,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from .errors import ScanFormatError
+from .lazy_import import lazy_module
 from .metrics import UNAVAILABLE, image_metrics
+
+cv2 = lazy_module("cv2", "opencv-python-headless")
 
 METRICS = ("psnr", "ssim", "blur", "st_lpips")
 

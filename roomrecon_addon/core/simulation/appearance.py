@@ -10,13 +10,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
+from ..lazy_import import lazy_module
 from ..plane_frames import PlaneFrame
 from .geometry import RoomGeometry, hit_box
 from .room import Room
 from .textures import evaluate
+
+cv2 = lazy_module("cv2", "opencv-python-headless")
 
 #: Lighting is smooth but for shadows: compute it on a grid this many times coarser.
 LIGHTING_STEP = 8

@@ -8,12 +8,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 
+from ..lazy_import import lazy_module
 from ..scan import Intrinsics
 from .geometry import RoomGeometry
 from .trajectory import Walk
+
+cv2 = lazy_module("cv2", "opencv-python-headless")
 
 
 #: Below this image motion (px) during the exposure a frame counts as sharp.

@@ -8,14 +8,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from ..errors import RoomReconError
+from ..lazy_import import lazy_module
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh, face_adjacency
 from .mrf import NONE
 from .views import project_points, unit_float
+
+sparse = lazy_module("scipy.sparse", "scipy")
+csgraph = lazy_module("scipy.sparse.csgraph", "scipy")
 
 PADDING_PX = 2
 MIN_ATLAS = 256
@@ -61,9 +63,9 @@ def texture_patches(mesh: TriangleMesh, labels: np.ndarray) -> list[tuple[int, n
     pairs = face_adjacency(mesh.faces)
     same = (labels[pairs[:, 0]] == labels[pairs[:, 1]]) & (labels[pairs[:, 0]] != NONE)
     pairs = pairs[same]
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
+    graph = sparse.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
                        shape=(mesh.face_count, mesh.face_count))
-    _, component = connected_components(graph, directed=False)
+    _, component = csgraph.connected_components(graph, directed=False)
     textured = np.nonzero(labels != NONE)[0]
     order = textured[np.argsort(component[textured], kind="stable")]
     splits = np.nonzero(np.diff(component[order]))[0] + 1

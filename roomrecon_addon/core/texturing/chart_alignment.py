@@ -9,15 +9,17 @@ largest chart of the mesh is the anchor and stays put; the others line up, large
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from ..image_sampling import sample_bilinear
+from ..lazy_import import lazy_module
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh, face_adjacency
 from .atlas import texture_patches
 from .mrf import NONE
 from .views import project_points
+
+cv2 = lazy_module("cv2", "opencv-python-headless")
 
 #: Barycentric points on each face of the seam strip.
 _STRIP_SAMPLES = np.array([[1 / 3, 1 / 3, 1 / 3], [2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6],

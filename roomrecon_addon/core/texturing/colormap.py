@@ -8,15 +8,17 @@ from __future__ import annotations
 
 from typing import Callable
 
-import cv2
 import numpy as np
 
 from ..errors import RoomReconError
+from ..lazy_import import lazy_module
 from ..scan import Frame
 from ..settings import TexturingSettings
 from ..triangle_mesh import TriangleMesh, concatenate
 from .atlas import TextureAtlas
 from .views import load_rgb
+
+cv2 = lazy_module("cv2", "opencv-python-headless")
 
 #: Texels per side of the square cell that holds one face's colours in the baked atlas.
 CELL_PX = 4

@@ -20,12 +20,11 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Callable
 
-import cv2
 import numpy as np
-from scipy.ndimage import distance_transform_edt
 
 from ..errors import RoomReconError
 from ..layout import Layout
+from ..lazy_import import lazy_module
 from ..parallel import parallel_map
 from ..plane_frames import layout_plane_frames
 from ..scan import Frame, Intrinsics
@@ -34,6 +33,9 @@ from .atlas import MAX_ATLAS, TextureAtlas
 from .colormap import vertex_colour_atlas
 from .pose_refinement import stepped_pose
 from .views import load_rgb
+
+cv2 = lazy_module("cv2", "opencv-python-headless")
+ndimage = lazy_module("scipy.ndimage", "scipy")
 
 Progress = Callable[[float, str], None]
 
@@ -618,7 +620,7 @@ def _plane_image(plane: _Plane, total: _Sums) -> np.ndarray:
     seen = total.seen
     if not seen.any():
         return np.zeros((plane.side, plane.side, 3), np.float32)
-    nearest = distance_transform_edt(~seen, return_distances=False, return_indices=True)
+    nearest = ndimage.distance_transform_edt(~seen, return_distances=False, return_indices=True)
     filled = total.mean[nearest[0], nearest[1]]
     return np.pad(filled, ((0, plane.side - rows), (0, plane.side - columns), (0, 0)),
                   mode="edge")

@@ -30,15 +30,17 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Callable
 
-import cv2
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..errors import ScanFormatError
 from ..layout import Layout
+from ..lazy_import import lazy_module
 from ..parallel import parallel_map, single_threaded_blas
 from ..plane_frames import layout_plane_frames
 from ..scan import Frame
+
+cv2 = lazy_module("cv2", "opencv-python-headless")
+spatial_transform = lazy_module("scipy.spatial.transform", "scipy")
 
 Progress = Callable[[float, str], None]
 
@@ -240,7 +242,7 @@ def _to_scaled(scale: float) -> np.ndarray:
 
 def pose_change(before: np.ndarray, after: np.ndarray) -> tuple[float, float]:
     """How far a camera-to-world pose moved: its centre (m) and its rotation (degrees)."""
-    rotation = Rotation.from_matrix(before[:3, :3].T @ after[:3, :3])
+    rotation = spatial_transform.Rotation.from_matrix(before[:3, :3].T @ after[:3, :3])
     return (float(np.linalg.norm(after[:3, 3] - before[:3, 3])),
             float(np.degrees(np.linalg.norm(rotation.as_rotvec()))))
 
@@ -249,7 +251,7 @@ def stepped_pose(pose: np.ndarray, step: np.ndarray) -> np.ndarray:
     """The pose turned by step[:3] (rotation vector, world axes, about its centre) and moved
     by step[3:]."""
     moved = pose.copy()
-    moved[:3, :3] = Rotation.from_rotvec(step[:3]).as_matrix() @ pose[:3, :3]
+    moved[:3, :3] = spatial_transform.Rotation.from_rotvec(step[:3]).as_matrix() @ pose[:3, :3]
     moved[:3, 3] = pose[:3, 3] + step[3:]
     return moved
 

@@ -5,13 +5,15 @@ or a bake of the textured plane shows, so texturing can be measured in core.
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from ..image_sampling import sample_bilinear
+from ..lazy_import import lazy_module
 from ..plane_frames import PIXELS_PER_METRE, PlaneFrame
 from ..triangle_mesh import TriangleMesh
 from .atlas import TextureAtlas
+
+cv2 = lazy_module("cv2", "opencv-python-headless")
 
 _SUBPIXEL_BITS = 4
 

@@ -23,15 +23,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
-from scipy import ndimage
-from scipy.sparse import coo_matrix, identity
-from scipy.sparse.linalg import cg, splu
 
 from ..image_sampling import sample_bilinear
+from ..lazy_import import lazy_module
 from ..triangle_mesh import TriangleMesh
 from .atlas import PADDING_PX, TextureAtlas
+
+cv2 = lazy_module("cv2", "opencv-python-headless")
+ndimage = lazy_module("scipy.ndimage", "scipy")
+sparse = lazy_module("scipy.sparse", "scipy")
+sparse_linalg = lazy_module("scipy.sparse.linalg", "scipy")
 
 #: MVS-Texturing's weight of the smoothness term inside patches.
 SMOOTHNESS = 0.1
@@ -53,7 +55,7 @@ _CORRECTION_STEP_PX = 4
 #: Relative residual at which the Poisson strips are solved: the largest error measured was
 #: 0.05/255 for jumps of 0.1, well below one step of an 8-bit texture.
 _POISSON_TOLERANCE = 3e-2
-_CROSS = ndimage.generate_binary_structure(2, 1)
+_CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
 
 
 @dataclass(frozen=True)
@@ -408,14 +410,14 @@ def _solve_corrections(count: int, first: np.ndarray, second: np.ndarray, jump: 
     i, j = pairs[:, 0], pairs[:, 1]
     rows, columns = np.concatenate([i, j, i, j]), np.concatenate([i, j, j, i])
     values = np.concatenate([weights, weights, -weights, -weights])
-    normal = coo_matrix((values, (rows, columns)), shape=(count, count)).tocsc()
-    normal = normal + _REGULARISER * identity(count, format="csc")
+    normal = sparse.coo_matrix((values, (rows, columns)), shape=(count, count)).tocsc()
+    normal = normal + _REGULARISER * sparse.identity(count, format="csc")
     rhs = np.zeros((count, 3))
     np.add.at(rhs, first, jump)
     np.add.at(rhs, second, -jump)
     # Symmetric positive definite: no pivoting, so the fill-reducing ordering holds. COLAMD:
     # SuperLU's minimum degree took 10 s (COLAMD 2 s) on 176k unknowns in 1000 patches.
-    factor = splu(normal, permc_spec="COLAMD", diag_pivot_thresh=0.0,
+    factor = sparse_linalg.splu(normal, permc_spec="COLAMD", diag_pivot_thresh=0.0,
                   options={"SymmetricMode": True})
     return factor.solve(rhs)
 
@@ -577,8 +579,9 @@ def _harmonic(free: np.ndarray, fixed: np.ndarray, width: int, guess: np.ndarray
         columns.append(index[neighbour[inner]])
         values.append(np.full(inner.sum(), -1.0))
         rhs += fixed[neighbour]
-    matrix = coo_matrix((np.concatenate(values), (np.concatenate(rows), np.concatenate(columns))),
-                        shape=(len(free), len(free)), dtype=np.float32).tocsr()
+    entries = (np.concatenate(values), (np.concatenate(rows), np.concatenate(columns)))
+    matrix = sparse.coo_matrix(entries, shape=(len(free), len(free)), dtype=np.float32).tocsr()
     rhs, guess = rhs.astype(np.float32), guess.astype(np.float32)
-    return np.column_stack([cg(matrix, rhs[:, c], x0=guess[:, c], rtol=_POISSON_TOLERANCE)[0]
-                            for c in range(3)])
+    return np.column_stack([
+        sparse_linalg.cg(matrix, rhs[:, c], x0=guess[:, c], rtol=_POISSON_TOLERANCE)[0]
+        for c in range(3)])

@@ -14,14 +14,16 @@ import threading
 from dataclasses import dataclass
 from typing import Callable
 
-import cv2
 import numpy as np
 
 from ..errors import ScanFormatError
 from ..image_sampling import sample_bilinear
+from ..lazy_import import lazy_module
 from ..parallel import parallel_map
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh
+
+cv2 = lazy_module("cv2", "opencv-python-headless")
 
 #: (origins (N, 3), unit directions (N, 3), lengths (N,)) -> True where something is hit
 #: before the length is reached.
