@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # Blender's -P does not add it
-from cli_common import REPO, script_arguments  # noqa: E402
+from cli_common import REPO, empty_scene, script_arguments  # noqa: E402
 
 SIMULATE_TARGET_S = 90.0
 MESH_PROCESSING_TARGET_S = 0.25
@@ -127,7 +127,7 @@ def run_simulate(args: argparse.Namespace) -> int:
 
     durations = []
     for run in range(args.runs):
-        bpy.ops.wm.read_factory_settings(use_empty=True)
+        empty_scene(bpy)
         with tempfile.TemporaryDirectory() as folder:
             start = time.perf_counter()
             generate_scan(args.room, Path(folder) / "scan", seed=run)
@@ -473,7 +473,7 @@ def run_plane2image(args: argparse.Namespace) -> int:
     scan, combined, sampled, recaptured = texturing_inputs(cached_sample_scan("sample-room", 120))
     textured = texture_mesh(combined, recaptured, TexturingSettings(pose_refinement="off"),
                             scan.layout, ray_blocker(combined))
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    empty_scene(bpy)
     obj = textured_objects(textured.mesh, textured.atlas,
                           new_collection(bpy.context.scene, TEXTURED_COLLECTION),
                           len(scan.layout.walls))[0]
@@ -511,7 +511,7 @@ def run_export(args: argparse.Namespace) -> int:
     scan = load_scan(root)
     files = {p.stem: p for p in sorted((root / "gt" / "planes").glob("*.png"))
              if not p.stem.endswith(("_mask", "_shadow"))}
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    empty_scene(bpy)
     images = load_plane_images(files, 500.0)
     for image in images.values():
         image.pack()

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # Blender's -P does not add it
-from cli_common import script_arguments  # noqa: E402  (puts the repository on sys.path)
+from cli_common import empty_scene, script_arguments  # noqa: E402  (repository on sys.path)
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -60,7 +60,7 @@ def combine(rooms: list[Path], out: Path, file_format: str, image_format: str):
     from roomrecon_addon.blender.gltf_export import export_rooms
     from roomrecon_addon.blender.revert import RoomPlanes, load_plane_images
 
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    empty_scene(bpy)
     planes = []
     for number, folder in enumerate(rooms):
         layout, files, density = room_planes(folder)

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cli_common import empty_scene
+
 #: The paper's Table 1 (global and local means) and its texturing times (s).
 PAPER = {
     "colormapopt": {"global": {"psnr": 16.09, "ssim": 0.77, "st_lpips": 0.25, "blur": 0.44},
@@ -53,7 +55,7 @@ def textured_planes(scan, result, folder: Path) -> dict:
     from roomrecon_addon.core.plane_evaluation import evaluate_planes
     from roomrecon_addon.core.plane_frames import layout_plane_frames
 
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    empty_scene(bpy)
     obj = textured_objects(result.mesh, result.atlas,
                           new_collection(bpy.context.scene, TEXTURED_COLLECTION),
                           len(scan.layout.walls))[0]
@@ -173,7 +175,7 @@ def real_tables(scan_dir: Path, methods: list[str]) -> dict:
     from roomrecon_addon.core.texturing.views import open3d_ray_blocker
     from roomrecon_addon.core.timing import StepClock
 
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    empty_scene(bpy)
     scan = load_scan(scan_dir)
     held_out = scan.frames[::10]
     scan.frames = [f for i, f in enumerate(scan.frames) if i % 10]

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # Blender's -P does not add it
-from cli_common import script_arguments  # noqa: E402  (puts the repository on sys.path)
+from cli_common import empty_scene, script_arguments  # noqa: E402  (repository on sys.path)
 
 VIEW_WIDTH, VIEW_HEIGHT = 960, 600
 
@@ -51,7 +51,7 @@ def render_room(glb: Path, layout, path: Path) -> None:
 
     from roomrecon_addon.blender.simulation import quiet_stdout, set_camera
 
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    empty_scene(bpy)
     bpy.ops.import_scene.gltf(filepath=str(glb))
     scene = bpy.context.scene
     scene.camera = bpy.data.objects.new("View", bpy.data.cameras.new("View"))

@@ -20,7 +20,7 @@ import traceback
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # Blender's -P does not add it
-from cli_common import script_arguments  # noqa: E402  (puts the repository on sys.path)
+from cli_common import empty_scene, script_arguments  # noqa: E402  (repository on sys.path)
 from roomrecon_addon.core.settings import TEXTURING_METHODS  # noqa: E402
 
 
@@ -188,7 +188,7 @@ def run(args: argparse.Namespace) -> dict:
     if args.layout:
         settings.import_.layout_path = str(args.layout)
     args.out.mkdir(parents=True, exist_ok=True)
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    empty_scene(bpy)
     clock = StepClock(progress_line)
     with clock.step("import"):
         scan = import_scan(bpy.context.scene, args.scan, settings.import_).scan

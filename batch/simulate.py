@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # Blender's -P does not add it
-from cli_common import script_arguments  # noqa: E402
+from cli_common import empty_scene, script_arguments  # noqa: E402
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -68,7 +68,7 @@ def main(argv: list[str]) -> int:
     from roomrecon_addon.core.errors import RoomReconError
     from roomrecon_addon.core.simulation.capture import CaptureSettings
 
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    empty_scene(bpy)
     try:
         if args.command == "generate":
             overrides = {key: value for key, value in (("frames", args.frames),
