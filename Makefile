@@ -5,10 +5,13 @@ PYTHON_SYSTEM ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-BLENDER_EXT := $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py
 SYSTEM_LIBS_STAMP := $(VENV)/.system-libs
 
-.PHONY: venv system-libs demo test extension clean gltf-validator
+BPY_ONLY := .cache/bpy-only
+BPY_ONLY_STAMP := $(BPY_ONLY)/.installed
+EXTENSION_PLATFORMS ?= linux-x64 windows-x64 macos-arm64 macos-x64
+
+.PHONY: venv system-libs demo test extension extension-linux bpy-only clean gltf-validator
 
 venv: $(STAMP) $(SYSTEM_LIBS_STAMP)
 
@@ -53,16 +56,30 @@ demo: venv
 gltf-validator:
 	sh batch/install_gltf_validator.sh
 
+# A Python that holds only what Blender bundles (`pip install bpy` and nothing else): the
+# extension-install test installs the linux-x64 zip into it, as a designer's Blender would.
+bpy-only: $(BPY_ONLY_STAMP)
+
+$(BPY_ONLY_STAMP): requirements.txt
+	rm -rf $(BPY_ONLY)
+	$(PYTHON_SYSTEM) -m venv $(BPY_ONLY)
+	$(BPY_ONLY)/bin/python -m pip install --quiet $$(grep '^bpy==' requirements.txt)
+	touch $(BPY_ONLY_STAMP)
+
 # The glTF Validator is optional: without node and npm the tests that use it skip.
-test: venv
+test: venv bpy-only extension-linux
 	@test -d .cache/node/node_modules/gltf-validator || { command -v npm >/dev/null && \
 		sh batch/install_gltf_validator.sh >/dev/null 2>&1 || \
 		echo "note: no npm, or its registry is unreachable: glTF validation tests will skip"; }
 	$(PY) -m pytest -q tests
 
+# One zip per platform that has wheels for every package, with those wheels inside
+# (downloaded here, at build time, into .cache/extension/).
 extension: venv
-	mkdir -p dist
-	$(PY) $(BLENDER_EXT) build --source-dir . --output-dir dist
+	$(PY) batch/build_extension.py --platforms $(EXTENSION_PLATFORMS) --out dist
+
+extension-linux: venv
+	$(PY) batch/build_extension.py --platforms linux-x64 --out dist
 
 clean:
 	rm -rf dist out .pytest_cache

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import json
+import shutil
+import subprocess
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 REALDATA = REPO.parent / "shared" / "realdata"
+VALIDATOR_SCRIPT = REPO / "tests" / "gltf_validate.js"
+VALIDATOR_DIR = REPO / ".cache" / "node" / "node_modules" / "gltf-validator"
 
 
 def realdata_path(*parts: str) -> Path:
@@ -16,6 +21,18 @@ def realdata_path(*parts: str) -> Path:
     if not path.exists():
         pytest.skip(f"real capture {path} is absent (../shared/realdata is not beside the repo)")
     return path
+
+
+def khronos_report(path: Path) -> dict:
+    """The Khronos glTF Validator's report on a file, or a skip when it is not installed."""
+    node = shutil.which("node")
+    if node is None:
+        pytest.skip("node is not installed; the Khronos glTF Validator runs on node")
+    if not VALIDATOR_DIR.is_dir():
+        pytest.skip(f"{VALIDATOR_DIR} is absent: run batch/install_gltf_validator.sh")
+    run = subprocess.run([node, str(VALIDATOR_SCRIPT), str(path), str(VALIDATOR_DIR)],
+                         capture_output=True, text=True, timeout=60, check=True)
+    return json.loads(run.stdout)
 
 
 @pytest.fixture

@@ -7,16 +7,14 @@ npm package gltf-validator are installed: batch/install_gltf_validator.sh).
 
 from __future__ import annotations
 
-import json
-import shutil
-import subprocess
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
 pytest.importorskip("bpy")
+
+from conftest import khronos_report  # noqa: E402
 
 from roomrecon_addon.blender import gltf_export  # noqa: E402
 from roomrecon_addon.blender.gltf_export import export_room, export_rooms  # noqa: E402
@@ -31,9 +29,6 @@ from roomrecon_addon.core.plane_frames import layout_plane_frames  # noqa: E402
 from roomrecon_addon.core.plane_geometry import (layout_plane_geometry,  # noqa: E402
                                                  overlapping_rooms, plane_uvs, uv_to_world)
 
-REPO = Path(__file__).resolve().parent.parent
-VALIDATOR_SCRIPT = REPO / "tests" / "gltf_validate.js"
-VALIDATOR_DIR = REPO / ".cache" / "node" / "node_modules" / "gltf-validator"
 #: Small plane images keep the tests fast; the exporter does not care about the density.
 PIXELS_PER_METRE = 20.0
 
@@ -71,18 +66,6 @@ def world_vertices(obj) -> np.ndarray:
     matrix = np.array(obj.matrix_world)
     local = np.array([v.co for v in obj.data.vertices])
     return local @ matrix[:3, :3].T + matrix[:3, 3]
-
-
-def khronos_report(path: Path) -> dict:
-    """The Khronos glTF Validator's report on a file, or a skip when it is not installed."""
-    node = shutil.which("node")
-    if node is None:
-        pytest.skip("node is not installed; the Khronos glTF Validator runs on node")
-    if not VALIDATOR_DIR.is_dir():
-        pytest.skip(f"{VALIDATOR_DIR} is absent: run batch/install_gltf_validator.sh")
-    run = subprocess.run([node, str(VALIDATOR_SCRIPT), str(path), str(VALIDATOR_DIR)],
-                         capture_output=True, text=True, timeout=60, check=True)
-    return json.loads(run.stdout)
 
 
 # ---- core: quads, polygons and UVs ---------------------------------------------------------
