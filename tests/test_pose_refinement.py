@@ -25,13 +25,35 @@ def pose_error(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
             float(np.degrees(np.arccos(np.clip(cosine, -1, 1)))))
 
 
+def texture_resolution(scan_folder: Path) -> int:
+    """The pixels per metre a simulated scan's plane textures were rendered from (the size of
+    its ground-truth plane images)."""
+    import cv2
+
+    from roomrecon_addon.core.plane_frames import layout_plane_frames
+
+    frame = layout_plane_frames(load_scan(scan_folder).layout)[0]
+    image = cv2.imread(str(Path(scan_folder) / "gt" / "planes" / f"{frame.name}.png"),
+                       cv2.IMREAD_UNCHANGED)
+    return round(image.shape[1] / frame.width)
+
+
 @pytest.fixture(scope="module")
 def recaptured(small_sample_scan, tmp_path_factory):
     """Photos at the plan's cameras, reported 2 cm and 0.4 degrees off their true poses (no
     depth, as a phone's still photos), lossless like the scan's keyframes: from JPEG photos
-    the frontal photo of the far wall ends at 7 mm and 0.15 degrees instead of 4 mm and 0.09
-    (its references see that wall alone: a pan of the camera and a slide along the wall look
-    alike)."""
+    the frontal photo of the far wall ends at 3.4 mm and 0.08 degrees instead of 0.6 mm and
+    0.02 (its references see that wall alone: a pan of the camera and a slide along the wall
+    look alike).
+
+    The photos are rendered from the planes' textures at the scan's resolution (100 px/m).
+    The simulator samples a texture at its texel centres, unfiltered, so at another
+    resolution the pictures' details, plank seams and grout land up to half a scan texel
+    (5 mm) elsewhere: another room, at the scale the matches work at (200 px/m averaged down
+    to 100 px/m, the worst 1 % of a wall's or the floor's texels are 6 to 22 grey levels
+    off, some over 100). From 200 px/m textures the exact poses were pulled 1.4 to 3.8 mm
+    off (up to 1 px of the photos' view; up to 10 mm over recapture seeds 3 to 9) instead of
+    0.7 to 1.5 mm (0.3 px; up to 5 mm)."""
     from roomrecon_addon.blender.simulated_scan import recapture
     from roomrecon_addon.core.simulation.capture import RecaptureSettings
 
@@ -41,7 +63,7 @@ def recaptured(small_sample_scan, tmp_path_factory):
         {"position": p, "view_direction": d, "up": [0, 0, 1]} for p, d in PLAN]}))
     settings = RecaptureSettings(width=600, height=800, pose_error_m=0.02, pose_error_deg=0.4)
     out = recapture(small_sample_scan, plan, folder / "photos", seed=3, settings=settings,
-                    pixels_per_metre=200)
+                    pixels_per_metre=texture_resolution(small_sample_scan))
     truth = json.loads((out / "gt" / "recaptured.json").read_text())["true_camera_to_world"]
     photos = [replace(p, depth=None) for p in load_scan(out).frames]
     return load_scan(small_sample_scan), photos, [np.array(t) for t in truth]
@@ -66,8 +88,8 @@ def test_refined_photo_poses_are_much_closer_to_the_truth(recaptured):
 
 def test_a_photo_far_off_is_tracked_again_from_its_first_solve(recaptured):
     """7 cm and 2 degrees off, the plane warps start many pixels wrong: the corners are
-    tracked again from the first solve. Tracked once, the worst photo stayed 8 mm and 0.18
-    degrees off; tracked again, every photo is within 6 mm and 0.12 degrees."""
+    tracked again from the first solve. Tracked once, the worst photo stayed 4.4 mm and 0.10
+    degrees off; tracked again, every photo is within 3.2 mm and 0.06 degrees."""
     from roomrecon_addon.core.simulation.capture import perturb_pose
     from roomrecon_addon.core.texturing.pose_refinement import PoseRefinementSettings
 
@@ -94,7 +116,18 @@ def test_a_photo_far_off_is_tracked_again_from_its_first_solve(recaptured):
 
 def test_an_exact_photo_pose_stays_put(recaptured):
     """It moves no further than the method's own error on this scan, and lands where the
-    refinement from the perturbed pose lands."""
+    refinement from the perturbed pose lands.
+
+    Not on the very spot: the two pick their references and track their corners from
+    different poses, and differ mostly along the slide-and-turn that a photo of one wall
+    hardly sees (the joint solve's spread there is 3 to 5 mm; a 3.2 mm gap moved the photo's
+    view of the room by 0.1 px, median). Here the gaps are at most 1.65 mm and 0.033 degrees
+    (at most 1.9 mm and 0.035 degrees over recapture seeds 3 to 9). A run repeats to the bit
+    on one machine (threads or not), but not across CPUs: OpenCV's CPU-dispatched code (IPP,
+    SIMD) turns a few of the simulated photos' pixels by one grey level and the tracks' last
+    bits; with IPP or OpenCV's optimisations off the gaps moved by up to 0.06 mm. Photos from
+    textures finer than the scan's (see `recaptured`) had a 3.2 mm gap, which those flips
+    moved by 0.4 mm: it failed on AMD EPYC and passed on Intel Xeon."""
     scan, photos, truth = recaptured
     exact = [replace(p, camera_to_world=t) for p, t in zip(photos, truth)]
     from_exact = refine_poses(exact, scan.layout, scan.frames)
