@@ -110,7 +110,7 @@ def print_plane_table(results: dict) -> None:
 
 
 def run_planes(args: argparse.Namespace) -> int:
-    from roomrecon_addon.core.plane_evaluation import evaluate_planes
+    from roomrecon_addon.core.evaluation.plane_evaluation import evaluate_planes
 
     results = evaluate_planes(args.scan, args.pred, args.include_hidden)
     print_plane_table(results)
@@ -158,8 +158,8 @@ def cached_sample_scan(name: str, frames: int, width: int = 640, height: int = 4
 
 def _median_mesh_timings(layout, original, settings, runs: int) -> dict:
     from roomrecon_addon.blender.mesh_processing import mathutils_cdt
-    from roomrecon_addon.core.mesh_processing import process_mesh
-    from roomrecon_addon.core.timing import StepClock
+    from roomrecon_addon.core.mesh_processing.process import process_mesh
+    from roomrecon_addon.core.pipeline.timing import StepClock
 
     samples = []
     for _ in range(runs):
@@ -177,7 +177,7 @@ def run_mesh(args: argparse.Namespace) -> int:
     """The paper's mesh columns for the sample room and the real scan, the 100k-face target,
     and TSDF fusion of 300 frames."""
     from roomrecon_addon.core.formats import load_scan
-    from roomrecon_addon.core.fusion import fused_mesh, simplify
+    from roomrecon_addon.core.mesh_processing.fusion import fused_mesh, simplify
     from roomrecon_addon.core.settings import MeshSettings
 
     settings = MeshSettings().processing()
@@ -218,9 +218,10 @@ def run_mesh(args: argparse.Namespace) -> int:
 def run_capture(args: argparse.Namespace) -> int:
     """Blur time per frame, the divide step per room, and recaptured against sampled blur."""
     from roomrecon_addon.blender.simulated_scan import recapture
-    from roomrecon_addon.core.capture_plan import plan_capture, write_plan
+    from roomrecon_addon.core.capture_plan.plan import plan_capture, write_plan
     from roomrecon_addon.core.formats import load_scan
-    from roomrecon_addon.core.frame_sampling import frame_blurriness, sample_sharp_frames
+    from roomrecon_addon.core.capture_plan.frame_sampling import (frame_blurriness,
+                                                                  sample_sharp_frames)
     from roomrecon_addon.core.simulation.capture import base_intrinsics
     from roomrecon_addon.core.simulation.room import load_room
 
@@ -303,29 +304,26 @@ def run_paper(args: argparse.Namespace) -> int:
 
 def texturing_inputs(scan_dir: Path):
     """M_combined, C_sampled and C_recaptured (default placement and pose noise, cached in
-    .cache/) of a simulated scan."""
-    from roomrecon_addon.blender.capture_planning import bvh_line_of_sight
-    from roomrecon_addon.blender.mesh_processing import mathutils_cdt
-    from roomrecon_addon.blender.simulated_scan import recapture
-    from roomrecon_addon.core.capture_plan import plan_capture, write_plan
-    from roomrecon_addon.core.formats import load_scan
-    from roomrecon_addon.core.frame_sampling import frame_blurriness, sample_sharp_frames
-    from roomrecon_addon.core.fusion import fused_mesh
-    from roomrecon_addon.core.mesh_processing import MeshProcessingSettings, process_mesh
-    from roomrecon_addon.core.timing import StepClock
+    .cache/) of a simulated scan: the pipeline's import, mesh and capture steps, then the
+    photos a user takes along the plan."""
+    import bpy
 
-    scan = load_scan(scan_dir)
-    processed = process_mesh(scan.layout, fused_mesh(scan.frames), MeshProcessingSettings(),
-                             mathutils_cdt, StepClock())
-    sampled = sample_sharp_frames(scan.frames, [frame_blurriness(f) for f in scan.frames])
+    from roomrecon_addon.blender.pipeline import PipelineState, RunOptions, run_steps
+    from roomrecon_addon.blender.simulated_scan import recapture
+    from roomrecon_addon.core.capture_plan.plan import write_plan
+    from roomrecon_addon.core.formats import load_scan
+    from roomrecon_addon.core.settings import Settings
+    from roomrecon_addon.core.pipeline.timing import StepClock
+
+    empty_scene(bpy)
+    state = run_steps(["import", "mesh", "capture"], bpy.context.scene, PipelineState(),
+                      Settings(), StepClock(), RunOptions(scan_dir))
     photos = recaptured_folder(scan_dir)
     if not _current_recapture(photos):
-        plan = plan_capture(scan.layout, scan.k_average(),
-                            line_of_sight=bvh_line_of_sight(processed.filtered))
         with tempfile.TemporaryDirectory() as folder:
-            write_plan(plan, Path(folder) / "capture_plan.json")
+            write_plan(state.acquisition.plan, Path(folder) / "capture_plan.json")
             recapture(scan_dir, Path(folder) / "capture_plan.json", photos, overwrite=True)
-    return scan, processed.combined, sampled, load_scan(photos).frames
+    return state.scan, state.combined, state.acquisition.sampled, load_scan(photos).frames
 
 
 def _current_recapture(photos: Path) -> bool:
@@ -350,9 +348,9 @@ def wall_psnr(scan, result) -> float:
     import cv2
     import numpy as np
 
-    from roomrecon_addon.core.metrics import psnr
+    from roomrecon_addon.core.evaluation.metrics import psnr
     from roomrecon_addon.core.plane_frames import layout_plane_frames
-    from roomrecon_addon.core.texturing.projection import plane_image
+    from roomrecon_addon.core.texturing.plane_lookup import plane_image
 
     scores = []
     for index, frame in enumerate(layout_plane_frames(scan.layout)[:len(scan.layout.walls)]):
@@ -465,7 +463,7 @@ def run_plane2image(args: argparse.Namespace) -> int:
     from roomrecon_addon.blender.plane2image import render_plane_images
     from roomrecon_addon.blender.scene_building import new_collection
     from roomrecon_addon.blender.texturing import TEXTURED_COLLECTION, ray_blocker, textured_objects
-    from roomrecon_addon.core.metrics import psnr
+    from roomrecon_addon.core.evaluation.metrics import psnr
     from roomrecon_addon.core.plane_frames import layout_plane_frames
     from roomrecon_addon.core.settings import TexturingSettings
     from roomrecon_addon.core.texturing.pipeline import texture_mesh
@@ -503,7 +501,7 @@ def run_export(args: argparse.Namespace) -> int:
     Plane2Image and post-texturing leave them)."""
     import bpy
 
-    from roomrecon_addon.blender.gltf_export import export_room
+    from roomrecon_addon.blender.export import export_room
     from roomrecon_addon.blender.revert import load_plane_images, revert_layout
     from roomrecon_addon.core.formats import load_scan
 

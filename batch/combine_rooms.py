@@ -57,7 +57,7 @@ def combine(rooms: list[Path], out: Path, file_format: str, image_format: str):
     """Revert every room's planes with its images and export them together."""
     import bpy
 
-    from roomrecon_addon.blender.gltf_export import export_rooms
+    from roomrecon_addon.blender.export import export_rooms
     from roomrecon_addon.blender.revert import RoomPlanes, load_plane_images
 
     empty_scene(bpy)

@@ -52,7 +52,7 @@ def textured_planes(scan, result, folder: Path) -> dict:
     from roomrecon_addon.blender.plane2image import render_plane_images, write_plane_pngs
     from roomrecon_addon.blender.scene_building import new_collection
     from roomrecon_addon.blender.texturing import TEXTURED_COLLECTION, textured_objects
-    from roomrecon_addon.core.plane_evaluation import evaluate_planes
+    from roomrecon_addon.core.evaluation.plane_evaluation import evaluate_planes
     from roomrecon_addon.core.plane_frames import layout_plane_frames
 
     empty_scene(bpy)
@@ -68,7 +68,7 @@ def local_views(scan_dir: Path, result) -> list[dict]:
     """The model at each gt/local pose against the photo there, on the layout planes."""
     from roomrecon_addon.core.formats import load_scan
     from roomrecon_addon.core.formats.jsondoc import load_json
-    from roomrecon_addon.core.metrics import image_metrics
+    from roomrecon_addon.core.evaluation.metrics import image_metrics
     from roomrecon_addon.core.simulation.capture import pixel_rays
     from roomrecon_addon.core.simulation.geometry import room_geometry
     from roomrecon_addon.core.simulation.room import room_from_document
@@ -96,7 +96,7 @@ def held_out_views(frames, result) -> list[dict]:
     texture on a layout plane and the frame's depth agrees with the rendered depth."""
     import cv2
 
-    from roomrecon_addon.core.metrics import psnr, ssim
+    from roomrecon_addon.core.evaluation.metrics import psnr, ssim
     from roomrecon_addon.core.texturing.view_rendering import render_view
     from roomrecon_addon.core.texturing.views import load_rgb
 
@@ -161,19 +161,20 @@ def real_tables(scan_dir: Path, methods: list[str]) -> dict:
     """Every method on the real scan, every tenth frame held out: hold-out PSNR and SSIM."""
     import bpy
 
-    from roomrecon_addon.blender.capture_planning import bvh_line_of_sight
+    from roomrecon_addon.blender.capture_plan import bvh_line_of_sight
     from roomrecon_addon.blender.mesh_io import read_mesh_file
     from roomrecon_addon.blender.mesh_processing import mathutils_cdt
-    from roomrecon_addon.core.capture_plan import plan_capture
+    from roomrecon_addon.core.capture_plan.plan import plan_capture
     from roomrecon_addon.core.formats import load_scan
-    from roomrecon_addon.core.frame_sampling import frame_blurriness, sample_sharp_frames
-    from roomrecon_addon.core.mesh_processing import (MeshProcessingSettings, original_mesh,
-                                                      process_mesh)
-    from roomrecon_addon.core.recapture import nearest_frames
+    from roomrecon_addon.core.capture_plan.frame_sampling import (frame_blurriness,
+                                                                  sample_sharp_frames)
+    from roomrecon_addon.core.mesh_processing.process import (MeshProcessingSettings, original_mesh,
+                                                              process_mesh)
+    from roomrecon_addon.core.capture_plan.photo_assignment import nearest_frames
     from roomrecon_addon.core.settings import AcquisitionSettings, TexturingSettings
     from roomrecon_addon.core.texturing.pipeline import method_photos, texture_mesh
     from roomrecon_addon.core.texturing.views import open3d_ray_blocker
-    from roomrecon_addon.core.timing import StepClock
+    from roomrecon_addon.core.pipeline.timing import StepClock
 
     empty_scene(bpy)
     scan = load_scan(scan_dir)

@@ -64,121 +64,53 @@ def write_json_atomically(path: Path, document: dict) -> None:
     os.replace(temporary, path)
 
 
-#: The pipeline's steps in order, named as in the paper's timing table.
-STEPS = ["import", "capture", "layout_parsing", "loop_check", "form_floor_ceiling",
-         "mesh_processing", "blur", "capture_plan", "texturing", "plane2image",
-         "post_texturing", "export"]
-
-
 def progress_line(name: str, milliseconds: float | None) -> None:
-    """Print one line when a step starts and one when it ends."""
-    number = f"[{STEPS.index(name) + 1}/{len(STEPS)}]" if name in STEPS else "[-]"
+    """Print one line when a timed part of a step starts and one when it ends."""
+    from roomrecon_addon.core.pipeline.steps import TIMINGS
+
+    number = f"[{TIMINGS.index(name) + 1}/{len(TIMINGS)}]" if name in TIMINGS else "[-]"
     if milliseconds is None:
         print(f"{number} {name} ...", flush=True)
     else:
         print(f"{number} {name} done in {milliseconds:.0f} ms", flush=True)
 
 
-def scan_summary(scan) -> dict:
-    """The report's "scan" section."""
-    layout = scan.layout
-    return {"path": str(scan.root.resolve()), "format": scan.format,
-            "frames": len(scan.frames), "walls": len(layout.walls) if layout else 0,
-            "closed": bool(layout and layout.closed),
-            "floor_height": layout.floor_height if layout else None,
-            "ceiling_height": layout.ceiling_height if layout else None,
-            "openings": len(layout.openings()) if layout else 0,
-            "warnings": list(scan.warnings)}
-
-
-def mesh_summary(result, layout) -> dict:
-    """The report's "mesh" section, with how well M_original agrees with each plane."""
-    from roomrecon_addon.core.plane_agreement import plane_agreement
-
-    return {"original_faces": result.original.face_count, "filtering": result.filter_counts,
-            "plane_agreement": plane_agreement(result.original, layout),
-            "layout_faces": result.layout_mesh.face_count,
-            "combined_faces": result.combined.face_count, "closed": result.loop.closed,
-            "mbb": {"center": result.mbb.center.tolist(), "width": result.mbb.width,
-                    "height": result.mbb.height, "align": result.mbb.align.tolist()},
-            "warnings": result.warnings}
-
-
-def capture_summary(result, frame_count: int, blur_ms: float) -> dict:
-    """The report's "capture" section: plan, C_sampled, C_recaptured and coverage."""
-    flags: dict[str, int] = {}
-    for subplane in result.plan.subplanes:
-        for flag in subplane.flags:
-            flags[flag] = flags.get(flag, 0) + 1
-
-    def mean(values) -> float | None:
-        return float(sum(values) / len(values)) if values else None
-
-    return {"subplanes": len(result.plan.subplanes), "flags": flags,
-            "walk_length_m": result.plan.walk_length_m, "source": result.source,
-            "sampled": len(result.sampled), "recaptured": len(result.recaptured),
-            "blur": {"original_mean": mean(result.blurriness),
-                     "sampled_mean": mean([result.blurriness[i] for i in result.sampled]),
-                     "recaptured_mean": mean(result.recaptured_blurriness)},
-            "blur_ms_per_frame": blur_ms / frame_count if frame_count else None,
-            "coverage": result.coverage}
-
-
-def _reaches(args: argparse.Namespace, step: str) -> bool:
-    """Whether the run goes as far as `step` (see --stop-after)."""
-    return STEPS.index(step) <= STEPS.index(args.stop_after)
+#: Where --stop-after ends the run: after that step of core.pipeline_steps.PIPELINE.
+STOP_AFTER = {"capture_plan": "capture", "texturing": "texturing", "export": "export"}
 
 
 def ground_truth_metrics(scan: Path, out: Path) -> dict:
     """Plane2Image's images against a simulated scan's gt/planes (global plane-to-plane:
     where textured and not hidden by furniture), and the final images (inpainted) too."""
-    from roomrecon_addon.core.plane_evaluation import evaluate_planes
+    from roomrecon_addon.core.evaluation.plane_evaluation import evaluate_planes
 
     return {"plane2image": evaluate_planes(scan, out / "plane2image"),
             "final": evaluate_planes(scan, out / "planes")}
 
 
-def finish_room(scene, layout, settings, clock, out: Path) -> tuple[dict, dict]:
-    """Plane2Image, post-texturing, revert and export; returns the output paths and what
-    post-texturing did to each plane image."""
-    from roomrecon_addon.blender.gltf_export import export_room
-    from roomrecon_addon.blender.plane2image import run_plane2image
-    from roomrecon_addon.blender.post_texturing import post_texture_planes
-    from roomrecon_addon.blender.revert import revert_layout, scene_plane_images
-    from roomrecon_addon.core.post_texturing.sample_mode import SampleSettings
+def steps_for(scan, stop_after: str) -> list[str]:
+    """The steps after import that this scan can go through, up to --stop-after."""
+    from roomrecon_addon.core.pipeline.steps import PIPELINE
 
-    run_plane2image(layout, settings.plane2image.engine, settings.plane2image.pixels_per_metre,
-                    clock, out_dir=out / "plane2image")
-    post = settings.post
-    with clock.step("post_texturing"):
-        samples = {plane: path for plane, path in (("floor", post.floor_sample),
-                                                   ("ceiling", post.ceiling_sample)) if path}
-        notes = post_texture_planes(None if post.inpaint_method == "none" else post.inpaint_method,
-                            post.onnx_model_path or None, post.inpaint_radius, samples,
-                            SampleSettings(post.sample_width_m, post.sample_height_m,
-                                           post.sample_offset_m, post.sample_angle_deg))
-    objects = revert_layout(scene, layout, None, scene_plane_images(layout))
-    with clock.step("export"):
-        exported = export_room(scene, objects, out, settings.export.file_format,
-                               settings.export.image_format, settings.export.include_objects)
-    for warning in exported.warnings:
-        print(f"warning: {warning}", flush=True)
-    outputs = {"room": str(exported.path), "plane2image": str(out / "plane2image"),
-               "planes": {name: str(path) for name, path in exported.plane_images.items()}}
-    return outputs, notes
+    names = [step.name for step in PIPELINE]
+    names = names[1:names.index(STOP_AFTER[stop_after]) + 1]
+    if scan.layout is None:
+        print("later steps skipped: the scan has no layout", flush=True)
+        return []
+    if not (scan.frames or scan.mesh_path):
+        print("mesh processing skipped: the scan has no depth frames or mesh", flush=True)
+        return []
+    return names if scan.frames else [name for name in names if name in ("mesh", "capture")]
 
 
 def run(args: argparse.Namespace) -> dict:
     """Run every step on a fresh scene and return the report."""
     import bpy
 
-    from roomrecon_addon.blender.capture_planning import run_acquisition
-    from roomrecon_addon.blender.mesh_processing import run_mesh_processing
-    from roomrecon_addon.core.capture_plan import write_plan
-    from roomrecon_addon.blender.scan_import import import_scan
-    from roomrecon_addon.blender.texturing import run_texturing
+    from roomrecon_addon.blender.pipeline import PipelineState, RunOptions, run_steps
+    from roomrecon_addon.core.capture_plan.plan import write_plan
     from roomrecon_addon.core.settings import load_settings
-    from roomrecon_addon.core.timing import StepClock
+    from roomrecon_addon.core.pipeline.timing import StepClock
 
     if args.out.resolve() == args.scan.resolve() or args.scan.resolve() in args.out.resolve().parents:
         raise ValueError(f"{args.out}: the output folder must lie outside the scan folder")
@@ -189,36 +121,22 @@ def run(args: argparse.Namespace) -> dict:
         settings.import_.layout_path = str(args.layout)
     args.out.mkdir(parents=True, exist_ok=True)
     empty_scene(bpy)
-    clock = StepClock(progress_line)
-    with clock.step("import"):
-        scan = import_scan(bpy.context.scene, args.scan, settings.import_).scan
-    report = {"scan": scan_summary(scan), "settings": settings.to_document()}
-    if scan.layout is None:
-        print("later steps skipped: the scan has no layout", flush=True)
-    elif scan.frames or scan.mesh_path:
-        mesh = run_mesh_processing(bpy.context.scene, scan, settings.mesh.processing(), clock,
-                                   settings.mesh.separate_objects)
-        report["mesh"] = mesh_summary(mesh, scan.layout)
-        acquisition = run_acquisition(bpy.context.scene, scan, settings.capture, clock,
-                                      mesh.filtered, args.recaptured)
-        write_plan(acquisition.plan, args.out / "capture_plan.json")
-        report["capture"] = capture_summary(acquisition, len(scan.frames),
-                                            clock.timings_ms["blur"])
-        report["outputs"] = {"capture_plan": str(args.out / "capture_plan.json")}
-        if scan.frames and _reaches(args, "texturing"):
-            textured = run_texturing(bpy.context.scene, scan.layout, mesh.combined, scan.frames,
-                                     acquisition.sampled, acquisition.recaptured,
-                                     settings.texturing, clock)
-            report["texturing"] = textured.summary()
-            if _reaches(args, "plane2image"):
-                outputs, report["post_texturing"] = finish_room(
-                    bpy.context.scene, scan.layout, settings, clock, args.out)
-                report["outputs"].update(outputs)
-                if (scan.root / "gt" / "planes").is_dir():
-                    report["metrics"] = ground_truth_metrics(scan.root, args.out)
-    else:
-        print("mesh processing skipped: the scan has no depth frames or mesh", flush=True)
-    report["counts"] = {"frames": len(scan.frames),
+    clock, state = StepClock(progress_line), PipelineState()
+    options = RunOptions(args.scan, args.recaptured, args.out)
+    run_steps(["import"], bpy.context.scene, state, settings, clock, options)
+    state.report["settings"] = settings.to_document()
+    steps = steps_for(state.scan, args.stop_after)
+    run_steps(steps[:2], bpy.context.scene, state, settings, clock, options)
+    if state.acquisition is not None:
+        write_plan(state.acquisition.plan, args.out / "capture_plan.json")
+        state.report.setdefault("outputs", {})["capture_plan"] = str(args.out / "capture_plan.json")
+    run_steps(steps[2:], bpy.context.scene, state, settings, clock, options)
+    for warning in state.exported.warnings if state.exported else []:
+        print(f"warning: {warning}", flush=True)
+    report = state.report
+    if state.exported and (state.scan.root / "gt" / "planes").is_dir():
+        report["metrics"] = ground_truth_metrics(state.scan.root, args.out)
+    report["counts"] = {"frames": len(state.scan.frames),
                         "sampled": report.get("capture", {}).get("sampled", 0),
                         "recaptured": report.get("capture", {}).get("recaptured", 0),
                         "faces": report.get("mesh", {}).get("combined_faces", 0)}

@@ -74,7 +74,7 @@ def small_sample_fused(small_sample_scan):
     """The small sample scan loaded, and M_original fused from its depth maps (shared: the
     tests must not change it)."""
     from roomrecon_addon.core.formats import load_scan
-    from roomrecon_addon.core.fusion import fused_mesh
+    from roomrecon_addon.core.mesh_processing.fusion import fused_mesh
 
     scan = load_scan(small_sample_scan)
     return scan, fused_mesh(scan.frames)
@@ -84,8 +84,8 @@ def small_sample_fused(small_sample_scan):
 def small_sample_processed(small_sample_fused):
     """The small sample scan and its mesh processing result (M_combined and the rest)."""
     from roomrecon_addon.blender.mesh_processing import mathutils_cdt
-    from roomrecon_addon.core.mesh_processing import MeshProcessingSettings, process_mesh
-    from roomrecon_addon.core.timing import StepClock
+    from roomrecon_addon.core.mesh_processing.process import MeshProcessingSettings, process_mesh
+    from roomrecon_addon.core.pipeline.timing import StepClock
 
     scan, original = small_sample_fused
     return scan, process_mesh(scan.layout, original, MeshProcessingSettings(), mathutils_cdt,

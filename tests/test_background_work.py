@@ -4,7 +4,7 @@ import threading
 
 import pytest
 
-from roomrecon_addon.core.background_work import BackgroundWork, Cancelled
+from roomrecon_addon.core.pipeline.background_work import BackgroundWork, Cancelled
 
 
 def test_the_result_and_the_last_progress_come_back():

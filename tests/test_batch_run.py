@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from conftest import REPO, realdata_path
+from roomrecon_addon.core.pipeline.steps import TIMINGS
 
 pytest.importorskip("bpy")
 
@@ -20,7 +21,7 @@ def run_batch(*args: str) -> subprocess.CompletedProcess:
 
 
 def test_real_scan_runs_end_to_end_and_writes_the_room_and_the_report(tmp_path):
-    from roomrecon_addon.core.gltf_check import summarize
+    from roomrecon_addon.core.export.gltf_check import summarize
 
     out = tmp_path / "real"
     config = tmp_path / "settings.json"
@@ -29,9 +30,10 @@ def test_real_scan_runs_end_to_end_and_writes_the_room_and_the_report(tmp_path):
     result = run_batch("--scan", str(realdata_path("roomscanalpha")), "--out", str(out),
                        "--config", str(config))
     assert result.returncode == 0, result.stderr
-    steps = ["import", "capture", "layout_parsing", "loop_check", "form_floor_ceiling",
+    steps = ["import", "fusion", "layout_parsing", "loop_check", "form_floor_ceiling",
              "mesh_processing", "blur", "capture_plan", "texturing", "plane2image",
              "post_texturing", "export"]
+    assert list(TIMINGS) == steps
     for number, step in enumerate(steps, start=1):
         assert f"[{number}/{len(steps)}] {step} done in" in result.stdout
     report = json.loads((out / "report.json").read_text())

@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from conftest import realdata_path
-from roomrecon_addon.core.capture_plan import (PlanSettings, RoomCorners, _Room, divide_wall,
-                                               optimal_distance, plan_capture, portrait_fov_deg,
-                                               read_plan, walking_order, walk_length,
-                                               write_plan)
-from roomrecon_addon.core.frame_sampling import sample_sharp_frames
+from roomrecon_addon.core.capture_plan.plan import (PlanSettings, RoomCorners, _Room, divide_wall,
+                                                    optimal_distance, plan_capture,
+                                                    portrait_fov_deg, read_plan, walking_order,
+                                                    walk_length, write_plan)
+from roomrecon_addon.core.capture_plan.frame_sampling import sample_sharp_frames
 from roomrecon_addon.core.layout import layout_from_corners
-from roomrecon_addon.core.loop_check import check_loop
+from roomrecon_addon.core.mesh_processing.loop_check import check_loop
 from roomrecon_addon.core.plane_frames import layout_plane_frames
 from roomrecon_addon.core.scan import Frame
 from roomrecon_addon.core.simulation.capture import base_intrinsics
@@ -201,8 +201,8 @@ def test_c_sampled_keeps_the_sharpest_of_four_and_the_frames_that_moved():
 
 def test_the_real_scan_plan_covers_all_six_walls_and_every_sub_plane_gets_a_frame():
     from roomrecon_addon.core.formats import load_scan
-    from roomrecon_addon.core.frame_sampling import frame_blurriness
-    from roomrecon_addon.core.recapture import coverage_report, nearest_frames
+    from roomrecon_addon.core.capture_plan.frame_sampling import frame_blurriness
+    from roomrecon_addon.core.capture_plan.photo_assignment import coverage_report, nearest_frames
 
     scan = load_scan(realdata_path("roomscanalpha"))
     plan = plan_capture(scan.layout, scan.k_average())
@@ -221,8 +221,8 @@ def test_recaptured_photos_are_sharper_than_sampled_frames(small_sample_scan, tm
     mean blur lower by 0.08."""
     from roomrecon_addon.blender.simulated_scan import recapture
     from roomrecon_addon.core.formats import load_scan
-    from roomrecon_addon.core.frame_sampling import frame_blurriness
-    from roomrecon_addon.core.recapture import assign_photos
+    from roomrecon_addon.core.capture_plan.frame_sampling import frame_blurriness
+    from roomrecon_addon.core.capture_plan.photo_assignment import assign_photos
     from roomrecon_addon.core.simulation.capture import RecaptureSettings
 
     scan = load_scan(small_sample_scan)
@@ -264,7 +264,7 @@ def test_plan_operator_shows_guides_and_marks_targets_captured(addon, small_samp
 
 
 def test_bvh_line_of_sight_counts_obstacles_away_from_the_plane():
-    from roomrecon_addon.blender.capture_planning import bvh_line_of_sight
+    from roomrecon_addon.blender.capture_plan import bvh_line_of_sight
     from roomrecon_addon.core.triangle_mesh import TriangleMesh
 
     def wall_of_boxes(x):

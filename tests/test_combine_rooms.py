@@ -45,7 +45,7 @@ def combine(*args: str) -> subprocess.CompletedProcess:
 
 
 def test_two_neighbouring_rooms_become_one_file_with_every_plane(tmp_path):
-    from roomrecon_addon.core.gltf_check import summarize
+    from roomrecon_addon.core.export.gltf_check import summarize
 
     left = finished_room(tmp_path / "left", [[0, 0], [0, 3], [4, 3], [4, 0]], 90)
     right = finished_room(tmp_path / "right", [[4, 0], [4, 3], [7, 3], [7, 0]], 180)

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from roomrecon_addon.core import conventions
-from roomrecon_addon.core.camera_model import blender_camera_settings, intrinsics_from_blender
+from roomrecon_addon.core.formats.blender_lens import (blender_camera_settings,
+                                                       intrinsics_from_blender)
 from roomrecon_addon.core.scan import Intrinsics, k_average
 
 

@@ -16,18 +16,18 @@ pytest.importorskip("bpy")
 
 from conftest import khronos_report  # noqa: E402
 
-from roomrecon_addon.blender import gltf_export  # noqa: E402
-from roomrecon_addon.blender.gltf_export import export_room, export_rooms  # noqa: E402
+from roomrecon_addon.blender import export as gltf_export  # noqa: E402
+from roomrecon_addon.blender.export import export_room, export_rooms  # noqa: E402
 from roomrecon_addon.blender.mesh_processing import mathutils_cdt  # noqa: E402
 from roomrecon_addon.blender.revert import (PLANES_COLLECTION, RoomPlanes,  # noqa: E402
                                             load_plane_images, plane_image_node, revert_layout)
 from roomrecon_addon.core.errors import RoomReconError, ScanFormatError  # noqa: E402
-from roomrecon_addon.core.gltf_check import read_document, summarize  # noqa: E402
+from roomrecon_addon.core.export.gltf_check import read_document, summarize  # noqa: E402
 from roomrecon_addon.core.layout import layout_from_corners, signed_area  # noqa: E402
 from roomrecon_addon.core.layout_geometry import floor_outline, point_in_polygon  # noqa: E402
 from roomrecon_addon.core.plane_frames import layout_plane_frames  # noqa: E402
-from roomrecon_addon.core.plane_geometry import (layout_plane_geometry,  # noqa: E402
-                                                 overlapping_rooms, plane_uvs, uv_to_world)
+from roomrecon_addon.core.export.plane_geometry import (layout_plane_geometry,  # noqa: E402
+                                                        overlapping_rooms, plane_uvs, uv_to_world)
 
 #: Small plane images keep the tests fast; the exporter does not care about the density.
 PIXELS_PER_METRE = 20.0

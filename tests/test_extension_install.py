@@ -111,7 +111,7 @@ def test_the_zip_installs_and_enables_without_loading_heavy_modules(designer_ses
 
 
 def test_run_all_in_a_bare_blender_exports_a_room_the_validator_accepts(designer_session):
-    from roomrecon_addon.core.gltf_check import summarize
+    from roomrecon_addon.core.export.gltf_check import summarize
 
     room = designer_session["out"] / "ui.glb"
     assert summarize(room).mesh_count == 8

@@ -189,7 +189,7 @@ def test_roomplan_import_never_writes_into_its_folder():
 def test_the_decimated_preview_mesh_reads_and_lies_in_the_layout(clean_blender, arkit_scan):
     """The scan's 10k-face preview PLY: read with Blender's importer, in the layout's frame."""
     from roomrecon_addon.blender.mesh_processing import read_mesh_file
-    from roomrecon_addon.core.mesh_processing import check_original
+    from roomrecon_addon.core.mesh_processing.process import check_original
 
     path = realdata_path("roomscanalpha", "mesh_preview_decimated.ply")
     mesh = read_mesh_file(path, y_up=True)

@@ -10,7 +10,7 @@ import pytest
 from roomrecon_addon.core.errors import LayoutError, ScanFormatError
 from roomrecon_addon.core.formats.layout_file import read_layout_file, write_layout_file
 from roomrecon_addon.core.layout import layout_from_corners, signed_area
-from roomrecon_addon.core.layout_assembly import OpeningBox, WallSegment, assemble_layout
+from roomrecon_addon.core.formats.layout_assembly import OpeningBox, WallSegment, assemble_layout
 
 SQUARE_CCW = [[0, 0], [4, 0], [4, 3], [0, 3]]
 

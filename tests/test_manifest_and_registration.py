@@ -74,7 +74,8 @@ def test_register_unregister_register_leaves_nothing_behind(clean_blender):
 def test_core_imports_without_bpy():
     code = ("import sys; sys.modules['bpy'] = None; "
             "import roomrecon_addon.core.formats as f; f.load_scan; "
-            "import roomrecon_addon.core.layout_assembly, roomrecon_addon.core.camera_model")
+            "import roomrecon_addon.core.formats.layout_assembly, "
+            "roomrecon_addon.core.formats.blender_lens")
     result = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
 
@@ -92,7 +93,7 @@ def test_registering_imports_no_heavy_module():
 
 def test_a_lazy_module_imports_on_first_use_and_names_what_to_install():
     from roomrecon_addon.core.errors import MissingDependencyError
-    from roomrecon_addon.core.lazy_import import lazy_module
+    from roomrecon_addon.core.pipeline.lazy_import import lazy_module
 
     colorsys = lazy_module("colorsys", "the standard library")
     assert colorsys.rgb_to_hsv(1.0, 0.0, 0.0) == (0.0, 1.0, 1.0)

@@ -10,13 +10,15 @@ import pytest
 from conftest import realdata_path
 from roomrecon_addon.core.errors import LayoutError, RoomReconError
 from roomrecon_addon.core.layout import layout_from_corners
-from roomrecon_addon.core.loop_check import check_loop
-from roomrecon_addon.core.mbb import minimum_bounding_box
-from roomrecon_addon.core.mesh_filtering import (REMOVED_DISTANCE, REMOVED_NORMAL, REMOVED_OUTSIDE,
-                                                 FilterSettings, filter_mesh)
-from roomrecon_addon.core.mesh_processing import MeshProcessingSettings, check_original, process_mesh
+from roomrecon_addon.core.mesh_processing.loop_check import check_loop
+from roomrecon_addon.core.mesh_processing.mbb import minimum_bounding_box
+from roomrecon_addon.core.mesh_processing.filtering import (REMOVED_DISTANCE, REMOVED_NORMAL,
+                                                            REMOVED_OUTSIDE, FilterSettings,
+                                                            filter_mesh)
+from roomrecon_addon.core.mesh_processing.process import (MeshProcessingSettings, check_original,
+                                                          process_mesh)
 from roomrecon_addon.core.simulation.room import load_room
-from roomrecon_addon.core.timing import StepClock
+from roomrecon_addon.core.pipeline.timing import StepClock
 from roomrecon_addon.core.triangle_mesh import (TriangleMesh, boundary_edge_count,
                                                 euler_characteristic)
 
@@ -161,7 +163,7 @@ def test_filtering_the_fused_sample_room_removes_planes_and_keeps_furniture(smal
                                                                            small_sample_fused):
     """Against the simulator's truth: >= 99 % of faces on the true planes removed, >= 95 % of
     furniture faces farther than 10 cm from every plane kept."""
-    from roomrecon_addon.core.mesh_filtering import plane_distances
+    from roomrecon_addon.core.mesh_processing.filtering import plane_distances
     from roomrecon_addon.core.simulation.geometry import room_geometry
     from roomrecon_addon.core.simulation.room import room_from_document
 
@@ -181,7 +183,7 @@ def test_filtering_the_fused_sample_room_removes_planes_and_keeps_furniture(smal
 
 
 def test_fused_sample_room_agrees_with_its_layout(small_sample_fused):
-    from roomrecon_addon.core.plane_agreement import plane_agreement
+    from roomrecon_addon.core.mesh_processing.plane_agreement import plane_agreement
 
     scan, original = small_sample_fused
     report = plane_agreement(original, scan.layout)
@@ -191,8 +193,8 @@ def test_fused_sample_room_agrees_with_its_layout(small_sample_fused):
 
 def test_fusing_the_real_scan_gives_a_floor_on_the_layout_floor(roomscanalpha):
     from roomrecon_addon.core.formats import load_scan
-    from roomrecon_addon.core.fusion import fuse_depth
-    from roomrecon_addon.core.plane_agreement import plane_agreement
+    from roomrecon_addon.core.mesh_processing.fusion import fuse_depth
+    from roomrecon_addon.core.mesh_processing.plane_agreement import plane_agreement
 
     scan = load_scan(roomscanalpha)
     fused = fuse_depth(scan.frames)

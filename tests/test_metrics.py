@@ -15,8 +15,8 @@ from skimage.measure import blur_effect
 from skimage.metrics import peak_signal_noise_ratio, structural_similarity
 
 from conftest import REPO
-from roomrecon_addon.core import metrics
-from roomrecon_addon.core.plane_evaluation import evaluate_planes
+from roomrecon_addon.core.evaluation import metrics
+from roomrecon_addon.core.evaluation.plane_evaluation import evaluate_planes
 
 
 @pytest.fixture(scope="module")

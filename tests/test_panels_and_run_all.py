@@ -18,7 +18,7 @@ def sub_panels() -> list:
 
 
 def test_one_sub_panel_per_step_in_pipeline_order(addon):
-    from roomrecon_addon.core.pipeline_steps import STEPS
+    from roomrecon_addon.core.pipeline.steps import STEPS
 
     assert [panel.bl_label for panel in sub_panels()] == list(STEPS.values())
     main = draw(bpy.types.ROOMRECON_PT_main, bpy.context)
@@ -47,7 +47,7 @@ def test_states_follow_runs_failures_and_setting_changes(addon, small_sample_sca
 
 def test_run_all_runs_the_remaining_steps_and_exports_the_room(addon, small_sample_scan,
                                                                 tmp_path):
-    from roomrecon_addon.core.gltf_check import summarize
+    from roomrecon_addon.core.export.gltf_check import summarize
 
     props = bpy.context.scene.roomrecon
     assert bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan)) == {"FINISHED"}
@@ -69,7 +69,7 @@ def test_run_all_runs_the_remaining_steps_and_exports_the_room(addon, small_samp
 
 def test_the_real_scan_runs_end_to_end_through_the_ui_operators(addon, tmp_path):
     from conftest import realdata_path
-    from roomrecon_addon.core.gltf_check import summarize
+    from roomrecon_addon.core.export.gltf_check import summarize
 
     props = bpy.context.scene.roomrecon
     assert bpy.ops.roomrecon.import_scan(

@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from roomrecon_addon.core.parallel import parallel_map
+from roomrecon_addon.core.pipeline.parallel import parallel_map
 
 
 def test_results_keep_their_order_and_every_item_is_reported_done_once():
@@ -37,7 +37,7 @@ def test_blas_runs_on_one_thread_inside_the_block_and_as_before_after_it():
     threadpoolctl = pytest.importorskip("threadpoolctl")
     import numpy  # noqa: F401  (loads the OpenBLAS whose threads are limited)
 
-    from roomrecon_addon.core.parallel import single_threaded_blas
+    from roomrecon_addon.core.pipeline.parallel import single_threaded_blas
 
     def blas_threads() -> list[int]:
         return [pool["num_threads"] for pool in threadpoolctl.threadpool_info()

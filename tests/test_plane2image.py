@@ -10,11 +10,11 @@ import pytest
 
 from roomrecon_addon.core.errors import RoomReconError
 from roomrecon_addon.core.formats import load_scan
-from roomrecon_addon.core.metrics import psnr
-from roomrecon_addon.core.plane2image import (bake_quad, orthographic_view, plane_labels,
-                                               srgb_from_linear)
+from roomrecon_addon.core.evaluation.metrics import psnr
+from roomrecon_addon.core.plane2image.cameras import (bake_quad, orthographic_view, plane_labels,
+                                                      srgb_from_linear)
 from roomrecon_addon.core.plane_frames import PlaneFrame, layout_plane_frames
-from roomrecon_addon.core.plane_geometry import plane_uvs
+from roomrecon_addon.core.export.plane_geometry import plane_uvs
 
 #: The small sample scan's ground truth resolution.
 PIXELS_PER_METRE = 100.0

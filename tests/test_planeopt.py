@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 
 from roomrecon_addon.core.errors import RoomReconError
-from roomrecon_addon.core.image_sampling import sample_bilinear
+from roomrecon_addon.core.texturing.image_sampling import sample_bilinear
 from roomrecon_addon.core.layout import layout_from_corners
-from roomrecon_addon.core.metrics import psnr
+from roomrecon_addon.core.evaluation.metrics import psnr
 from roomrecon_addon.core.plane_frames import layout_plane_frames
 from roomrecon_addon.core.scan import DepthSource, Frame
 from roomrecon_addon.core.simulation.capture import base_intrinsics, rotation_about
 from roomrecon_addon.core.simulation.trajectory import looking_at
-from roomrecon_addon.core.texturing.planeopt import PlaneOptSettings, plane_texel_texture
-from roomrecon_addon.core.texturing.projection import plane_image
+from roomrecon_addon.core.texturing.baselines.planeopt import PlaneOptSettings, plane_texel_texture
+from roomrecon_addon.core.texturing.plane_lookup import plane_image
 from roomrecon_addon.core.triangle_mesh import TriangleMesh, concatenate
 
 K = base_intrinsics(320, 240, 70.0)
@@ -328,7 +328,8 @@ def test_the_sample_room_is_textured_nearly_everywhere_and_near_its_true_planes(
     furniture) come clearly closer to the true planes with the pose optimisation than
     without; a wrong texel mapping scores about 19 dB here."""
     pytest.importorskip("open3d")
-    from roomrecon_addon.core.frame_sampling import frame_blurriness, sample_sharp_frames
+    from roomrecon_addon.core.capture_plan.frame_sampling import (frame_blurriness,
+                                                                  sample_sharp_frames)
 
     scan, processed = small_sample_processed
     combined = processed.combined

@@ -210,7 +210,7 @@ def test_floor_and_ceiling_samples_register_to_the_issue_target(small_sample_sca
     ceiling and the two walls. From the default drift (1 cm, 0.2 degrees) they land within
     3 mm and 0.05 degrees of the truth."""
     from roomrecon_addon.blender.simulated_scan import recapture
-    from roomrecon_addon.core.capture_plan import plan_capture, write_plan
+    from roomrecon_addon.core.capture_plan.plan import plan_capture, write_plan
     from roomrecon_addon.core.simulation.capture import RecaptureSettings
 
     scan = load_scan(small_sample_scan)

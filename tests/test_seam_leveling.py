@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from roomrecon_addon.core.image_sampling import sample_bilinear
+from roomrecon_addon.core.texturing.image_sampling import sample_bilinear
 from roomrecon_addon.core.scan import Frame
 from roomrecon_addon.core.simulation.capture import base_intrinsics
 from roomrecon_addon.core.simulation.trajectory import looking_at

@@ -11,7 +11,7 @@ import pytest
 
 from roomrecon_addon.core.errors import ScanFormatError
 from roomrecon_addon.core.formats import load_scan
-from roomrecon_addon.core.metrics import blur, psnr
+from roomrecon_addon.core.evaluation.metrics import blur, psnr
 from roomrecon_addon.core.plane_frames import layout_plane_frames
 from roomrecon_addon.core.simulation.capture import MIN_BLUR_PX, CaptureSettings, RecaptureSettings
 from roomrecon_addon.core.simulation.geometry import room_geometry

@@ -13,7 +13,7 @@ def test_texture_operator_builds_m_textured_with_atlas_materials(addon, small_sa
     assert bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan)) == {"FINISHED"}
     assert bpy.ops.roomrecon.process_mesh() == {"FINISHED"}
     assert bpy.ops.roomrecon.plan_capture() == {"FINISHED"}
-    from roomrecon_addon.blender.capture_planning import guides_collection, mark_captured
+    from roomrecon_addon.blender.capture_plan import guides_collection, mark_captured
 
     guides = guides_collection()
     mark_captured(bpy.data.objects["Target_00"])

@@ -108,8 +108,8 @@ def test_chart_alignment_undoes_a_small_pose_error(tmp_path):
 def test_vertex_colours_bake_into_an_atlas_that_reproduces_them():
     """Each face's cell interpolates its vertex colours linearly: a colour that is linear in
     position comes back exactly from the atlas through the UVs."""
-    from roomrecon_addon.core.texturing.colormap import vertex_colour_atlas
-    from roomrecon_addon.core.texturing.projection import plane_image
+    from roomrecon_addon.core.texturing.baselines.colormap import vertex_colour_atlas
+    from roomrecon_addon.core.texturing.plane_lookup import plane_image
 
     mesh = wall(cells=6)
     colours = np.stack([0.1 + 0.4 * mesh.vertices[:, 1], 0.2 + 0.3 * mesh.vertices[:, 2],
@@ -131,7 +131,7 @@ def test_vertex_colours_bake_into_an_atlas_that_reproduces_them():
 def test_a_textured_wall_rendered_from_its_photo_pose_gives_the_photo_back(tmp_path):
     """Local evaluation's renderer: the atlas seen through the camera that made it shows what
     that camera saw, and the depth is the distance along the optical axis."""
-    from roomrecon_addon.core.metrics import psnr
+    from roomrecon_addon.core.evaluation.metrics import psnr
     from roomrecon_addon.core.texturing.atlas import build_atlas
     from roomrecon_addon.core.texturing.view_rendering import render_view
 

@@ -40,9 +40,9 @@ def selection_and_truth(small_sample_scan, processed):
 def exact_photos(small_sample_scan, processed, tmp_path_factory):
     """One sharp photo per planned sub-plane, with exact poses (placement noise only),
     rendered from textures at 200 px/m (finer than the scan's 100 px/m truth)."""
-    from roomrecon_addon.blender.capture_planning import bvh_line_of_sight
+    from roomrecon_addon.blender.capture_plan import bvh_line_of_sight
     from roomrecon_addon.blender.simulated_scan import recapture
-    from roomrecon_addon.core.capture_plan import plan_capture, write_plan
+    from roomrecon_addon.core.capture_plan.plan import plan_capture, write_plan
     from roomrecon_addon.core.simulation.capture import RecaptureSettings
 
     scan, result = processed
@@ -96,11 +96,11 @@ def test_with_exact_poses_and_a_sharp_photo_per_wall_each_wall_reproduces_its_tr
     simulator says furniture stands close in front of it."""
     import cv2
 
-    from roomrecon_addon.core.metrics import psnr
+    from roomrecon_addon.core.evaluation.metrics import psnr
     from roomrecon_addon.core.plane_frames import layout_plane_frames
     from roomrecon_addon.core.settings import TexturingSettings
     from roomrecon_addon.core.texturing.pipeline import texture_mesh
-    from roomrecon_addon.core.texturing.projection import plane_image
+    from roomrecon_addon.core.texturing.plane_lookup import plane_image
 
     scan, result = processed
     combined = result.combined

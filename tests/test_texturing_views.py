@@ -147,10 +147,10 @@ def test_plane_images_from_the_atlas_reproduce_what_the_camera_saw(tmp_path):
     """A camera photographs a smooth pattern on a wall; the wall's plane image looked up in
     the atlas through the faces' UVs gives the pattern again."""
     from roomrecon_addon.core.layout import layout_from_corners
-    from roomrecon_addon.core.metrics import psnr
+    from roomrecon_addon.core.evaluation.metrics import psnr
     from roomrecon_addon.core.plane_frames import layout_plane_frames
     from roomrecon_addon.core.texturing.atlas import build_atlas
-    from roomrecon_addon.core.texturing.projection import plane_image
+    from roomrecon_addon.core.texturing.plane_lookup import plane_image
     from roomrecon_addon.core.texturing.views import load_rgb
 
     layout = layout_from_corners([[0, 0], [0, 2], [2, 2], [2, 0]], 0.0, 2.0)
@@ -183,7 +183,7 @@ def test_plane_images_from_the_atlas_reproduce_what_the_camera_saw(tmp_path):
 
 def test_an_atlas_holds_one_patch_per_view_region_and_maps_faces_back(tmp_path):
     """Two views split a wall; each face's UVs in the atlas sample what its view saw."""
-    from roomrecon_addon.core.image_sampling import sample_bilinear
+    from roomrecon_addon.core.texturing.image_sampling import sample_bilinear
     from roomrecon_addon.core.texturing.atlas import build_atlas, texture_patches
     from roomrecon_addon.core.texturing.views import load_rgb
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..core import conventions
 from ..core.errors import ScanFormatError
-from ..core.mesh_processing import OBJECT_LABEL
+from ..core.mesh_processing.process import OBJECT_LABEL
 from ..core.triangle_mesh import TriangleMesh, concatenate
 from .datablocks import remove_created_since, snapshot
 from .scene_reading import object_triangles

@@ -15,10 +15,11 @@ import numpy as np
 from mathutils.geometry import delaunay_2d_cdt
 
 from ..core.errors import ScanFormatError
-from ..core.mesh_processing import (OBJECT_LABEL, MeshProcessingResult, MeshProcessingSettings,
-                                    check_original, original_mesh, process_mesh)
+from ..core.mesh_processing.process import (OBJECT_LABEL, MeshProcessingResult,
+                                            MeshProcessingSettings, check_original, original_mesh,
+                                            process_mesh)
 from ..core.scan import Scan
-from ..core.timing import StepClock
+from ..core.pipeline.timing import StepClock
 from .datablocks import undone_on_error
 from .mesh_io import mesh_object, read_mesh_file
 from .scene_building import new_collection, replace_collection, roomrecon_collection
@@ -54,13 +55,13 @@ def mesh_processing_work(scan: Scan, settings: MeshProcessingSettings, clock: St
         raise ScanFormatError(scan.root, "mesh processing needs a layout, and the scan has none")
     own = None
     if scan.mesh_path is not None:
-        with clock.step("capture"):
+        with clock.step("fusion"):
             own = original_mesh(scan, settings.fusion, read_mesh_file)
 
     def work(progress: Callable[[float, str], None]) -> MeshProcessingResult:
         original = own
         if original is None:
-            with clock.step("capture"):
+            with clock.step("fusion"):
                 original = original_mesh(scan, settings.fusion, read_mesh_file, progress)
         warnings = check_original(original, scan.layout, str(scan.mesh_path or scan.root))
         progress(0.8, "Filtering and remeshing")

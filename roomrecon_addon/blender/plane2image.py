@@ -26,11 +26,11 @@ import numpy as np
 from ..core import conventions
 from ..core.errors import RoomReconError
 from ..core.layout import Layout
-from ..core.lazy_import import lazy_module
-from ..core.plane2image import (ENGINES, bake_quad, orthographic_view, plane_labels,
-                                srgb_from_linear)
+from ..core.pipeline.lazy_import import lazy_module
+from ..core.plane2image.cameras import (ENGINES, bake_quad, orthographic_view, plane_labels,
+                                        srgb_from_linear)
 from ..core.plane_frames import PIXELS_PER_METRE, PlaneFrame, layout_plane_frames
-from ..core.timing import StepClock
+from ..core.pipeline.timing import StepClock
 from .datablocks import remove_created_since, snapshot, undone_on_error
 from .plane_images import image_pixels, new_plane_image, plane_image_from_file
 from .simulation import quiet_stdout

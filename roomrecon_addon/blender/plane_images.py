@@ -14,7 +14,7 @@ import bpy
 import numpy as np
 
 from ..core.errors import RoomReconError, ScanFormatError
-from ..core.plane2image import srgb_from_linear
+from ..core.plane2image.cameras import srgb_from_linear
 from ..core.plane_frames import PIXELS_PER_METRE
 
 PLANE_IMAGE_PREFIX = "RR plane "

@@ -9,7 +9,7 @@ import bpy
 import numpy as np
 
 from ..core import conventions
-from ..core.camera_model import blender_camera_settings
+from ..core.formats.blender_lens import blender_camera_settings
 from ..core.layout import Layout, Wall
 from ..core.layout_geometry import floor_outline
 from ..core.scan import Frame

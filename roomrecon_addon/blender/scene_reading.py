@@ -5,7 +5,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from ..core.mesh_processing import OBJECT_LABEL
+from ..core.mesh_processing.process import OBJECT_LABEL
 from ..core.triangle_mesh import TriangleMesh
 
 

@@ -17,8 +17,8 @@ import bpy
 import numpy as np
 
 from ..core import conventions
-from ..core.camera_model import blender_camera_settings
-from ..core.lazy_import import lazy_module
+from ..core.formats.blender_lens import blender_camera_settings
+from ..core.pipeline.lazy_import import lazy_module
 from ..core.scan import Intrinsics
 from ..core.simulation.appearance import PlaneAppearance, irradiance
 from ..core.simulation.geometry import Box, RoomGeometry

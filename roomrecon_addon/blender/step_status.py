@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import bpy
 
-from ..core import pipeline_steps
-from ..core.pipeline_steps import STEPS
+from ..core.pipeline import steps as pipeline_steps
+from ..core.pipeline.steps import STEPS
 
 
 def step_states(scene: bpy.types.Scene) -> dict[str, str]:

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .layout import Layout
-from .mbb import MinimumBoundingBox, layout_bounding_box
+from .mesh_processing.mbb import MinimumBoundingBox, layout_bounding_box
 
 #: The paper's Plane2Image resolution.
 PIXELS_PER_METRE = 500.0

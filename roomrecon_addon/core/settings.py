@@ -56,10 +56,10 @@ class MeshSettings:
 
     def processing(self):
         """The typed settings of the core mesh-processing functions."""
-        from .fusion import FusionSettings
-        from .mesh_filtering import FilterSettings
-        from .mesh_processing import MeshProcessingSettings
-        from .remeshing import RemeshSettings
+        from .mesh_processing.fusion import FusionSettings
+        from .mesh_processing.filtering import FilterSettings
+        from .mesh_processing.process import MeshProcessingSettings
+        from .mesh_processing.remeshing import RemeshSettings
 
         return MeshProcessingSettings(
             FusionSettings(self.voxel_size, self.truncation_voxels, self.depth_max,
@@ -91,7 +91,7 @@ class AcquisitionSettings:
 
     def plan(self):
         """The core PlanSettings."""
-        from .capture_plan import PlanSettings
+        from .capture_plan.plan import PlanSettings
 
         return PlanSettings(self.margin, self.max_distance, self.min_subplane_m,
                             self.wall_clearance_m, self.eye_height_m, self.full_floor_ceiling,
@@ -99,14 +99,14 @@ class AcquisitionSettings:
 
     def sampling(self):
         """The core SamplingSettings for C_sampled."""
-        from .frame_sampling import SamplingSettings
+        from .capture_plan.frame_sampling import SamplingSettings
 
         return SamplingSettings(self.sample_window, self.sample_min_translation_m,
                                 self.sample_min_rotation_deg)
 
     def assignment(self):
         """The core AssignmentSettings for C_recaptured."""
-        from .recapture import AssignmentSettings
+        from .capture_plan.photo_assignment import AssignmentSettings
 
         return AssignmentSettings(self.max_offset_m, self.max_angle_deg)
 

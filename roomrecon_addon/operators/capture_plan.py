@@ -1,29 +1,24 @@
 """Texture image acquisition operators: plan the capture, show or hide its guides, mark
 targets as captured, and assign a folder of photos taken along the plan."""
 
-from pathlib import Path
-
 import bpy
 
-from ..blender.capture_planning import (guides_collection, mark_captured, run_acquisition,
-                                        set_guides_visible)
-from ..blender.scan_import import read_scan
-from ..blender.scene_reading import filtered_objects
-from ..core.errors import RoomReconError
-from ..core.timing import StepClock
+from ..blender.capture_plan import guides_collection, mark_captured, set_guides_visible
+from ..blender.pipeline import prepare_scene_step
+from ..core.pipeline.timing import StepClock
 from .progress import run_step
 
 
-def _acquire(operator, context, photos: Path | None) -> set:
-    """Plan (and assign photos) for the imported scan; report what came of it."""
+def _acquire(operator, context) -> set:
+    """The pipeline's capture step for the imported scan (with the assigned photos, if any);
+    report what came of it."""
     props = context.scene.roomrecon
 
     def work(progress):
-        scan = read_scan(Path(props.scan_path), props.import_settings())
-        if scan.layout is None:
-            raise RoomReconError(f"{props.scan_path}: the scan has no layout to plan against")
-        return run_acquisition(context.scene, scan, props.capture.to_settings(), StepClock(),
-                               filtered_objects(), photos, progress)
+        prepared = prepare_scene_step("capture", context.scene, StepClock())
+        result = prepared.work(progress)
+        prepared.apply(result)
+        return result
 
     result = run_step(operator, context, work)
     if result is None:
@@ -50,7 +45,7 @@ class ROOMRECON_OT_plan_capture(bpy.types.Operator):
         return bool(context.scene.roomrecon.scan_path)
 
     def execute(self, context):
-        return _acquire(self, context, None)
+        return _acquire(self, context)
 
 
 class ROOMRECON_OT_assign_photos(bpy.types.Operator):
@@ -73,7 +68,7 @@ class ROOMRECON_OT_assign_photos(bpy.types.Operator):
 
     def execute(self, context):
         context.scene.roomrecon.recaptured_path = self.directory
-        return _acquire(self, context, Path(bpy.path.abspath(self.directory)))
+        return _acquire(self, context)
 
 
 class ROOMRECON_OT_toggle_capture_guides(bpy.types.Operator):

@@ -6,9 +6,9 @@ from pathlib import Path
 import bpy
 from bpy_extras.io_utils import ExportHelper
 
-from ..blender.gltf_export import export_room
+from ..blender.export import export_room
 from ..blender.revert import PLANES_COLLECTION, revert_layout, scene_plane_images
-from ..blender.scan_import import read_scan, resolve_scan_path
+from ..blender.pipeline import scene_scan
 from ..core.errors import RoomReconError
 from .progress import run_step
 
@@ -41,7 +41,7 @@ class ROOMRECON_OT_revert_planes(bpy.types.Operator):
         props = context.scene.roomrecon
 
         def work(progress):
-            layout = read_scan(resolve_scan_path(props.scan_path), props.import_settings()).layout
+            layout = scene_scan(context.scene).layout
             if layout is None:
                 raise RoomReconError(f"{props.scan_path}: the scan has no layout to revert")
             images = scene_plane_images(layout)

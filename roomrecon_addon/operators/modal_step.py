@@ -4,9 +4,11 @@ From scripts, Run All and background mode the step runs straight through."""
 
 import bpy
 
+from ..blender.pipeline import forget_scene_states, prepare_scene_step
 from ..blender.step_status import mark_failed, mark_finished
-from ..core.background_work import BackgroundWork, Cancelled
+from ..core.pipeline.background_work import BackgroundWork, Cancelled
 from ..core.errors import RoomReconError
+from ..core.pipeline.timing import StepClock
 from .progress import run_step
 
 
@@ -51,8 +53,10 @@ def stop_modal(operator, context) -> None:
 
 @bpy.app.handlers.persistent
 def _forget_running(*args) -> None:
-    """Loading a file ends the modal operators without telling them."""
+    """Loading a file ends the modal operators without telling them, and the pipeline's
+    results kept in memory belong to the old file."""
     _running.clear()
+    forget_scene_states()
 
 
 def register() -> None:
@@ -72,12 +76,22 @@ def modal_wanted(context) -> bool:
 
 
 class ModalStep:
-    """Mixin for an Operator. Subclasses define `step` (its pipeline step), `prepare(context,
-    progress)` (main thread: read the scene; returns the work, a callable of progress that
+    """Mixin for an Operator of a pipeline step (`step`, a name of core.pipeline_steps):
+    `prepare(context, progress)` (main thread: returns the work, a callable of progress that
     makes no bpy calls), `apply(context, result)` (main thread: show the result) and
-    `report_result(context, result)`."""
+    `report_result(context, result)`. By default the step is the pipeline's own
+    (blender.pipeline), with the N-panel's settings."""
 
     step = ""
+
+    def prepare(self, context, progress):
+        """The step's work, prepared by the pipeline on the scene's state."""
+        self._clock = StepClock()
+        self._prepared = prepare_scene_step(self.step, context.scene, self._clock)
+        return self._prepared.work
+
+    def apply(self, context, result) -> None:
+        self._prepared.apply(result)
 
     def execute(self, context):
         def work(progress):

@@ -1,13 +1,11 @@
 """roomrecon.plane_to_image: Plane2Image, one image per wall, floor and ceiling of M_textured,
 rendered or baked orthographically."""
 
-from pathlib import Path
-
 import bpy
 
 from ..blender.plane2image import plane_image_steps, textured_object
 from ..blender.step_status import mark_failed, mark_finished
-from ..blender.scan_import import read_scan
+from ..blender.pipeline import scene_scan
 from ..core.errors import RoomReconError
 from ..core.plane_frames import PIXELS_PER_METRE, layout_plane_frames
 from .modal_step import modal_wanted, refused_while_busy, start_modal, stop_modal
@@ -48,7 +46,7 @@ class ROOMRECON_OT_plane_to_image(bpy.types.Operator):
         textured = textured_object()
         if not props.scan_path:
             raise RoomReconError("Plane2Image needs the scan's layout: import a scan first")
-        scan = read_scan(Path(props.scan_path), props.import_settings())
+        scan = scene_scan(context.scene)
         if scan.layout is None:
             raise RoomReconError(f"{props.scan_path}: the scan has no layout")
         frames = layout_plane_frames(scan.layout)

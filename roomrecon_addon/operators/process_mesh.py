@@ -2,13 +2,8 @@
 M_combined with semantic labels, for the imported scan. In the UI fusion, filtering and
 remeshing run in a worker thread (see modal_step)."""
 
-from pathlib import Path
-
 import bpy
 
-from ..blender.mesh_processing import mesh_processing_work, show_mesh_processing
-from ..blender.scan_import import read_scan
-from ..core.timing import StepClock
 from .modal_step import ModalStep
 
 
@@ -24,17 +19,6 @@ class ROOMRECON_OT_process_mesh(ModalStep, bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         return bool(context.scene.roomrecon.scan_path)
-
-    def prepare(self, context, progress):
-        """Read the scan (and its own mesh, with Blender's importer); the processing to run."""
-        props = context.scene.roomrecon
-        self._settings = props.mesh.to_settings()
-        self._clock = StepClock()
-        self._scan = read_scan(Path(props.scan_path), props.import_settings())
-        return mesh_processing_work(self._scan, self._settings.processing(), self._clock)
-
-    def apply(self, context, result) -> None:
-        show_mesh_processing(context.scene, self._scan, result, self._settings.separate_objects)
 
     def report_result(self, context, result) -> None:
         props = context.scene.roomrecon

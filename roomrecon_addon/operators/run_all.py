@@ -7,14 +7,8 @@ from pathlib import Path
 import bpy
 
 from ..blender.step_status import step_states
-from ..core.pipeline_steps import STEPS, to_run
+from ..core.pipeline.steps import STEPS, pipeline_step, to_run
 from .modal_step import modal_wanted, refused_while_busy, start_modal, stop_modal
-
-#: The operators that make up each step when run in order.
-STEP_OPERATORS = {"import": ("import_scan",), "mesh": ("process_mesh",),
-                  "capture": ("plan_capture",), "texturing": ("texture",),
-                  "plane2image": ("plane_to_image",), "post_texturing": ("inpaint_all_planes",),
-                  "export": ("revert_planes", "export_room")}
 
 
 #: What a step's operator needs when its poll refuses to run.
@@ -33,7 +27,7 @@ def default_export_path(scan_path: str) -> Path:
 def run_step_operators(context, step: str) -> str:
     """Run one step's operators; why one of them did not finish, or "" when all did."""
     props = context.scene.roomrecon
-    for name in STEP_OPERATORS[step]:
+    for name in pipeline_step(step).operators:
         operator = getattr(bpy.ops.roomrecon, name)
         arguments = {}
         if name == "import_scan":

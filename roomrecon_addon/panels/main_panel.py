@@ -2,7 +2,7 @@
 
 import bpy
 
-from ..core.pipeline_steps import DONE, FAILED, STALE
+from ..core.pipeline.steps import DONE, FAILED, STALE
 
 _STATE_LOOK = {DONE: ("Done", "CHECKMARK"), STALE: ("Stale: an earlier step or a setting "
                                                     "changed", "TIME"),

@@ -5,7 +5,7 @@ import dataclasses
 import bpy
 
 from ..blender.step_status import mark_settings_changed
-from ..core.pipeline_steps import STATES, STEPS
+from ..core.pipeline.steps import STATES, STEPS
 from ..core.settings import (AcquisitionSettings, ImportSettings, MeshSettings,
                              Plane2ImageSettings, TexturingSettings)
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import RoomReconError
-from ..image_sampling import sample_bilinear
+from ..texturing.image_sampling import sample_bilinear
 from ..plane_frames import PIXELS_PER_METRE, PlaneFrame
 
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..lazy_import import lazy_module
+from ..pipeline.lazy_import import lazy_module
 from ..plane_frames import PlaneFrame
 from .geometry import RoomGeometry, hit_box
 from .room import Room

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..lazy_import import lazy_module
+from ..pipeline.lazy_import import lazy_module
 from ..scan import Intrinsics
 from .geometry import RoomGeometry
 from .trajectory import Walk

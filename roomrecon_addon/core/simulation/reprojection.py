@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..image_sampling import sample_bilinear
+from ..texturing.image_sampling import sample_bilinear
 from ..plane_frames import PIXELS_PER_METRE, PlaneFrame
 from ..scan import Intrinsics
 from .capture import pixel_rays

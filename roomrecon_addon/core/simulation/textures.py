@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ScanFormatError
-from ..image_sampling import sample_bilinear
+from ..texturing.image_sampling import sample_bilinear
 
 PATTERNS = ("paint", "tiles", "planks", "brick", "gravel", "grass", "checker")
 SKIMAGE_TEXTURES = ("brick", "gravel", "grass")

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..image_sampling import sample_bilinear
-from ..lazy_import import lazy_module
+from .image_sampling import sample_bilinear
+from ..pipeline.lazy_import import lazy_module
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh, face_adjacency
 from .atlas import texture_patches

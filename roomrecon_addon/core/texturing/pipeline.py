@@ -16,7 +16,7 @@ from ..errors import RoomReconError
 from ..layout import Layout
 from ..scan import Frame
 from ..settings import TexturingSettings
-from ..timing import StepClock
+from ..pipeline.timing import StepClock
 from ..triangle_mesh import TriangleMesh
 from .atlas import TextureAtlas, build_atlas
 from .view_selection import SelectionSettings, ViewSelection, select_face_views
@@ -93,14 +93,14 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
             progress(0.0, f"Reading {len(photos)} photos")
             images = read_rgb8_images(photos)
     if settings.method == "colormapopt":
-        from .colormap import colour_map_texture
+        from .baselines.colormap import colour_map_texture
 
         with clock.step("colormapopt"):
             textured, atlas = colour_map_texture(mesh, photos, settings, progress)
         return TexturingResult(settings.method, textured, atlas, photos, None, pose_changes,
                                clock.timings_ms)
     if settings.method == "planeopt":
-        from .planeopt import PlaneOptSettings, plane_texel_texture
+        from .baselines.planeopt import PlaneOptSettings, plane_texel_texture
 
         with clock.step("planeopt"):
             options = PlaneOptSettings(texel_m=settings.planeopt_texel_m,

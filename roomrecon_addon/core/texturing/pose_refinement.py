@@ -34,8 +34,8 @@ import numpy as np
 
 from ..errors import ScanFormatError
 from ..layout import Layout
-from ..lazy_import import lazy_module
-from ..parallel import parallel_map, single_threaded_blas
+from ..pipeline.lazy_import import lazy_module
+from ..pipeline.parallel import parallel_map, single_threaded_blas
 from ..plane_frames import layout_plane_frames
 from ..scan import Frame
 

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..image_sampling import sample_bilinear
-from ..lazy_import import lazy_module
+from .image_sampling import sample_bilinear
+from ..pipeline.lazy_import import lazy_module
 from ..triangle_mesh import TriangleMesh
 from .atlas import PADDING_PX, TextureAtlas
 

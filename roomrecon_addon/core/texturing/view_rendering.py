@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..image_sampling import sample_bilinear
+from .image_sampling import sample_bilinear
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh
 from .atlas import TextureAtlas

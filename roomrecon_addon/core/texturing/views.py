@@ -17,9 +17,9 @@ from typing import Callable
 import numpy as np
 
 from ..errors import ScanFormatError
-from ..image_sampling import sample_bilinear
-from ..lazy_import import lazy_module
-from ..parallel import parallel_map
+from .image_sampling import sample_bilinear
+from ..pipeline.lazy_import import lazy_module
+from ..pipeline.parallel import parallel_map
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh
 

@@ -1,0 +1,68 @@
+"""Blurriness per frame and C_sampled, the baseline's frame selection (paper section 4.1).
+
+Blurriness is Crete et al.'s metric (skimage.measure.blur_effect) on a grey image
+downscaled to at most DOWNSCALED_WIDTH pixels across, for speed. C_sampled keeps the
+sharpest frame of every 4 consecutive ones, plus any of the other three whose pose differs
+significantly from the kept frame's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ScanFormatError
+from ..pipeline.lazy_import import lazy_module
+from ..scan import Frame
+
+cv2 = lazy_module("cv2", "opencv-python-headless")
+
+DOWNSCALED_WIDTH = 320
+
+
+@dataclass(frozen=True)
+class SamplingSettings:
+    """C_sampled: window size and what counts as a significantly different pose."""
+
+    window: int = 4
+    min_translation_m: float = 0.3
+    min_rotation_deg: float = 20.0
+
+
+def frame_blurriness(frame: Frame, width: int = DOWNSCALED_WIDTH) -> float:
+    """Crete blur (0 sharp .. 1 blurry) of a frame's image, on a downscaled grey copy."""
+    from skimage.measure import blur_effect
+
+    image = cv2.imread(str(frame.image_path), cv2.IMREAD_GRAYSCALE)
+    if image is None:
+        raise ScanFormatError(frame.image_path, "image is missing or unreadable")
+    if image.shape[1] > width:
+        height = int(round(image.shape[0] * width / image.shape[1]))
+        image = cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
+    return float(blur_effect(image.astype(np.float64) / 255.0))
+
+
+def rotation_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """The angle between two camera orientations."""
+    cosine = (np.trace(a[:3, :3] @ b[:3, :3].T) - 1) / 2
+    return float(np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0))))
+
+
+def sample_sharp_frames(frames: list[Frame], blurriness: list[float],
+                        settings: SamplingSettings = SamplingSettings()) -> list[int]:
+    """Indices of C_sampled: the sharpest of each window, and window-mates far from it."""
+    chosen = []
+    for start in range(0, len(frames), settings.window):
+        window = list(range(start, min(start + settings.window, len(frames))))
+        best = min(window, key=lambda i: blurriness[i])
+        chosen.append(best)
+        reference = frames[best].camera_to_world
+        for other in window:
+            if other == best:
+                continue
+            moved = np.linalg.norm(frames[other].camera_center - reference[:3, 3])
+            turned = rotation_angle_deg(frames[other].camera_to_world, reference)
+            if moved > settings.min_translation_m or turned > settings.min_rotation_deg:
+                chosen.append(other)
+    return sorted(chosen)

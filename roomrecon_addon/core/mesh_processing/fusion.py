@@ -1,0 +1,86 @@
+"""TSDF fusion of a scan's depth maps into M_original, then QEM simplification.
+
+Open3D's tensor VoxelBlockGrid integrates each depth map at its pose (the legacy
+ScalableTSDFVolume gave no triangles on real ARKit data here). Garland-Heckbert quadric
+decimation then halves the face count, as in the paper.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ..errors import MissingDependencyError, RoomReconError
+from ..scan import Frame
+from ..triangle_mesh import TriangleMesh
+
+
+@dataclass(frozen=True)
+class FusionSettings:
+    """The paper's capture parameters: 20 mm voxels, meshes simplified to 50 % of faces."""
+
+    voxel_size: float = 0.02
+    truncation_voxels: float = 4.0
+    depth_max: float = 4.0
+    simplify_ratio: float = 0.5
+    block_count: int = 60000
+
+
+def _open3d():
+    try:
+        import open3d
+    except ImportError as error:
+        raise MissingDependencyError(f"TSDF fusion needs open3d ({error}); install open3d==0.20.0 "
+                                     "(and the system library libusb-1.0)") from None
+    return open3d
+
+
+def fuse_depth(frames: list[Frame], settings: FusionSettings = FusionSettings(),
+               progress: Callable[[float, str], None] = lambda f, t: None) -> TriangleMesh:
+    """Integrate every frame's depth at its pose and extract the zero-level surface."""
+    o3d = _open3d()
+    with_depth = [f for f in frames if f.depth is not None]
+    if not with_depth:
+        raise RoomReconError("TSDF fusion needs depth maps, and the scan has none")
+    device = o3d.core.Device("CPU:0")
+    grid = o3d.t.geometry.VoxelBlockGrid(
+        attr_names=("tsdf", "weight"), attr_dtypes=(o3d.core.float32, o3d.core.float32),
+        attr_channels=((1), (1)), voxel_size=settings.voxel_size, block_resolution=16,
+        block_count=settings.block_count, device=device)
+    for number, frame in enumerate(with_depth):
+        progress(number / len(with_depth), f"Fusing {frame.name}")
+        depth = o3d.t.geometry.Image(o3d.core.Tensor(frame.load_depth(), device=device))
+        k = frame.depth_camera()
+        intrinsic = o3d.core.Tensor(k.matrix, o3d.core.float64)
+        extrinsic = o3d.core.Tensor(np.linalg.inv(frame.camera_to_world), o3d.core.float64)
+        blocks = grid.compute_unique_block_coordinates(depth, intrinsic, extrinsic, 1.0,
+                                                       settings.depth_max,
+                                                       settings.truncation_voxels)
+        grid.integrate(blocks, depth, intrinsic, extrinsic, 1.0, settings.depth_max,
+                       settings.truncation_voxels)
+    mesh = grid.extract_triangle_mesh().to_legacy()
+    return TriangleMesh(np.asarray(mesh.vertices, dtype=np.float64),
+                        np.asarray(mesh.triangles, dtype=np.int64))
+
+
+def simplify(mesh: TriangleMesh, ratio: float) -> TriangleMesh:
+    """Garland-Heckbert quadric decimation to `ratio` of the faces."""
+    o3d = _open3d()
+    legacy = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(mesh.vertices),
+                                       o3d.utility.Vector3iVector(mesh.faces.astype(np.int32)))
+    target = max(4, int(round(mesh.face_count * ratio)))
+    simplified = legacy.simplify_quadric_decimation(target_number_of_triangles=target)
+    simplified.remove_unreferenced_vertices()
+    return TriangleMesh(np.asarray(simplified.vertices, dtype=np.float64),
+                        np.asarray(simplified.triangles, dtype=np.int64))
+
+
+def fused_mesh(frames: list[Frame], settings: FusionSettings = FusionSettings(),
+               progress: Callable[[float, str], None] = lambda f, t: None) -> TriangleMesh:
+    """M_original from depth: fusion, then simplification to `simplify_ratio` of the faces."""
+    mesh = fuse_depth(frames, settings, progress)
+    if mesh.face_count == 0:
+        raise RoomReconError("TSDF fusion produced no surface: check the depth maps and poses")
+    return simplify(mesh, settings.simplify_ratio) if settings.simplify_ratio < 1 else mesh

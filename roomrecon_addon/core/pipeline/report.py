@@ -1,0 +1,48 @@
+"""The sections each pipeline step adds to report.json, from its result."""
+
+from __future__ import annotations
+
+from ..mesh_processing.plane_agreement import plane_agreement
+
+
+def scan_summary(scan) -> dict:
+    """The report's "scan" section."""
+    layout = scan.layout
+    return {"path": str(scan.root.resolve()), "format": scan.format,
+            "frames": len(scan.frames), "walls": len(layout.walls) if layout else 0,
+            "closed": bool(layout and layout.closed),
+            "floor_height": layout.floor_height if layout else None,
+            "ceiling_height": layout.ceiling_height if layout else None,
+            "openings": len(layout.openings()) if layout else 0,
+            "warnings": list(scan.warnings)}
+
+
+def mesh_summary(result, layout) -> dict:
+    """The report's "mesh" section, with how well M_original agrees with each plane."""
+    return {"original_faces": result.original.face_count, "filtering": result.filter_counts,
+            "plane_agreement": plane_agreement(result.original, layout),
+            "layout_faces": result.layout_mesh.face_count,
+            "combined_faces": result.combined.face_count, "closed": result.loop.closed,
+            "mbb": {"center": result.mbb.center.tolist(), "width": result.mbb.width,
+                    "height": result.mbb.height, "align": result.mbb.align.tolist()},
+            "warnings": result.warnings}
+
+
+def capture_summary(result, frame_count: int, blur_ms: float) -> dict:
+    """The report's "capture" section: plan, C_sampled, C_recaptured and coverage."""
+    flags: dict[str, int] = {}
+    for subplane in result.plan.subplanes:
+        for flag in subplane.flags:
+            flags[flag] = flags.get(flag, 0) + 1
+
+    def mean(values) -> float | None:
+        return float(sum(values) / len(values)) if values else None
+
+    return {"subplanes": len(result.plan.subplanes), "flags": flags,
+            "walk_length_m": result.plan.walk_length_m, "source": result.source,
+            "sampled": len(result.sampled), "recaptured": len(result.recaptured),
+            "blur": {"original_mean": mean(result.blurriness),
+                     "sampled_mean": mean([result.blurriness[i] for i in result.sampled]),
+                     "recaptured_mean": mean(result.recaptured_blurriness)},
+            "blur_ms_per_frame": blur_ms / frame_count if frame_count else None,
+            "coverage": result.coverage}

@@ -1,0 +1,77 @@
+"""roomrecon.import_scan: pick a scan folder or layout file and show it in the scene."""
+
+from pathlib import Path
+
+import bpy
+from bpy_extras.io_utils import ImportHelper
+
+from ..blender.pipeline import RunOptions, prepare_step, scene_settings, scene_state
+from ..core.settings import ImportSettings
+from ..core.pipeline.timing import StepClock
+from ..panels.properties import ImportSettingsProperties
+from .progress import run_step
+
+
+class ROOMRECON_OT_import_scan(ImportSettingsProperties, bpy.types.Operator, ImportHelper):
+    """Import a scan (RoomRecon, ARKit, nerfstudio, ScanNet, 7-Scenes) or a RoomPlan layout"""
+
+    bl_idname = "roomrecon.import_scan"
+    bl_label = "Import Scan"
+    step = "import"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filter_glob: bpy.props.StringProperty(default="*.json;*.usdz", options={"HIDDEN"})
+    filter_folder: bpy.props.BoolProperty(default=True, options={"HIDDEN"})
+
+    def invoke(self, context, event):
+        self._take_scene_settings(context.scene.roomrecon)
+        return ImportHelper.invoke(self, context, event)
+
+    def execute(self, context):
+        self._take_scene_settings(context.scene.roomrecon)
+        settings = self.import_settings()
+        scan = run_step(self, context, lambda progress: self._import(context.scene, settings,
+                                                                     progress))
+        if scan is None:
+            return {"CANCELLED"}
+        self._store(context.scene.roomrecon, scan, settings)
+        for warning in scan.warnings:
+            self.report({"WARNING"}, warning)
+        self.report({"INFO"}, context.scene.roomrecon.import_status)
+        return {"FINISHED"}
+
+    def _import(self, scene, settings: ImportSettings, progress):
+        """The pipeline's import step: the scene's earlier results are forgotten."""
+        everything = scene_settings(scene)
+        everything.import_ = settings
+        prepared = prepare_step("import", scene, scene_state(scene), everything, StepClock(),
+                                RunOptions(Path(self.filepath)))
+        scan = prepared.work(progress)
+        prepared.apply(scan)
+        return scan
+
+    def _take_scene_settings(self, props) -> None:
+        """Import settings not given to the operator come from the scene (the panel's)."""
+        for name in ("story", "create_cameras", "import_mesh", "layout_path"):
+            if not self.properties.is_property_set(name):
+                setattr(self, name, getattr(props, name))
+
+    def _store(self, props, scan, settings: ImportSettings) -> None:
+        """Remember the scan and its figures on the scene for the panel and later steps."""
+        props.scan_path = str(scan.root if scan.frames else self.filepath)
+        props.scan_format = scan.format
+        props.set_import_settings(settings)
+        props.frame_count = len(scan.frames)
+        layout = scan.layout
+        props.wall_count = len(layout.walls) if layout else 0
+        props.closed = bool(layout and layout.closed)
+        if layout is not None:
+            props.floor_height, props.ceiling_height = layout.floor_height, layout.ceiling_height
+        props.import_status = (f"{scan.format}: {len(scan.frames)} frames, "
+                               f"{props.wall_count} walls"
+                               + (" (closed)" if props.closed else " (open)" if layout else ""))
+
+
+classes = (ROOMRECON_OT_import_scan,)
+
+register, unregister = bpy.utils.register_classes_factory(classes)
