@@ -9,7 +9,7 @@ import importlib
 
 # Registration order: preferences and properties first (operators and panels read them),
 # then the operators, then the panels in pipeline order (that is their order in the sidebar).
-_MODULES = ("preferences", "panels.properties", "operators.modal_step",
+_MODULES = ("preferences", "properties", "operators.modal_step",
             "operators.scan_import", "operators.generate_sample_room", "operators.process_mesh",
             "operators.capture_plan", "operators.texturing", "operators.plane2image",
             "operators.post_texturing", "operators.export", "operators.run_all",

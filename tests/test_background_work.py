@@ -4,7 +4,7 @@ import threading
 
 import pytest
 
-from roomrecon_addon.core.pipeline.background_work import BackgroundWork, Cancelled
+from roomrecon_addon.core.pipeline.background_work import BackgroundWork, Cancelled, SteppedWork
 
 
 def test_the_result_and_the_last_progress_come_back():
@@ -42,3 +42,33 @@ def test_cancelling_stops_the_work_at_its_next_progress_call():
     assert isinstance(job.error, Cancelled) and job.result is None
     with pytest.raises(Cancelled):
         raise job.error
+
+
+def test_stepped_work_runs_one_step_per_advance_and_keeps_the_result():
+    def steps():
+        for name in ("wall", "floor"):
+            yield f"{name} done"
+        return "room"
+
+    job = SteppedWork(steps(), 2)
+    job.advance()
+    assert (job.text, job.fraction, job.done) == ("wall done", 0.5, False)
+    job.advance()
+    job.advance()
+    assert (job.done, job.result, job.error) == (True, "room", None)
+
+
+def test_cancelled_stepped_work_runs_its_cleanup_and_says_cancelled():
+    cleaned = []
+
+    def steps():
+        try:
+            yield "first"
+            yield "second"
+        finally:
+            cleaned.append(True)
+
+    job = SteppedWork(steps(), 2)
+    job.advance()
+    job.cancel()
+    assert job.done and isinstance(job.error, Cancelled) and cleaned == [True]

@@ -17,6 +17,7 @@ from typing import Any, Callable, NamedTuple
 
 import bpy
 
+from ..core.pipeline.progress import Progress
 from ..core.errors import RoomReconError
 from ..core.pipeline.steps import PIPELINE
 from ..core.pipeline.report import capture_summary, mesh_summary, scan_summary
@@ -28,7 +29,6 @@ from .scan_import import import_scan, read_scan, resolve_scan_path
 from .scene_reading import object_faces, object_triangles
 from .texturing import show_textured, texturing_work
 
-Progress = Callable[[float, str], None]
 
 #: The steps whose `work` makes no bpy calls (the UI runs it in a worker thread).
 THREADED = frozenset(("mesh", "capture", "texturing"))

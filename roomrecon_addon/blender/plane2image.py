@@ -18,16 +18,18 @@ import tempfile
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Generator, Iterator
+from typing import Generator, Iterator
 
 import bpy
 import numpy as np
 
+from ..core.pipeline.progress import Progress, no_progress
 from ..core import conventions
 from ..core.errors import RoomReconError
+from ..core.settings import PLANE2IMAGE_ENGINES
 from ..core.layout import Layout
 from ..core.pipeline.lazy_import import lazy_module
-from ..core.plane2image.cameras import (ENGINES, bake_quad, orthographic_view, plane_labels,
+from ..core.plane2image.cameras import (bake_quad, orthographic_view, plane_labels,
                                         srgb_from_linear)
 from ..core.plane_frames import PIXELS_PER_METRE, PlaneFrame, layout_plane_frames
 from ..core.pipeline.timing import StepClock
@@ -38,7 +40,6 @@ from .texturing import TEXTURED_OBJECT, UNTEXTURED_MATERIAL
 
 cv2 = lazy_module("cv2", "opencv-python-headless")
 
-Progress = Callable[[float, str], None]
 SCENE_NAME = "RoomRecon Plane2Image"
 UV_MAP = "UVMap"
 #: Blender's engine names (EEVEE was BLENDER_EEVEE_NEXT in 4.2-4.5).
@@ -47,10 +48,6 @@ BLENDER_ENGINES = {"WORKBENCH": "BLENDER_WORKBENCH", "CYCLES_BAKE": "CYCLES",
                    else "BLENDER_EEVEE_NEXT"}
 #: The bake casts rays from this far in front of the target quad, up to twice as far.
 BAKE_CAGE_EXTRUSION = 0.01
-
-
-def _no_progress(fraction: float, text: str) -> None:
-    """The default progress callback: say nothing."""
 
 
 @dataclass
@@ -262,7 +259,7 @@ def _plane_pixels(scene: bpy.types.Scene, engine: str, faces: TexturedFaces, lab
 def render_plane_images(textured: bpy.types.Object, frames: list[PlaneFrame],
                         engine: str = "WORKBENCH",
                         pixels_per_metre: float = PIXELS_PER_METRE,
-                        progress: Progress = _no_progress,
+                        progress: Progress = no_progress,
                         out_dir: Path | None = None) -> dict[str, np.ndarray]:
     """Each plane's image (H, W, 4) float32, row 0 at the top: sRGB and alpha = textured.
 
@@ -280,14 +277,14 @@ def render_plane_images(textured: bpy.types.Object, frames: list[PlaneFrame],
 
 def plane_image_steps(textured: bpy.types.Object, frames: list[PlaneFrame],
                       engine: str = "WORKBENCH", pixels_per_metre: float = PIXELS_PER_METRE,
-                      progress: Progress = _no_progress, out_dir: Path | None = None
+                      progress: Progress = no_progress, out_dir: Path | None = None
                       ) -> Generator[str, None, dict[str, np.ndarray]]:
     """render_plane_images one plane at a time: yields each plane's name once it is
     rendered, and returns the images. Closing it early (a cancelled modal operator) removes
     what it made and stores nothing."""
-    if engine not in ENGINES:
+    if engine not in PLANE2IMAGE_ENGINES:
         raise RoomReconError(f"unknown Plane2Image engine {engine!r}; use one of "
-                             f"{', '.join(ENGINES)}")
+                             f"{', '.join(PLANE2IMAGE_ENGINES)}")
     labels = plane_labels(frames)
     faces = TexturedFaces.read(textured)
     images, files = {}, {}
@@ -348,7 +345,7 @@ def textured_object() -> bpy.types.Object:
 
 def run_plane2image(layout: Layout, engine: str = "WORKBENCH",
                     pixels_per_metre: float = PIXELS_PER_METRE,
-                    clock: StepClock | None = None, progress: Progress = _no_progress,
+                    clock: StepClock | None = None, progress: Progress = no_progress,
                     out_dir: Path | None = None,
                     textured: bpy.types.Object | None = None) -> dict[str, np.ndarray]:
     """Plane2Image of M_textured (default: the `RoomRecon Textured` object) over the

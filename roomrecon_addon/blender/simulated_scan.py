@@ -13,10 +13,11 @@ import tempfile
 from contextlib import contextmanager
 from dataclasses import asdict
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Iterator
 
 import numpy as np
 
+from ..core.pipeline.progress import Progress, no_progress
 from ..core.errors import RoomReconError, ScanFormatError
 from ..core.formats.depth import write_uint16_png
 from ..core.formats.jsondoc import load_json, malformed_as_format_error, require
@@ -35,12 +36,7 @@ from . import simulation
 
 cv2 = lazy_module("cv2", "opencv-python-headless")
 
-Progress = Callable[[float, str], None]
 ROOM_FILE = "gt/room.json"
-
-
-def _no_progress(fraction: float, text: str) -> None:
-    """The default progress callback: say nothing."""
 
 
 @contextmanager
@@ -106,7 +102,7 @@ def local_views(geometry: RoomGeometry, layout) -> list[tuple[str, np.ndarray]]:
 def generate_scan(room: str | Path | Room, out: Path, seed: int = 0,
                   capture: CaptureSettings | None = None,
                   pixels_per_metre: float = PIXELS_PER_METRE, overwrite: bool = False,
-                  progress: Progress = _no_progress) -> Path:
+                  progress: Progress = no_progress) -> Path:
     """Simulate a handheld scan of `room` into `out` (a RoomRecon scan folder plus gt/)."""
     room = room if isinstance(room, Room) else load_room(room)
     capture = capture or CaptureSettings()
@@ -236,7 +232,7 @@ def plan_pose(position: np.ndarray, direction: np.ndarray, up: np.ndarray) -> np
 def recapture(scan: Path, plan: Path, out: Path | None = None, seed: int = 0,
               settings: RecaptureSettings | None = None,
               pixels_per_metre: float = PIXELS_PER_METRE, overwrite: bool = False,
-              progress: Progress = _no_progress) -> Path:
+              progress: Progress = no_progress) -> Path:
     """Render sharp portrait photos, with the phone's LiDAR depth, at a capture plan's camera
     positions (stored as PNG or JPEG like the scan's keyframes unless `settings` say).
 

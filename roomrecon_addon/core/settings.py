@@ -13,7 +13,7 @@ from pathlib import Path
 from .errors import ScanFormatError
 
 
-def setting(default, help_text: str, choices: tuple[str, ...] = ()):
+def setting(default, help_text: str, choices: tuple[str, ...] | dict[str, tuple[str, str]] = ()):
     """A settings field with the one-line help that the UI shows as its tooltip, and for
     text fields the values it may take (a menu in the UI)."""
     return field(default=default, metadata={"help": help_text, "choices": choices})
@@ -157,12 +157,21 @@ class TexturingSettings:
                                                 and self.uses_recaptured)
 
 
+#: The engines Plane2Image can use, each with its label and what it does.
+PLANE2IMAGE_ENGINES = {
+    "WORKBENCH": ("Workbench", "Orthographic Workbench render: flat light, texture colour"),
+    "CYCLES_BAKE": ("Cycles Bake", "Cycles emission bake, selected to active, onto a quad per "
+                                   "plane"),
+    "EEVEE": ("EEVEE", "Orthographic EEVEE render (slow without a GPU)"),
+}
+
+
 @dataclass
 class Plane2ImageSettings:
     """Plane2Image (section 3.7): how each plane of M_textured becomes one image."""
 
     engine: str = setting("WORKBENCH", "Orthographic Workbench render, Cycles EMIT bake or "
-                                       "EEVEE render", ("WORKBENCH", "CYCLES_BAKE", "EEVEE"))
+                                       "EEVEE render", PLANE2IMAGE_ENGINES)
     pixels_per_metre: float = setting(500.0, "Plane image resolution (pixels per metre)")
 
 

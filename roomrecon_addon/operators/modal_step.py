@@ -1,6 +1,7 @@
-"""A pipeline step whose computation runs in a worker thread when invoked from the UI:
-progress in the status bar, Esc cancels, the scene is changed only when the work is done.
-From scripts, Run All and background mode the step runs straight through."""
+"""The one modal loop of RoomRecon's long operators. In the UI a step's work runs as a job
+(core.pipeline.background_work: in a worker thread, or a piece per timer tick), with its
+progress in the status bar; Esc cancels, and the scene is changed only when the job is done.
+From scripts and in background mode a step runs straight through."""
 
 import bpy
 
@@ -70,6 +71,26 @@ def unregister() -> None:
         bpy.app.handlers.load_pre.remove(_forget_running)
 
 
+def modal_tick(operator, context, event, job) -> str:
+    """One event of a modal operator running `job`: Esc cancels it, a timer tick advances it
+    and shows its progress. "RUNNING" until the job is done, then "DONE" or "CANCELLED" (the
+    loop has stopped; the caller reads job.result or job.error)."""
+    if event.type == "ESC":
+        job.cancel()
+    elif event.type == "TIMER":
+        job.advance()
+        context.window_manager.progress_update(int(100 * job.fraction))
+        context.workspace.status_text_set(f"RoomRecon {operator.bl_label}: {job.text} "
+                                          "(Esc cancels)")
+    if not job.done:
+        return "RUNNING"
+    stop_modal(operator, context)
+    if isinstance(job.error, Cancelled):
+        operator.report({"WARNING"}, f"{operator.bl_label} cancelled; nothing was changed")
+        return "CANCELLED"
+    return "DONE"
+
+
 def modal_wanted(context) -> bool:
     """Whether there is a UI to run modally in (not background mode, and a window)."""
     return not bpy.app.background and context.window is not None
@@ -118,17 +139,10 @@ class ModalStep:
         return start_modal(self, context, 0.2)
 
     def modal(self, context, event):
-        if event.type == "ESC":
-            self._job.cancel()
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        context.window_manager.progress_update(int(100 * self._job.fraction))
-        context.workspace.status_text_set(f"RoomRecon: {self._job.text} (Esc cancels)")
-        if not self._job.done:
-            return {"RUNNING_MODAL"}
-        stop_modal(self, context)
-        if isinstance(self._job.error, Cancelled):
-            self.report({"WARNING"}, f"{self.bl_label} cancelled; nothing was changed")
+        outcome = modal_tick(self, context, event, self._job)
+        if outcome == "RUNNING":
+            return {"RUNNING_MODAL"} if event.type == "TIMER" else {"PASS_THROUGH"}
+        if outcome == "CANCELLED":
             return {"CANCELLED"}
         try:
             if self._job.error is not None:

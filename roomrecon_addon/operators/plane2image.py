@@ -7,17 +7,12 @@ from ..blender.plane2image import plane_image_steps, textured_object
 from ..blender.step_status import mark_failed, mark_finished
 from ..blender.pipeline import scene_scan
 from ..core.errors import RoomReconError
+from ..core.pipeline.background_work import SteppedWork
+from ..core.settings import PLANE2IMAGE_ENGINES
 from ..core.plane_frames import PIXELS_PER_METRE, layout_plane_frames
-from .modal_step import modal_wanted, refused_while_busy, start_modal, stop_modal
+from ..properties import enum_items
+from .modal_step import modal_tick, modal_wanted, refused_while_busy, start_modal
 from .progress import run_step
-
-ENGINE_ITEMS = (
-    ("WORKBENCH", "Workbench", "Orthographic Workbench render: flat light, texture colour"),
-    ("CYCLES_BAKE", "Cycles Bake", "Cycles emission bake, selected to active, onto a quad "
-                                   "per plane"),
-    ("EEVEE", "EEVEE", "Orthographic EEVEE render (slow without a GPU)"),
-)
-
 
 class ROOMRECON_OT_plane_to_image(bpy.types.Operator):
     """Render or bake each wall, the floor and the ceiling of the textured room to an image
@@ -28,7 +23,8 @@ class ROOMRECON_OT_plane_to_image(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
     step = "plane2image"
 
-    engine: bpy.props.EnumProperty(name="Engine", items=ENGINE_ITEMS, default="WORKBENCH")
+    engine: bpy.props.EnumProperty(name="Engine", items=enum_items(PLANE2IMAGE_ENGINES),
+                                   default="WORKBENCH")
     pixels_per_metre: bpy.props.FloatProperty(name="Pixels per Metre",
                                               description="Resolution of the plane images",
                                               default=PIXELS_PER_METRE, min=10.0, max=2000.0)
@@ -76,38 +72,27 @@ class ROOMRECON_OT_plane_to_image(bpy.types.Operator):
         if refused_while_busy(self):
             return {"CANCELLED"}
         try:
-            self._generator, self._done = self._steps(context), 0
+            steps = self._steps(context)
         except (RoomReconError, OSError) as error:
             self.report({"ERROR"}, str(error))
             mark_failed(context.scene, self.step)
             return {"CANCELLED"}
+        self._job = SteppedWork(steps, self._count)
         return start_modal(self, context, 0.05)
 
     def modal(self, context, event):
-        if event.type == "ESC":
-            self._generator.close()
-            stop_modal(self, context)
-            self.report({"WARNING"}, "Plane2Image cancelled; nothing was changed")
-            return {"CANCELLED"}
-        if event.type != "TIMER":
+        outcome = modal_tick(self, context, event, self._job)
+        if outcome == "RUNNING":
             return {"RUNNING_MODAL"}  # no edits while it renders: it removes what it made
-        try:
-            name = next(self._generator)
-        except StopIteration as finished:
-            stop_modal(self, context)
-            mark_finished(context.scene, self.step)
-            self._report_result(context, finished.value)
-            return {"FINISHED"}
-        except (RoomReconError, OSError) as error:
-            stop_modal(self, context)
-            self.report({"ERROR"}, str(error))
+        if outcome == "CANCELLED":
+            return {"CANCELLED"}
+        if self._job.error is not None:
+            self.report({"ERROR"}, str(self._job.error))
             mark_failed(context.scene, self.step)
             return {"CANCELLED"}
-        self._done += 1
-        context.window_manager.progress_update(int(100 * self._done / self._count))
-        context.workspace.status_text_set(f"RoomRecon Plane2Image: {name} done "
-                                          f"({self._done} of {self._count}; Esc cancels)")
-        return {"RUNNING_MODAL"}
+        mark_finished(context.scene, self.step)
+        self._report_result(context, self._job.result)
+        return {"FINISHED"}
 
     def _report_result(self, context, images) -> None:
         props = context.scene.roomrecon

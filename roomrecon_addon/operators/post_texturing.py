@@ -12,14 +12,11 @@ from ..blender.post_texturing import (apply_sample, inpaint_plane_image, reload_
                                       replace_plane_image, sample_from_plane)
 from ..core.errors import RoomReconError
 from ..core.post_texturing.inpainting import inpaint, untextured_mask
-from ..core.post_texturing.sample_mode import SampleSettings
 from ..preferences import onnx_model_path
+from ..properties import INPAINT_METHODS, SAMPLE_SOURCES, SampleParameters
 from .modal_step import ModalStep
 from .progress import run_step
 
-INPAINT_METHODS = [("telea", "Telea", "OpenCV fast marching (Telea 2004)"),
-                   ("ns", "Navier-Stokes", "OpenCV Navier-Stokes (Bertalmio 2001)"),
-                   ("onnx", "ONNX Model", "The LaMa-style model set in the add-on preferences")]
 _NO_PLANES = ("NONE", "No plane images", "Run Plane2Image first")
 # Blender reads dynamic enum items after the callback returns: keep them referenced here,
 # and keep the same strings while the plane images stay the same.
@@ -197,49 +194,6 @@ class ROOMRECON_OT_reload_plane_image(bpy.types.Operator):
             return f"{image.name} reloaded from {image.filepath_raw}"
 
         return _run(self, context, work)
-
-
-class SampleParameters:
-    """SampleMode's parameters, shared by the operator and the Scene's settings."""
-
-    width_m: bpy.props.FloatProperty(name="Sample Width", default=SampleSettings.width_m,
-                                     min=0.01, unit="LENGTH",
-                                     description="Width one sample covers on the plane")
-    height_m: bpy.props.FloatProperty(name="Sample Height", default=SampleSettings.height_m,
-                                      min=0.01, unit="LENGTH",
-                                      description="Height one sample covers on the plane")
-    offset_m: bpy.props.FloatProperty(name="Offset", default=SampleSettings.offset_m, min=0.0,
-                                      unit="LENGTH",
-                                      description="Spacing between consecutive samples")
-    angle_deg: bpy.props.FloatProperty(name="Angle", default=SampleSettings.angle_deg,
-                                       description="Counter-clockwise turn of the samples "
-                                                   "from MBB_align, about the plane normal "
-                                                   "(degrees)")
-    gap_colour: bpy.props.FloatVectorProperty(name="Gap Colour", subtype="COLOR", size=3,
-                                              min=0.0, max=1.0,
-                                              default=SampleSettings.gap_colour,
-                                              description="Colour between the samples")
-    cut_left_m: bpy.props.FloatProperty(name="Left", default=0.0, min=0.0, unit="LENGTH",
-                                        description="Rectangle's left edge, from the image's")
-    cut_top_m: bpy.props.FloatProperty(name="Top", default=0.0, min=0.0, unit="LENGTH",
-                                       description="Rectangle's top edge, from the image's")
-    cut_width_m: bpy.props.FloatProperty(name="Width", default=0.5, min=0.01, unit="LENGTH",
-                                         description="Rectangle's width")
-    cut_height_m: bpy.props.FloatProperty(name="Height", default=0.5, min=0.01, unit="LENGTH",
-                                          description="Rectangle's height")
-
-    def sample_settings(self) -> SampleSettings:
-        """These properties as core SampleSettings."""
-        return SampleSettings(self.width_m, self.height_m, self.offset_m, self.angle_deg,
-                              tuple(self.gap_colour))
-
-    def cut_rectangle(self) -> tuple[float, float, float, float]:
-        """(left, top, width, height) in metres of the rectangle to cut a sample from."""
-        return self.cut_left_m, self.cut_top_m, self.cut_width_m, self.cut_height_m
-
-
-SAMPLE_SOURCES = [("FILE", "File", "An image file"),
-                  ("PLANE", "Plane Rectangle", "A rectangle cut out of a plane image")]
 
 
 class ROOMRECON_OT_apply_sample_mode(SampleParameters, bpy.types.Operator):

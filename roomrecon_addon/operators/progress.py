@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from typing import Callable, TypeVar
 
+from ..core.pipeline.progress import Progress
 from ..blender.step_status import mark_failed, mark_finished
 from ..core.errors import RoomReconError
 
 Result = TypeVar("Result")
-Progress = Callable[[float, str], None]
 
 def run_step(operator, context, work: Callable[[Progress], Result]) -> Result | None:
     """Run `work(progress)`; on a RoomRecon or file error, report it and return None. The

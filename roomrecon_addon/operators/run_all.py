@@ -1,14 +1,17 @@
 """roomrecon.run_all: run the steps that are not done yet, in order, each through its own
-operator. In the UI it is modal: one step per timer tick, progress in the status bar, and Esc
-cancels after the step that is running. In background mode it runs straight through."""
+operator. In the UI it runs in the one modal loop (modal_step.modal_tick): one step per timer
+tick, progress in the status bar, and Esc cancels after the step that is running. In
+background mode it runs straight through."""
 
 from pathlib import Path
 
 import bpy
 
 from ..blender.step_status import step_states
+from ..core.errors import RoomReconError
+from ..core.pipeline.background_work import SteppedWork
 from ..core.pipeline.steps import STEPS, pipeline_step, to_run
-from .modal_step import modal_wanted, refused_while_busy, start_modal, stop_modal
+from .modal_step import modal_tick, modal_wanted, refused_while_busy, start_modal
 
 
 #: What a step's operator needs when its poll refuses to run.
@@ -56,45 +59,43 @@ class ROOMRECON_OT_run_all(bpy.types.Operator):
         return bool(context.scene.roomrecon.scan_path)
 
     def execute(self, context):
-        for step in to_run(step_states(context.scene)):
-            failure = run_step_operators(context, step)
-            if failure:
-                self.report({"ERROR"}, f"Run All stopped: {STEPS[step]} failed: {failure}")
-                return {"CANCELLED"}
-        self.report({"INFO"}, "Run All: every step is done")
-        return {"FINISHED"}
+        steps = to_run(step_states(context.scene))
+        job = SteppedWork(step_runs(context, steps), len(steps))
+        while not job.done:
+            job.advance()
+        return self._finish(job)
 
     def invoke(self, context, event):
         if not modal_wanted(context):
             return self.execute(context)
         if refused_while_busy(self):
             return {"CANCELLED"}
-        self._steps = to_run(step_states(context.scene))
-        self._total = max(1, len(self._steps))
+        steps = to_run(step_states(context.scene))
+        self._job = SteppedWork(step_runs(context, steps), len(steps))
         return start_modal(self, context, 0.1)
 
     def modal(self, context, event):
-        if event.type == "ESC":
-            stop_modal(self, context)
-            self.report({"WARNING"}, "Run All cancelled")
+        outcome = modal_tick(self, context, event, self._job)
+        if outcome == "RUNNING":
+            return {"RUNNING_MODAL"} if event.type == "TIMER" else {"PASS_THROUGH"}
+        return {"CANCELLED"} if outcome == "CANCELLED" else self._finish(self._job)
+
+    def _finish(self, job) -> set:
+        """Report how the run ended: every step done, or the step that failed and why."""
+        if job.error is not None:
+            self.report({"ERROR"}, f"Run All stopped: {job.error}")
             return {"CANCELLED"}
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        if not self._steps:
-            stop_modal(self, context)
-            self.report({"INFO"}, "Run All: every step is done")
-            return {"FINISHED"}
-        step = self._steps.pop(0)
-        done = self._total - len(self._steps) - 1
-        context.window_manager.progress_update(int(100 * done / self._total))
-        context.workspace.status_text_set(f"RoomRecon Run All: {STEPS[step]} "
-                                          f"({done + 1} of {self._total}; Esc cancels)")
+        self.report({"INFO"}, "Run All: every step is done")
+        return {"FINISHED"}
+
+
+def step_runs(context, steps: list[str]):
+    """Run All's work for SteppedWork: one step's operators per step, yielding its label."""
+    for step in steps:
         failure = run_step_operators(context, step)
         if failure:
-            stop_modal(self, context)
-            self.report({"ERROR"}, f"Run All stopped: {STEPS[step]} failed: {failure}")
-            return {"CANCELLED"}
-        return {"RUNNING_MODAL"}
+            raise RoomReconError(f"{STEPS[step]} failed: {failure}")
+        yield f"{STEPS[step]} done"
 
 
 classes = (ROOMRECON_OT_run_all,)

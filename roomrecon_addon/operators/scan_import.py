@@ -8,7 +8,7 @@ from bpy_extras.io_utils import ImportHelper
 from ..blender.pipeline import RunOptions, prepare_step, scene_settings, scene_state
 from ..core.settings import ImportSettings
 from ..core.pipeline.timing import StepClock
-from ..panels.properties import ImportSettingsProperties
+from ..properties import ImportSettingsProperties
 from .progress import run_step
 
 

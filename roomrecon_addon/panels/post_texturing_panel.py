@@ -1,57 +1,11 @@
-"""The Post-Texturing sub-panel (ImageMode and SampleMode) and its Scene settings,
-`scene.roomrecon_post_texturing`, whose SampleMode parameters re-tile the plane live."""
+"""The Post-Texturing sub-panel: ImageMode and SampleMode on the Scene's
+`roomrecon_post_texturing` settings (roomrecon_addon.properties)."""
 
 import bpy
 
-from ..blender.plane_images import is_plane_image
-from ..blender.post_texturing import kept_sample, preview_sample
-from ..core.errors import RoomReconError
-from ..operators.post_texturing import INPAINT_METHODS, SAMPLE_SOURCES, SampleParameters
+from ..blender.post_texturing import kept_sample
+from ..properties import PREVIEWED_SAMPLE_PARAMETERS
 from .main_panel import RoomReconSidebar, draw_step_status
-
-_PREVIEWED = ("width_m", "height_m", "offset_m", "angle_deg", "gap_colour")
-
-
-def _plane_poll(self, image) -> bool:
-    return is_plane_image(image)
-
-
-def _preview(self, context) -> None:
-    """Re-tile the chosen plane from its kept sample when a SampleMode parameter changes."""
-    if not (self.live_preview and self.plane):
-        return
-    try:
-        preview_sample(self.plane, self.sample_settings())
-    except RoomReconError as error:
-        print(f"RoomRecon SampleMode preview: {error}")
-
-
-def _with_update(deferred, update):
-    """The same bpy property declaration, with an update callback."""
-    return deferred.function(**{**deferred.keywords, "update": update})
-
-
-_annotations = {name: _with_update(SampleParameters.__annotations__[name], _preview)
-                for name in _PREVIEWED}
-_annotations.update({
-    "plane": bpy.props.PointerProperty(type=bpy.types.Image, name="Plane", poll=_plane_poll,
-                                       description="The plane image to edit"),
-    "inpaint_method": bpy.props.EnumProperty(name="Method", default="telea",
-                                             items=INPAINT_METHODS),
-    "sample_source": bpy.props.EnumProperty(name="Sample From", items=SAMPLE_SOURCES),
-    "sample_path": bpy.props.StringProperty(name="Sample File", subtype="FILE_PATH"),
-    "sample_plane": bpy.props.PointerProperty(type=bpy.types.Image, name="Sample Plane",
-                                              poll=_plane_poll),
-    "live_preview": bpy.props.BoolProperty(
-        name="Live Preview", default=True,
-        description="Re-tile the plane (at preview resolution) whenever a parameter changes; "
-                    "Apply tiles it at full resolution"),
-})
-
-RoomReconSampleModeSettings = type("RoomReconSampleModeSettings",
-                                   (SampleParameters, bpy.types.PropertyGroup),
-                                   {"__annotations__": _annotations,
-                                    "__doc__": "Post-texturing settings on each Scene"})
 
 
 class ROOMRECON_PT_post_texturing(RoomReconSidebar, bpy.types.Panel):
@@ -106,7 +60,7 @@ def _draw_sample_mode(box, settings, plane: str) -> None:
         row.prop(settings, "cut_width_m")
         row.prop(settings, "cut_height_m")
     column = box.column(align=True)
-    for name in _PREVIEWED:
+    for name in PREVIEWED_SAMPLE_PARAMETERS:
         column.prop(settings, name)
     box.prop(settings, "live_preview")
     if settings.live_preview and kept_sample(settings.plane) is None:
@@ -116,22 +70,9 @@ def _draw_sample_mode(box, settings, plane: str) -> None:
     apply.filepath = settings.sample_path
     if settings.sample_plane is not None:
         apply.source_plane = settings.sample_plane.name
-    for name in (*_PREVIEWED, "cut_left_m", "cut_top_m", "cut_width_m", "cut_height_m"):
+    for name in (*PREVIEWED_SAMPLE_PARAMETERS, "cut_left_m", "cut_top_m", "cut_width_m", "cut_height_m"):
         setattr(apply, name, getattr(settings, name))
 
 
-classes = (RoomReconSampleModeSettings, ROOMRECON_PT_post_texturing)
-_register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
-
-
-def register() -> None:
-    """Register the settings and the panel, and give each Scene its settings."""
-    _register_classes()
-    bpy.types.Scene.roomrecon_post_texturing = bpy.props.PointerProperty(
-        type=RoomReconSampleModeSettings)
-
-
-def unregister() -> None:
-    """Remove the Scene settings, then the classes."""
-    del bpy.types.Scene.roomrecon_post_texturing
-    _unregister_classes()
+classes = (ROOMRECON_PT_post_texturing,)
+register, unregister = bpy.utils.register_classes_factory(classes)

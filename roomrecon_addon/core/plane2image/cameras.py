@@ -17,8 +17,6 @@ from ..errors import RoomReconError
 from ..plane_frames import PIXELS_PER_METRE, PlaneFrame, wall_plane_name
 from ..export.plane_geometry import plane_uvs
 
-#: The engines Plane2Image can use: a Workbench render, a Cycles bake, an EEVEE render.
-ENGINES = ("WORKBENCH", "CYCLES_BAKE", "EEVEE")
 #: How far in front of its plane the camera stands (metres); it sees only what lies
 #: within CLIP_MARGIN of the plane.
 CAMERA_DISTANCE = 1.0

@@ -12,6 +12,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..pipeline.progress import Progress
 from ..errors import RoomReconError
 from ..layout import Layout
 from ..scan import Frame
@@ -22,7 +23,6 @@ from .atlas import TextureAtlas, build_atlas
 from .view_selection import SelectionSettings, ViewSelection, select_face_views
 from .views import RayBlocked, ViewSettings, read_rgb8_images
 
-Progress = Callable[[float, str], None]
 
 
 @dataclass

@@ -1,13 +1,26 @@
-"""Scene-level RoomRecon state: the imported scan's path, settings and result figures."""
+"""RoomRecon's Blender properties, which the operators and the panels both use: the Scene's
+`roomrecon` (the imported scan's path, each step's settings, states and result figures) and
+`roomrecon_post_texturing` (ImageMode and SampleMode, whose parameters re-tile a plane live)."""
 
 import dataclasses
 
 import bpy
 
-from ..blender.step_status import mark_settings_changed
-from ..core.pipeline.steps import STATES, STEPS
-from ..core.settings import (AcquisitionSettings, ImportSettings, MeshSettings,
-                             Plane2ImageSettings, TexturingSettings)
+from .blender.plane_images import is_plane_image
+from .blender.post_texturing import preview_sample
+from .blender.step_status import mark_settings_changed
+from .core.errors import RoomReconError
+from .core.pipeline.steps import STATES, STEPS
+from .core.post_texturing.sample_mode import SampleSettings
+from .core.settings import (AcquisitionSettings, ImportSettings, MeshSettings,
+                            Plane2ImageSettings, TexturingSettings)
+
+
+def enum_items(choices) -> list[tuple[str, str, str]]:
+    """Blender enum items of a setting's choices: ids, or ids with (label, description)."""
+    if isinstance(choices, dict):
+        return [(name, label, description) for name, (label, description) in choices.items()]
+    return [(choice, choice, "") for choice in choices]
 
 
 def _blender_property(field: dataclasses.Field, update):
@@ -16,8 +29,7 @@ def _blender_property(field: dataclasses.Field, update):
     common = {"name": label, "default": field.default,
               "description": field.metadata.get("help", ""), "update": update}
     if field.metadata.get("choices"):
-        items = [(choice, choice, "") for choice in field.metadata["choices"]]
-        return bpy.props.EnumProperty(items=items, **common)
+        return bpy.props.EnumProperty(items=enum_items(field.metadata["choices"]), **common)
     if field.type in (bool, "bool"):
         return bpy.props.BoolProperty(**common)
     if field.type in (int, "int"):
@@ -125,8 +137,102 @@ class RoomReconSceneProperties(ImportSettingsProperties, bpy.types.PropertyGroup
     texturing_status: bpy.props.StringProperty(name="Texturing Status")
 
 
+INPAINT_METHODS = [("telea", "Telea", "OpenCV fast marching (Telea 2004)"),
+                   ("ns", "Navier-Stokes", "OpenCV Navier-Stokes (Bertalmio 2001)"),
+                   ("onnx", "ONNX Model", "The LaMa-style model set in the add-on preferences")]
+
+SAMPLE_SOURCES = [("FILE", "File", "An image file"),
+                  ("PLANE", "Plane Rectangle", "A rectangle cut out of a plane image")]
+
+
+
+class SampleParameters:
+    """SampleMode's parameters, shared by the operator and the Scene's settings."""
+
+    width_m: bpy.props.FloatProperty(name="Sample Width", default=SampleSettings.width_m,
+                                     min=0.01, unit="LENGTH",
+                                     description="Width one sample covers on the plane")
+    height_m: bpy.props.FloatProperty(name="Sample Height", default=SampleSettings.height_m,
+                                      min=0.01, unit="LENGTH",
+                                      description="Height one sample covers on the plane")
+    offset_m: bpy.props.FloatProperty(name="Offset", default=SampleSettings.offset_m, min=0.0,
+                                      unit="LENGTH",
+                                      description="Spacing between consecutive samples")
+    angle_deg: bpy.props.FloatProperty(name="Angle", default=SampleSettings.angle_deg,
+                                       description="Counter-clockwise turn of the samples "
+                                                   "from MBB_align, about the plane normal "
+                                                   "(degrees)")
+    gap_colour: bpy.props.FloatVectorProperty(name="Gap Colour", subtype="COLOR", size=3,
+                                              min=0.0, max=1.0,
+                                              default=SampleSettings.gap_colour,
+                                              description="Colour between the samples")
+    cut_left_m: bpy.props.FloatProperty(name="Left", default=0.0, min=0.0, unit="LENGTH",
+                                        description="Rectangle's left edge, from the image's")
+    cut_top_m: bpy.props.FloatProperty(name="Top", default=0.0, min=0.0, unit="LENGTH",
+                                       description="Rectangle's top edge, from the image's")
+    cut_width_m: bpy.props.FloatProperty(name="Width", default=0.5, min=0.01, unit="LENGTH",
+                                         description="Rectangle's width")
+    cut_height_m: bpy.props.FloatProperty(name="Height", default=0.5, min=0.01, unit="LENGTH",
+                                          description="Rectangle's height")
+
+    def sample_settings(self) -> SampleSettings:
+        """These properties as core SampleSettings."""
+        return SampleSettings(self.width_m, self.height_m, self.offset_m, self.angle_deg,
+                              tuple(self.gap_colour))
+
+    def cut_rectangle(self) -> tuple[float, float, float, float]:
+        """(left, top, width, height) in metres of the rectangle to cut a sample from."""
+        return self.cut_left_m, self.cut_top_m, self.cut_width_m, self.cut_height_m
+
+
+PREVIEWED_SAMPLE_PARAMETERS = ("width_m", "height_m", "offset_m", "angle_deg", "gap_colour")
+
+
+def _plane_poll(self, image) -> bool:
+    return is_plane_image(image)
+
+
+def _preview(self, context) -> None:
+    """Re-tile the chosen plane from its kept sample when a SampleMode parameter changes."""
+    if not (self.live_preview and self.plane):
+        return
+    try:
+        preview_sample(self.plane, self.sample_settings())
+    except RoomReconError as error:
+        print(f"RoomRecon SampleMode preview: {error}")
+
+
+def _with_update(deferred, update):
+    """The same bpy property declaration, with an update callback."""
+    return deferred.function(**{**deferred.keywords, "update": update})
+
+
+_annotations = {name: _with_update(SampleParameters.__annotations__[name], _preview)
+                for name in PREVIEWED_SAMPLE_PARAMETERS}
+_annotations.update({
+    "plane": bpy.props.PointerProperty(type=bpy.types.Image, name="Plane", poll=_plane_poll,
+                                       description="The plane image to edit"),
+    "inpaint_method": bpy.props.EnumProperty(name="Method", default="telea",
+                                             items=INPAINT_METHODS),
+    "sample_source": bpy.props.EnumProperty(name="Sample From", items=SAMPLE_SOURCES),
+    "sample_path": bpy.props.StringProperty(name="Sample File", subtype="FILE_PATH"),
+    "sample_plane": bpy.props.PointerProperty(type=bpy.types.Image, name="Sample Plane",
+                                              poll=_plane_poll),
+    "live_preview": bpy.props.BoolProperty(
+        name="Live Preview", default=True,
+        description="Re-tile the plane (at preview resolution) whenever a parameter changes; "
+                    "Apply tiles it at full resolution"),
+})
+
+RoomReconSampleModeSettings = type("RoomReconSampleModeSettings",
+                                   (SampleParameters, bpy.types.PropertyGroup),
+                                   {"__annotations__": _annotations,
+                                    "__doc__": "Post-texturing settings on each Scene"})
+
+
 classes = (RoomReconMeshSettings, RoomReconCaptureSettings, RoomReconTexturingSettings,
-           RoomReconPlane2ImageSettings, RoomReconStepStates, RoomReconSceneProperties)
+           RoomReconPlane2ImageSettings, RoomReconStepStates, RoomReconSceneProperties,
+           RoomReconSampleModeSettings)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
 
 
@@ -134,9 +240,12 @@ def register() -> None:
     """Register the property group and attach it to every Scene."""
     _register_classes()
     bpy.types.Scene.roomrecon = bpy.props.PointerProperty(type=RoomReconSceneProperties)
+    bpy.types.Scene.roomrecon_post_texturing = bpy.props.PointerProperty(
+        type=RoomReconSampleModeSettings)
 
 
 def unregister() -> None:
     """Detach the Scene property, then unregister the group."""
+    del bpy.types.Scene.roomrecon_post_texturing
     del bpy.types.Scene.roomrecon
     _unregister_classes()
