@@ -95,10 +95,10 @@ def test_while_a_step_runs_in_the_background_no_other_starts(addon, small_sample
     called here directly, on an object that records the operator's reports."""
     from types import SimpleNamespace
 
-    from roomrecon_addon.operators import modal_step, plane2image, run_all
+    from roomrecon_addon.operators import modal_step, run_all
 
     assert bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan)) == {"FINISHED"}
-    for module in (modal_step, plane2image, run_all):
+    for module in (modal_step, run_all):
         monkeypatch.setattr(module, "modal_wanted", lambda context: True)
     monkeypatch.setattr(modal_step, "_running", ["Texture"])
     reports = []
@@ -114,3 +114,37 @@ def test_while_a_step_runs_in_the_background_no_other_starts(addon, small_sample
     assert sorted(bpy.data.objects.keys()) == objects and [steps.mesh, steps.texturing] == states
     bpy.ops.wm.read_homefile(use_empty=True)
     assert modal_step.running_operator() is None
+
+
+def test_the_modal_loop_advances_on_timer_ticks_and_esc_cancels(addon, monkeypatch):
+    """modal_tick, which the long steps, Plane2Image and Run All all run on: each timer tick
+    advances the job and shows its progress; Esc cancels it and stops the loop."""
+    from types import SimpleNamespace
+
+    from roomrecon_addon.core.pipeline.background_work import SteppedWork
+    from roomrecon_addon.operators import modal_step
+
+    stopped, shown, reports = [], [], []
+    monkeypatch.setattr(modal_step, "stop_modal", lambda op, context: stopped.append(op))
+    context = SimpleNamespace(
+        window_manager=SimpleNamespace(progress_update=lambda value: shown.append(value)),
+        workspace=SimpleNamespace(status_text_set=lambda text: shown.append(text)))
+    operator = SimpleNamespace(bl_label="Run All",
+                               report=lambda kind, text: reports.append(text))
+    timer, esc = SimpleNamespace(type="TIMER"), SimpleNamespace(type="ESC")
+
+    def steps():
+        yield "Import done"
+        yield "Mesh Processing done"
+        return "all done"
+
+    job = SteppedWork(steps(), 2)
+    assert modal_step.modal_tick(operator, context, timer, job) == "RUNNING"
+    assert shown == [50, "RoomRecon Run All: Import done (Esc cancels)"]
+    assert [modal_step.modal_tick(operator, context, timer, job) for _ in range(2)] == \
+        ["RUNNING", "DONE"]
+    assert job.result == "all done" and stopped == [operator]
+    job = SteppedWork(steps(), 2)
+    modal_step.modal_tick(operator, context, timer, job)
+    assert modal_step.modal_tick(operator, context, esc, job) == "CANCELLED"
+    assert reports == ["Run All cancelled: the step that was running changed nothing"]

@@ -8,6 +8,7 @@ import bpy
 from ..blender.pipeline import forget_scene_states, prepare_scene_step
 from ..blender.step_status import mark_failed, mark_finished
 from ..core.pipeline.background_work import BackgroundWork, Cancelled
+from ..core.pipeline.progress import no_progress
 from ..core.errors import RoomReconError
 from ..core.pipeline.timing import StepClock
 from .progress import run_step
@@ -86,7 +87,8 @@ def modal_tick(operator, context, event, job) -> str:
         return "RUNNING"
     stop_modal(operator, context)
     if isinstance(job.error, Cancelled):
-        operator.report({"WARNING"}, f"{operator.bl_label} cancelled; nothing was changed")
+        operator.report({"WARNING"}, f"{operator.bl_label} cancelled: the step that was "
+                                     "running changed nothing")
         return "CANCELLED"
     return "DONE"
 
@@ -104,6 +106,12 @@ class ModalStep:
     (blender.pipeline), with the N-panel's settings."""
 
     step = ""
+    #: Whether the UI takes no edits while the job runs (it changes the scene as it goes).
+    blocks_edits = False
+
+    def start_job(self, context):
+        """The job the modal loop runs (main thread): the prepared work in a worker thread."""
+        return BackgroundWork(self.prepare(context, no_progress))
 
     def prepare(self, context, progress):
         """The step's work, prepared by the pipeline on the scene's state."""
@@ -132,16 +140,16 @@ class ModalStep:
         if refused_while_busy(self):
             return {"CANCELLED"}
         try:
-            work = self.prepare(context, lambda fraction, text: None)
+            self._job = self.start_job(context)
         except (RoomReconError, OSError) as error:
             return self._failed(context, error)
-        self._job = BackgroundWork(work)
-        return start_modal(self, context, 0.2)
+        return start_modal(self, context, 0.05 if self.blocks_edits else 0.2)
 
     def modal(self, context, event):
         outcome = modal_tick(self, context, event, self._job)
         if outcome == "RUNNING":
-            return {"RUNNING_MODAL"} if event.type == "TIMER" else {"PASS_THROUGH"}
+            passes = event.type != "TIMER" and not self.blocks_edits
+            return {"PASS_THROUGH"} if passes else {"RUNNING_MODAL"}
         if outcome == "CANCELLED":
             return {"CANCELLED"}
         try:

@@ -4,17 +4,16 @@ rendered or baked orthographically."""
 import bpy
 
 from ..blender.plane2image import plane_image_steps, textured_object
-from ..blender.step_status import mark_failed, mark_finished
 from ..blender.pipeline import scene_scan
 from ..core.errors import RoomReconError
 from ..core.pipeline.background_work import SteppedWork
 from ..core.settings import PLANE2IMAGE_ENGINES
 from ..core.plane_frames import PIXELS_PER_METRE, layout_plane_frames
 from ..properties import enum_items
-from .modal_step import modal_tick, modal_wanted, refused_while_busy, start_modal
+from .modal_step import ModalStep
 from .progress import run_step
 
-class ROOMRECON_OT_plane_to_image(bpy.types.Operator):
+class ROOMRECON_OT_plane_to_image(ModalStep, bpy.types.Operator):
     """Render or bake each wall, the floor and the ceiling of the textured room to an image
     (engine and resolution from the panel unless given; Esc cancels)"""
 
@@ -22,6 +21,7 @@ class ROOMRECON_OT_plane_to_image(bpy.types.Operator):
     bl_label = "Plane2Image"
     bl_options = {"REGISTER", "UNDO"}
     step = "plane2image"
+    blocks_edits = True  # its renders add and remove datablocks as they go
 
     engine: bpy.props.EnumProperty(name="Engine", items=enum_items(PLANE2IMAGE_ENGINES),
                                    default="WORKBENCH")
@@ -52,49 +52,28 @@ class ROOMRECON_OT_plane_to_image(bpy.types.Operator):
 
     def execute(self, context):
         def work(progress):
-            steps = self._steps(context, progress)
-            while True:
-                try:
-                    next(steps)
-                except StopIteration as finished:
-                    return finished.value
+            job = SteppedWork(self._steps(context, progress), self._count)
+            while not job.done:
+                job.advance()
+            if job.error is not None:
+                raise job.error
+            return job.result
 
         images = run_step(self, context, work)
         if images is None:
             return {"CANCELLED"}
-        self._report_result(context, images)
+        self.report_result(context, images)
         return {"FINISHED"}
 
-    def invoke(self, context, event):
-        """In the UI: one plane per timer tick, progress in the status bar, Esc cancels."""
-        if not modal_wanted(context):
-            return self.execute(context)
-        if refused_while_busy(self):
-            return {"CANCELLED"}
-        try:
-            steps = self._steps(context)
-        except (RoomReconError, OSError) as error:
-            self.report({"ERROR"}, str(error))
-            mark_failed(context.scene, self.step)
-            return {"CANCELLED"}
-        self._job = SteppedWork(steps, self._count)
-        return start_modal(self, context, 0.05)
+    def start_job(self, context):
+        """In the UI: one plane rendered per timer tick."""
+        steps = self._steps(context)
+        return SteppedWork(steps, self._count)
 
-    def modal(self, context, event):
-        outcome = modal_tick(self, context, event, self._job)
-        if outcome == "RUNNING":
-            return {"RUNNING_MODAL"}  # no edits while it renders: it removes what it made
-        if outcome == "CANCELLED":
-            return {"CANCELLED"}
-        if self._job.error is not None:
-            self.report({"ERROR"}, str(self._job.error))
-            mark_failed(context.scene, self.step)
-            return {"CANCELLED"}
-        mark_finished(context.scene, self.step)
-        self._report_result(context, self._job.result)
-        return {"FINISHED"}
+    def apply(self, context, images) -> None:
+        """Nothing to do: the renders made the plane images as they went."""
 
-    def _report_result(self, context, images) -> None:
+    def report_result(self, context, images) -> None:
         props = context.scene.roomrecon
         props.plane2image_status = (f"{len(images)} plane images at "
                                     f"{self.pixels_per_metre:g} px/m ({self.engine})")

@@ -3,15 +3,13 @@
 import bpy
 
 from ..blender.revert import PLANES_COLLECTION, plane_image_node
-from .main_panel import RoomReconSidebar, draw_step_status
+from .main_panel import StepPanel, draw_step_status
 
 
-class ROOMRECON_PT_export(RoomReconSidebar, bpy.types.Panel):
+class ROOMRECON_PT_export(StepPanel, bpy.types.Panel):
     """Export: the reverted planes, how many carry their image, and the export button."""
 
-    bl_label = "Export"
-    bl_idname = "ROOMRECON_PT_export"
-    bl_parent_id = "ROOMRECON_PT_main"
+    step = "export"
 
     def draw(self, context):
         layout = self.layout

@@ -2,11 +2,21 @@
 
 import bpy
 
-from ..core.pipeline.steps import DONE, FAILED, STALE
+from ..core.pipeline.steps import DONE, FAILED, STALE, STEPS
 
 _STATE_LOOK = {DONE: ("Done", "CHECKMARK"), STALE: ("Stale: an earlier step or a setting "
                                                     "changed", "TIME"),
                FAILED: ("Failed", "CANCEL")}
+
+
+def draw_settings(layout, owner, names: tuple[str, ...], title: str = ""):
+    """A column of `owner`'s properties `names`, under `title` when there is one."""
+    column = layout.column(align=True)
+    if title:
+        column.label(text=title)
+    for name in names:
+        column.prop(owner, name)
+    return column
 
 
 def draw_step_status(layout, context, step: str, figures: str = "") -> None:
@@ -29,6 +39,18 @@ class RoomReconSidebar:
     bl_category = "RoomRecon"
 
 
+class StepPanel(RoomReconSidebar):
+    """A pipeline step's sub-panel under the main one, labelled as the step list names the
+    step (`step`); its id is its class name."""
+
+    bl_parent_id = "ROOMRECON_PT_main"
+    step = ""
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.bl_idname, cls.bl_label = cls.__name__, STEPS[cls.step]
+
+
 class ROOMRECON_PT_main(RoomReconSidebar, bpy.types.Panel):
     """The sidebar tab that holds every step."""
 
@@ -44,12 +66,10 @@ class ROOMRECON_PT_main(RoomReconSidebar, bpy.types.Panel):
         row.prop(props, "export_path", text="")
 
 
-class ROOMRECON_PT_import(RoomReconSidebar, bpy.types.Panel):
+class ROOMRECON_PT_import(StepPanel, bpy.types.Panel):
     """Import: the scan, its format and what it holds."""
 
-    bl_label = "Import"
-    bl_idname = "ROOMRECON_PT_import"
-    bl_parent_id = "ROOMRECON_PT_main"
+    step = "import"
 
     def draw(self, context):
         props = context.scene.roomrecon
@@ -68,51 +88,39 @@ class ROOMRECON_PT_import(RoomReconSidebar, bpy.types.Panel):
             row.prop(props, "ceiling_height", emboss=False)
 
 
-class ROOMRECON_PT_mesh_processing(RoomReconSidebar, bpy.types.Panel):
+class ROOMRECON_PT_mesh_processing(StepPanel, bpy.types.Panel):
     """Mesh Processing: fusion, filtering and remeshing settings, and the run button."""
 
-    bl_label = "Mesh Processing"
-    bl_idname = "ROOMRECON_PT_mesh_processing"
-    bl_parent_id = "ROOMRECON_PT_main"
+    step = "mesh"
 
     def draw(self, context):
         props = context.scene.roomrecon
         layout = self.layout
         settings = props.mesh
-        column = layout.column(align=True)
-        column.label(text="Fusion (when the scan has no mesh)")
-        for name in ("voxel_size", "truncation_voxels", "depth_max", "simplify_ratio"):
-            column.prop(settings, name)
-        column = layout.column(align=True)
-        column.label(text="Filtering")
-        for name in ("filter_distance", "normal_band", "normal_angle_deg", "loop_filter"):
-            column.prop(settings, name)
-        column = layout.column(align=True)
-        column.label(text="Remeshing")
-        for name in ("wall_points_per_metre", "floor_grid", "separate_objects"):
-            column.prop(settings, name)
+        draw_settings(layout, settings, ("voxel_size", "truncation_voxels", "depth_max",
+                                         "simplify_ratio"), "Fusion (when the scan has no mesh)")
+        draw_settings(layout, settings, ("filter_distance", "normal_band", "normal_angle_deg",
+                                         "loop_filter"), "Filtering")
+        draw_settings(layout, settings, ("wall_points_per_metre", "floor_grid",
+                                         "separate_objects"), "Remeshing")
         layout.operator("roomrecon.process_mesh", icon="MOD_REMESH")
         draw_step_status(layout, context, "mesh", props.mesh_status)
 
 
-class ROOMRECON_PT_capture_plan(RoomReconSidebar, bpy.types.Panel):
+class ROOMRECON_PT_capture_plan(StepPanel, bpy.types.Panel):
     """Capture Plan: divide and conquer settings, the plan, its guides and the photos."""
 
-    bl_label = "Capture Plan"
-    bl_idname = "ROOMRECON_PT_capture_plan"
-    bl_parent_id = "ROOMRECON_PT_main"
+    step = "capture"
 
     def draw(self, context):
         props = context.scene.roomrecon
         layout = self.layout
-        column = layout.column(align=True)
-        for name in ("margin", "max_distance", "min_subplane_m", "wall_clearance_m",
-                     "eye_height_m", "full_floor_ceiling"):
-            column.prop(props.capture, name)
-        column = layout.column(align=True)
-        column.label(text="Sharp frames (C_sampled)")
-        for name in ("sample_window", "sample_min_translation_m", "sample_min_rotation_deg"):
-            column.prop(props.capture, name)
+        draw_settings(layout, props.capture, ("margin", "max_distance", "min_subplane_m",
+                                              "wall_clearance_m", "eye_height_m",
+                                              "full_floor_ceiling"))
+        draw_settings(layout, props.capture, ("sample_window", "sample_min_translation_m",
+                                              "sample_min_rotation_deg"),
+                      "Sharp frames (C_sampled)")
         layout.operator("roomrecon.plan_capture", icon="VIEW_CAMERA")
         row = layout.row(align=True)
         row.operator("roomrecon.toggle_capture_guides", icon="HIDE_OFF")
@@ -121,35 +129,25 @@ class ROOMRECON_PT_capture_plan(RoomReconSidebar, bpy.types.Panel):
         draw_step_status(layout, context, "capture", props.capture_status)
 
 
-class ROOMRECON_PT_texturing(RoomReconSidebar, bpy.types.Panel):
+class ROOMRECON_PT_texturing(StepPanel, bpy.types.Panel):
     """Texturing: the method, view selection, seam leveling and pose refinement."""
 
-    bl_label = "Texturing"
-    bl_idname = "ROOMRECON_PT_texturing"
-    bl_parent_id = "ROOMRECON_PT_main"
+    step = "texturing"
 
     def draw(self, context):
         props = context.scene.roomrecon
         layout = self.layout
         settings = props.texturing
         layout.prop(settings, "method")
-        column = layout.column(align=True)
-        column.label(text="View selection")
-        for name in ("data_term", "max_angle_deg", "smoothness", "outlier_removal"):
-            column.prop(settings, name)
-        column = layout.column(align=True)
-        column.label(text="Seams and poses")
-        for name in ("global_leveling", "local_leveling", "seam_strip_px", "seam_smoothness",
-                     "pose_refinement", "chart_search_px"):
-            column.prop(settings, name)
+        draw_settings(layout, settings, ("data_term", "max_angle_deg", "smoothness",
+                                         "outlier_removal"), "View selection")
+        draw_settings(layout, settings, ("global_leveling", "local_leveling", "seam_strip_px",
+                                         "seam_smoothness", "pose_refinement",
+                                         "chart_search_px"), "Seams and poses")
         if settings.method == "colormapopt":
-            column = layout.column(align=True)
-            column.prop(settings, "colormap_iterations")
-            column.prop(settings, "colormap_edge_m")
+            draw_settings(layout, settings, ("colormap_iterations", "colormap_edge_m"))
         if settings.method == "planeopt":
-            column = layout.column(align=True)
-            column.prop(settings, "planeopt_texel_m")
-            column.prop(settings, "planeopt_iterations")
+            draw_settings(layout, settings, ("planeopt_texel_m", "planeopt_iterations"))
         layout.operator("roomrecon.texture", icon="TEXTURE")
         draw_step_status(layout, context, "texturing", props.texturing_status)
 

@@ -3,15 +3,13 @@
 import bpy
 
 from ..blender.plane_images import plane_images
-from .main_panel import RoomReconSidebar, draw_step_status
+from .main_panel import StepPanel, draw_step_status
 
 
-class ROOMRECON_PT_plane2image(RoomReconSidebar, bpy.types.Panel):
+class ROOMRECON_PT_plane2image(StepPanel, bpy.types.Panel):
     """Plane2Image: one orthographic image per wall, floor and ceiling of M_textured."""
 
-    bl_label = "Plane2Image"
-    bl_idname = "ROOMRECON_PT_plane2image"
-    bl_parent_id = "ROOMRECON_PT_main"
+    step = "plane2image"
 
     def draw(self, context):
         layout = self.layout

@@ -5,15 +5,13 @@ import bpy
 
 from ..blender.post_texturing import kept_sample
 from ..properties import PREVIEWED_SAMPLE_PARAMETERS
-from .main_panel import RoomReconSidebar, draw_step_status
+from .main_panel import StepPanel, draw_step_status
 
 
-class ROOMRECON_PT_post_texturing(RoomReconSidebar, bpy.types.Panel):
+class ROOMRECON_PT_post_texturing(StepPanel, bpy.types.Panel):
     """Post-Texturing: ImageMode edits and SampleMode tiling of the plane images."""
 
-    bl_label = "Post-Texturing"
-    bl_idname = "ROOMRECON_PT_post_texturing"
-    bl_parent_id = "ROOMRECON_PT_main"
+    step = "post_texturing"
 
     def draw(self, context):
         settings = context.scene.roomrecon_post_texturing
