@@ -148,3 +148,12 @@ def test_the_modal_loop_advances_on_timer_ticks_and_esc_cancels(addon, monkeypat
     modal_step.modal_tick(operator, context, timer, job)
     assert modal_step.modal_tick(operator, context, esc, job) == "CANCELLED"
     assert reports == ["Run All cancelled: the step that was running changed nothing"]
+
+
+def test_steps_that_need_a_scan_are_greyed_out_with_the_reason_before_import(addon):
+    for name in ("process_mesh", "plan_capture", "assign_photos", "texture", "revert_planes",
+                 "run_all"):
+        operator = getattr(bpy.ops.roomrecon, name)
+        assert not operator.poll(), name
+        with pytest.raises(RuntimeError, match="Import a scan first"):
+            operator()

@@ -6,7 +6,7 @@ import bpy
 from ..blender.capture_plan import guides_collection, mark_captured, set_guides_visible
 from ..blender.pipeline import prepare_scene_step
 from ..core.pipeline.timing import StepClock
-from .progress import run_step
+from .progress import NeedsScan, run_step
 
 
 def _acquire(operator, context) -> set:
@@ -32,7 +32,7 @@ def _acquire(operator, context) -> set:
     return {"FINISHED"}
 
 
-class ROOMRECON_OT_plan_capture(bpy.types.Operator):
+class ROOMRECON_OT_plan_capture(NeedsScan, bpy.types.Operator):
     """Divide the walls into sub-planes and show where to stand for each photo"""
 
     bl_idname = "roomrecon.plan_capture"
@@ -40,15 +40,11 @@ class ROOMRECON_OT_plan_capture(bpy.types.Operator):
     step = "capture"
     bl_options = {"REGISTER", "UNDO"}
 
-    @classmethod
-    def poll(cls, context):
-        return bool(context.scene.roomrecon.scan_path)
-
     def execute(self, context):
         return _acquire(self, context)
 
 
-class ROOMRECON_OT_assign_photos(bpy.types.Operator):
+class ROOMRECON_OT_assign_photos(NeedsScan, bpy.types.Operator):
     """Assign photos taken along the plan (a scan folder of any format) to their sub-planes"""
 
     bl_idname = "roomrecon.assign_photos"
@@ -57,10 +53,6 @@ class ROOMRECON_OT_assign_photos(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     directory: bpy.props.StringProperty(subtype="DIR_PATH")
-
-    @classmethod
-    def poll(cls, context):
-        return bool(context.scene.roomrecon.scan_path)
 
     def invoke(self, context, event):
         context.window_manager.fileselect_add(self)

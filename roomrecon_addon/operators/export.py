@@ -10,7 +10,7 @@ from ..blender.export import export_room
 from ..blender.revert import PLANES_COLLECTION, revert_layout, scene_plane_images
 from ..blender.pipeline import scene_scan
 from ..core.errors import RoomReconError
-from .progress import run_step
+from .progress import NeedsScan, run_step
 
 FILE_FORMATS = (("GLB", "glTF Binary (.glb)", "One file with the images embedded"),
                 ("GLTF_SEPARATE", "glTF Separate (.gltf + .bin)",
@@ -26,16 +26,12 @@ def reverted_planes() -> list:
     return list(collection.objects)
 
 
-class ROOMRECON_OT_revert_planes(bpy.types.Operator):
+class ROOMRECON_OT_revert_planes(NeedsScan, bpy.types.Operator):
     """Revert the layout planes to light quads and polygons textured by their plane images"""
 
     bl_idname = "roomrecon.revert_planes"
     bl_label = "Revert Planes"
     bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        return bool(context.scene.roomrecon.scan_path)
 
     def execute(self, context):
         props = context.scene.roomrecon

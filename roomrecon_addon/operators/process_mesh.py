@@ -5,9 +5,10 @@ remeshing run in a worker thread (see modal_step)."""
 import bpy
 
 from .modal_step import ModalStep
+from .progress import NeedsScan
 
 
-class ROOMRECON_OT_process_mesh(ModalStep, bpy.types.Operator):
+class ROOMRECON_OT_process_mesh(NeedsScan, ModalStep, bpy.types.Operator):
     """Fuse or load the scan mesh, filter it against the layout and remesh the layout (Esc
     cancels)"""
 
@@ -15,10 +16,6 @@ class ROOMRECON_OT_process_mesh(ModalStep, bpy.types.Operator):
     bl_label = "Process Mesh"
     bl_options = {"REGISTER", "UNDO"}
     step = "mesh"
-
-    @classmethod
-    def poll(cls, context):
-        return bool(context.scene.roomrecon.scan_path)
 
     def report_result(self, context, result) -> None:
         props = context.scene.roomrecon

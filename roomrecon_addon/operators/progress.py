@@ -37,3 +37,15 @@ def run_step(operator, context, work: Callable[[Progress], Result]) -> Result | 
     if step:
         mark_finished(context.scene, step)
     return result
+
+
+class NeedsScan:
+    """Operator mixin: it runs on the imported scan; without one it is greyed out and says
+    why (Blender shows the poll message in its tooltip)."""
+
+    @classmethod
+    def poll(cls, context):
+        if context.scene.roomrecon.scan_path:
+            return True
+        cls.poll_message_set("Import a scan first (Import Scan, or Sample Room)")
+        return False

@@ -12,6 +12,7 @@ from ..core.errors import RoomReconError
 from ..core.pipeline.background_work import SteppedWork
 from ..core.pipeline.steps import STEPS, pipeline_step, to_run
 from .modal_step import modal_tick, modal_wanted, refused_while_busy, start_modal
+from .progress import NeedsScan
 
 
 #: What a step's operator needs when its poll refuses to run.
@@ -48,15 +49,11 @@ def run_step_operators(context, step: str) -> str:
     return ""
 
 
-class ROOMRECON_OT_run_all(bpy.types.Operator):
+class ROOMRECON_OT_run_all(NeedsScan, bpy.types.Operator):
     """Run every step that is not done yet (stale, failed or never run), in pipeline order"""
 
     bl_idname = "roomrecon.run_all"
     bl_label = "Run All"
-
-    @classmethod
-    def poll(cls, context):
-        return bool(context.scene.roomrecon.scan_path)
 
     def execute(self, context):
         steps = to_run(step_states(context.scene))

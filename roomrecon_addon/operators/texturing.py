@@ -5,9 +5,10 @@ import bpy
 
 from ..blender.texturing import show_textures
 from .modal_step import ModalStep
+from .progress import NeedsScan
 
 
-class ROOMRECON_OT_texture(ModalStep, bpy.types.Operator):
+class ROOMRECON_OT_texture(NeedsScan, ModalStep, bpy.types.Operator):
     """Choose a view per face, level the seams and pack the atlases of M_textured (Esc
     cancels)"""
 
@@ -15,10 +16,6 @@ class ROOMRECON_OT_texture(ModalStep, bpy.types.Operator):
     bl_label = "Texture"
     bl_options = {"REGISTER", "UNDO"}
     step = "texturing"
-
-    @classmethod
-    def poll(cls, context):
-        return bool(context.scene.roomrecon.scan_path)
 
     def report_result(self, context, result) -> None:
         result = result[1]
