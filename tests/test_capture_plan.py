@@ -10,10 +10,12 @@ import numpy as np
 import pytest
 
 from conftest import realdata_path
-from roomrecon_addon.core.capture_plan.plan import (PlanSettings, RoomCorners, _Room, divide_wall,
-                                                    optimal_distance, plan_capture,
-                                                    portrait_fov_deg, read_plan, walking_order,
-                                                    walk_length, write_plan)
+from roomrecon_addon.core.capture_plan.camera_spots import Room, RoomCorners
+from roomrecon_addon.core.capture_plan.plan import PlanSettings, plan_capture, write_plan
+from roomrecon_addon.core.capture_plan.plan_file import read_plan
+from roomrecon_addon.core.capture_plan.subplanes import (divide_wall, optimal_distance,
+                                                         portrait_fov_deg)
+from roomrecon_addon.core.capture_plan.walk import walk_length, walking_order
 from roomrecon_addon.core.capture_plan.frame_sampling import sample_sharp_frames
 from roomrecon_addon.core.layout import layout_from_corners
 from roomrecon_addon.core.mesh_processing.loop_check import check_loop
@@ -44,7 +46,7 @@ def test_a_12_m_wall_in_a_3_m_deep_room_splits_until_d_fits():
     layout = layout_from_corners([[0, 0], [0, 3], [12, 3], [12, 0]], 0.0, 2.6)
     frame = next(f for f in layout_plane_frames(layout) if f.width == pytest.approx(12))
     settings = PlanSettings()
-    room = _Room(check_loop(layout).outline, settings.wall_clearance_m)
+    room = Room(check_loop(layout).outline, settings.wall_clearance_m)
     subplanes = divide_wall(frame, room, portrait_fov_deg(PHONE), settings)
     assert len(subplanes) > 1
     assert all(s.distance <= 3 - settings.wall_clearance_m for s in subplanes)
@@ -144,7 +146,7 @@ def test_a_narrow_corridor_falls_back_and_flags_it():
     plan = plan_capture(corridor, PHONE)
     flagged = [s for s in plan.subplanes if "fallback" in s.flags]
     assert flagged, "no position in a 0.8 m corridor sees a 2.6 m wall whole"
-    room = _Room(check_loop(corridor).outline, PlanSettings().wall_clearance_m)
+    room = Room(check_loop(corridor).outline, PlanSettings().wall_clearance_m)
     assert all(room.allows(s.position) for s in flagged)
     for s in flagged:
         towards = s.center - s.position

@@ -267,13 +267,13 @@ def test_a_20k_face_mesh_with_two_patches_is_leveled_quickly():
 
 
 def test_rasterised_texels_are_those_whose_centres_lie_in_each_triangle():
-    from roomrecon_addon.core.texturing.seam_leveling import _rasterise
+    from roomrecon_addon.core.texturing.patch_texels import rasterise
 
     rng = np.random.default_rng(7)
     width, height = 40, 30
     corners = rng.uniform([-5, -5], [width + 5, height + 5], size=(60, 3, 2))
     corners[:20] = corners[:20, :1] + rng.uniform(-4, 4, size=(20, 3, 2))  # small ones
-    texels, triangles, weights = _rasterise(corners, width, height)
+    texels, triangles, weights = rasterise(corners, width, height)
     rows, columns = np.divmod(np.arange(width * height), width)
     centres = np.column_stack([columns, rows]).astype(float)
     expected = set()
@@ -291,7 +291,7 @@ def test_rasterised_texels_are_those_whose_centres_lie_in_each_triangle():
 def test_the_covered_mask_holds_exactly_the_rasterised_texels():
     """The mask built from row spans alone agrees texel for texel with the rasteriser, also
     for corners on texel centres and triangles reaching past the rectangle."""
-    from roomrecon_addon.core.texturing.seam_leveling import _covered_mask, _rasterise
+    from roomrecon_addon.core.texturing.patch_texels import covered_mask, rasterise
 
     rng = np.random.default_rng(11)
     for trial in range(12):
@@ -299,7 +299,7 @@ def test_the_covered_mask_holds_exactly_the_rasterised_texels():
         corners = rng.uniform(-3, [width + 3, height + 3], size=(int(rng.integers(1, 80)), 3, 2))
         if trial % 3 == 0:
             corners = np.round(corners)
-        texels, _, _ = _rasterise(corners, width, height)
+        texels, _, _ = rasterise(corners, width, height)
         expected = np.zeros((height, width), bool)
         expected.flat[texels] = True
-        np.testing.assert_array_equal(_covered_mask(corners, width, height), expected)
+        np.testing.assert_array_equal(covered_mask(corners, width, height), expected)

@@ -1,0 +1,127 @@
+"""Global seam leveling: smooth per-(vertex, patch) colour corrections that close the seams."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..pipeline.lazy_import import lazy_module
+from ..triangle_mesh import TriangleMesh
+from .patch_texels import PatchTexels, covered
+from .seam_edges import Seams, edge_samples
+
+cv2 = lazy_module("cv2", "opencv-python-headless")
+sparse = lazy_module("scipy.sparse", "scipy")
+sparse_linalg = lazy_module("scipy.sparse.linalg", "scipy")
+
+#: MVS-Texturing's weight of the smoothness term inside patches.
+SMOOTHNESS = 0.1
+#: Tikhonov weight that fixes the free constant of each group of patches (tiny next to the rest).
+_REGULARISER = 1e-8
+#: Most seam samples per edge for the global colours.
+_MAX_EDGE_SAMPLES = 32
+#: The global correction of a large patch is evaluated on a grid this many texels apart.
+_CORRECTION_STEP_PX = 4
+
+
+def level_globally(mesh: TriangleMesh, seams: Seams, texels: dict[int, PatchTexels],
+                   images: list[np.ndarray], smoothness: float) -> int:
+    """Solve the per-(vertex, patch) corrections of the patches on seams and add them to the
+    atlas images; returns the number of (vertex, patch) unknowns."""
+    textured = np.isin(seams.face_patch, list(texels))
+    keys = mesh.faces[textured] * (seams.face_patch.max() + 1) + seams.face_patch[textured, None]
+    distinct, inverse = np.unique(keys, return_inverse=True)
+    unknown = np.full(mesh.faces.shape, -1)
+    unknown[textured] = inverse.reshape(-1, 3)
+    first, second, jump = _seam_constraints(seams, unknown, images)
+    corrections = _solve_corrections(len(distinct), first, second, jump,
+                                     _patch_edges(unknown[textured]), smoothness)
+    for patch in texels.values():
+        _add_corrections(patch, patch.region(images[patch.atlas]), unknown, corrections)
+    return len(distinct)
+
+
+def _seam_constraints(seams: Seams, unknown: np.ndarray, images: list[np.ndarray]
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unknown pairs (a, b) meeting at a seam vertex and the colour jump f_b - f_a there.
+
+    f is the mean colour along the seam edges between the two patches incident to the
+    vertex, each sample weighted by its closeness to the vertex (1 at it, 0 at the far end).
+    """
+    own, other = seams.pairs[:, 0], seams.pairs[:, 1]
+    length = np.maximum(seams.length_px(own), seams.length_px(other))
+    edges, t = edge_samples(length, _MAX_EDGE_SAMPLES)
+    difference = (seams.colours(images, other[edges], t)
+                  - seams.colours(images, own[edges], t)).astype(np.float64)
+    a, b, weight = [], [], []
+    for corner, closeness in ((seams.start, 1.0 - t), (seams.end, t)):
+        a.append(unknown[seams.face[own[edges]], corner[own[edges]]])
+        b.append(unknown[seams.face[other[edges]], corner[other[edges]]])
+        weight.append(closeness)
+    a, b, weight = np.concatenate(a), np.concatenate(b), np.concatenate(weight)
+    difference = np.concatenate([difference, difference]) * np.where(a < b, 1.0, -1.0)[:, None]
+    span = int(unknown.max()) + 1
+    keys, group = np.unique(np.minimum(a, b) * span + np.maximum(a, b), return_inverse=True)
+    total = np.bincount(group, weights=weight, minlength=len(keys))
+    jump = np.column_stack([np.bincount(group, weights=weight * difference[:, c],
+                                        minlength=len(keys)) for c in range(3)])
+    return keys // span, keys % span, jump / total[:, None]
+
+
+def _patch_edges(corner_unknowns: np.ndarray) -> np.ndarray:
+    """Unique (i, j) unknown pairs joined by a face edge inside one patch."""
+    edges = np.sort(corner_unknowns[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    span = int(corner_unknowns.max()) + 1
+    keys = np.unique(edges[:, 0] * span + edges[:, 1])
+    return np.column_stack([keys // span, keys % span])
+
+
+def _solve_corrections(count: int, first: np.ndarray, second: np.ndarray, jump: np.ndarray,
+                       inner: np.ndarray, smoothness: float) -> np.ndarray:
+    """Least squares of sum (g_a - g_b - jump)^2 + smoothness * sum (g_i - g_j)^2 by its
+    normal equations (a sparse graph Laplacian), factorised once for the three channels."""
+    pairs = np.concatenate([np.column_stack([first, second]), inner])
+    weights = np.concatenate([np.ones(len(first)), np.full(len(inner), smoothness)])
+    i, j = pairs[:, 0], pairs[:, 1]
+    rows, columns = np.concatenate([i, j, i, j]), np.concatenate([i, j, j, i])
+    values = np.concatenate([weights, weights, -weights, -weights])
+    normal = sparse.coo_matrix((values, (rows, columns)), shape=(count, count)).tocsc()
+    normal = normal + _REGULARISER * sparse.identity(count, format="csc")
+    rhs = np.zeros((count, 3))
+    np.add.at(rhs, first, jump)
+    np.add.at(rhs, second, -jump)
+    # Symmetric positive definite: no pivoting, so the fill-reducing ordering holds. COLAMD:
+    # SuperLU's minimum degree took 10 s (COLAMD 2 s) on 176k unknowns in 1000 patches.
+    factor = sparse_linalg.splu(normal, permc_spec="COLAMD", diag_pivot_thresh=0.0,
+                  options={"SymmetricMode": True})
+    return factor.solve(rhs)
+
+
+def _add_corrections(patch: PatchTexels, region: np.ndarray, unknown: np.ndarray,
+                     corrections: np.ndarray) -> None:
+    """Interpolate the corner corrections over each triangle; the padding takes the nearest.
+
+    The correction is linear inside each triangle, so on a large patch it is evaluated on a
+    grid _CORRECTION_STEP_PX times coarser and upsampled bilinearly, which reproduces a
+    linear function exactly; only within a step of a triangle edge does it blend the two
+    sides' slopes (differences far below one grey level: the corrections are smooth).
+    """
+    corner = corrections[unknown[patch.faces]].astype(np.float32)
+    height, width = patch.inside.shape
+    step = _CORRECTION_STEP_PX if min(height, width) >= 16 * _CORRECTION_STEP_PX else 1
+    coarse_width, coarse_height = -(-width // step), -(-height // step)
+    corners = (patch.corners + 0.5) / step - 0.5
+    texels, face, weights, nearest = covered(corners, coarse_width, coarse_height)
+    if not len(texels):
+        region += corner.mean(axis=(0, 1))
+        return
+    entry = np.zeros(coarse_width * coarse_height, np.int64)
+    entry[texels] = np.arange(len(texels))
+    chosen = entry[nearest]
+    face, weights = face[chosen], weights[chosen]
+    base, along_1, along_2 = corner[:, 0], corner[:, 1] - corner[:, 0], corner[:, 2] - corner[:, 0]
+    change = base[face] + weights[:, :1] * along_1[face] + weights[:, 1:] * along_2[face]
+    change = change.reshape(coarse_height, coarse_width, 3)
+    if step > 1:
+        change = cv2.resize(change, (coarse_width * step, coarse_height * step),
+                            interpolation=cv2.INTER_LINEAR)[:height, :width]
+    region += change
