@@ -236,7 +236,7 @@ def test_floor_and_ceiling_samples_register_to_the_issue_target(small_sample_sca
 def test_a_sliver_of_a_plane_does_not_count_as_seen():
     """A plane holding under 2 % of the depth points (seen edge-on, or points misassigned
     near a corner) must not anchor the direction along it: those points are dropped."""
-    from roomrecon_addon.core.texturing.pose_refinement import _well_supported
+    from roomrecon_addon.core.texturing.pose_refinement.registration import _well_supported
 
     index = np.array([0] * 990 + [1] * 10 + [2] * 60)
     on_plane = np.ones(len(index), bool)
@@ -252,17 +252,17 @@ def test_a_large_jpeg_is_decoded_reduced_to_the_matching_scale(tmp_path):
     import cv2
 
     from roomrecon_addon.core.scan import Frame, Intrinsics
-    from roomrecon_addon.core.texturing.pose_refinement import _grey
+    from roomrecon_addon.core.texturing.pose_refinement.images import grey_image
 
     rng = np.random.default_rng(0)
     texture = cv2.GaussianBlur(rng.uniform(0, 255, (1440, 1920)).astype(np.uint8), (0, 0), 3)
     path = tmp_path / "frame.jpg"
     cv2.imwrite(str(path), texture, [cv2.IMWRITE_JPEG_QUALITY, 95])
     frame = Frame("frame", path, Intrinsics(1400, 1400, 959.5, 719.5, 1920, 1440), np.eye(4), 0)
-    grey, scale = _grey(frame, 960)
+    grey, scale = grey_image(frame, 960)
     whole = cv2.resize(cv2.imread(str(path), cv2.IMREAD_GRAYSCALE), (960, 720),
                        interpolation=cv2.INTER_AREA)
     assert grey.shape == (720, 960) and scale == 0.5
     assert np.abs(grey.astype(float) - whole).mean() < 1.0
-    small, small_scale = _grey(frame, 700)
+    small, small_scale = grey_image(frame, 700)
     assert small.shape == (525, 700) and small_scale == pytest.approx(700 / 1920)

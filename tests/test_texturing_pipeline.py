@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+from roomrecon_addon.core.camera import project_points
 from roomrecon_addon.core.errors import RoomReconError, ScanFormatError
 from roomrecon_addon.core.layout import layout_from_corners
 from roomrecon_addon.core.plane_frames import layout_plane_frames
@@ -17,7 +18,7 @@ from roomrecon_addon.core.settings import TexturingSettings, load_settings
 from roomrecon_addon.core.simulation.capture import base_intrinsics
 from roomrecon_addon.core.simulation.trajectory import looking_at
 from roomrecon_addon.core.texturing.pipeline import method_photos
-from roomrecon_addon.core.texturing.views import load_rgb, project_points, read_rgb8
+from roomrecon_addon.core.texturing.views import load_rgb, read_rgb8
 from test_texturing_views import wall
 
 K = base_intrinsics(320, 320, 80.0)

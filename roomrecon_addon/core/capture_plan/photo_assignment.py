@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..camera import NEAR_M, project_points
 from .plan import CapturePlan, SubPlane, grid_points
 from ..scan import Frame
 
@@ -40,14 +41,11 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def visible_share(frame: Frame, points: np.ndarray) -> float:
-    """The share of points in front of the camera and inside its image."""
-    local = (np.atleast_2d(points) - frame.camera_center) @ frame.camera_to_world[:3, :3]
+    """The share of points ((N, 3) or (3,)) in front of the camera and inside its image."""
+    pixels, depth = project_points(frame, np.atleast_2d(points))
     k = frame.intrinsics
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = k.fx * local[:, 0] / local[:, 2] + k.cx
-        v = k.fy * local[:, 1] / local[:, 2] + k.cy
-    inside = ((local[:, 2] > 0.05) & (u >= -0.5) & (u <= k.width - 0.5)
-              & (v >= -0.5) & (v <= k.height - 0.5))
+    inside = ((depth > NEAR_M) & (pixels[:, 0] >= -0.5) & (pixels[:, 0] <= k.width - 0.5)
+              & (pixels[:, 1] >= -0.5) & (pixels[:, 1] <= k.height - 0.5))
     return float(inside.mean())
 
 

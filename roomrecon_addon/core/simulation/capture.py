@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..camera import camera_rays, project
 from ..pipeline.lazy_import import lazy_module
 from ..scan import Intrinsics
 from .geometry import RoomGeometry
@@ -153,18 +154,12 @@ def sample_frames(walk: Walk, geometry: RoomGeometry, settings: CaptureSettings,
     return frames
 
 
-def project(k: Intrinsics, pose: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Pixel coordinates (N, 2) of world points seen by an OpenCV camera."""
-    camera = (points - pose[:3, 3]) @ pose[:3, :3]
-    return np.column_stack([k.fx * camera[:, 0] / camera[:, 2] + k.cx,
-                            k.fy * camera[:, 1] / camera[:, 2] + k.cy])
-
-
-def pixel_rays(k: Intrinsics, pose: np.ndarray, columns, rows) -> tuple[np.ndarray, np.ndarray]:
-    """World ray origins and unit directions through pixel centres; also the z per unit t."""
-    camera = np.stack([(np.asarray(columns, float) - k.cx) / k.fx,
-                       (np.asarray(rows, float) - k.cy) / k.fy,
-                       np.ones(np.shape(columns))], axis=-1).reshape(-1, 3)
+def pixel_rays(k: Intrinsics, pose: np.ndarray, columns, rows
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World ray origins (N, 3) and unit directions (N, 3) through the pixel centres at
+    `columns` and `rows` (any one shape, N in all); also the z per unit t (N,)."""
+    pixels = np.stack([np.asarray(columns, float), np.asarray(rows, float)], axis=-1)
+    camera = camera_rays(k, pixels).reshape(-1, 3)
     lengths = np.linalg.norm(camera, axis=1)
     directions = (camera / lengths[:, None]) @ pose[:3, :3].T
     return np.broadcast_to(pose[:3, 3], directions.shape), directions, 1.0 / lengths
@@ -179,9 +174,9 @@ def blur_vector(walk: Walk, geometry: RoomGeometry, k: Intrinsics, time: float,
     if not np.isfinite(t[0]):
         return np.zeros(2)
     point = origins + directions * t[0]
-    before = project(k, walk.pose(max(0.0, time - exposure / 2)), point)[0]
-    after = project(k, walk.pose(min(walk.times[-1], time + exposure / 2)), point)[0]
-    return after - before
+    before, _ = project(k, walk.pose(max(0.0, time - exposure / 2)), point)
+    after, _ = project(k, walk.pose(min(walk.times[-1], time + exposure / 2)), point)
+    return (after - before)[0]
 
 
 def motion_kernel(blur_px: np.ndarray) -> np.ndarray:

@@ -14,7 +14,8 @@ from ..pipeline.lazy_import import lazy_module
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh, face_adjacency
 from .mrf import NONE
-from .views import project_points, unit_float
+from ..camera import project_points
+from .views import unit_float
 
 sparse = lazy_module("scipy.sparse", "scipy")
 csgraph = lazy_module("scipy.sparse.csgraph", "scipy")

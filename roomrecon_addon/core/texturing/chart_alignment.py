@@ -17,7 +17,7 @@ from ..scan import Frame
 from ..triangle_mesh import TriangleMesh, face_adjacency
 from .atlas import texture_patches
 from .mrf import NONE
-from .views import project_points
+from ..camera import project_points
 
 cv2 = lazy_module("cv2", "opencv-python-headless")
 

@@ -157,7 +157,7 @@ def _refined(photos: list[Frame], layout: Layout, references: list[Frame],
 
 def _pose_changes(before: list[Frame], after: list[Frame]) -> list[dict]:
     """The report's pose change per photo for a method that optimises poses itself."""
-    from .pose_refinement import pose_change
+    from ..camera import pose_change
 
     changes = []
     for old, new in zip(before, after):

@@ -16,10 +16,12 @@ from typing import Callable
 
 import numpy as np
 
+from ..camera import NEAR_M, project_points, sample_depth_map
 from ..errors import ScanFormatError
 from .image_sampling import sample_bilinear
 from ..pipeline.lazy_import import lazy_module
 from ..pipeline.parallel import parallel_map
+from ..pipeline.progress import Progress, no_progress
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh
 
@@ -86,16 +88,6 @@ def open3d_ray_blocker(mesh: TriangleMesh) -> RayBlocked:
     return blocked
 
 
-def project_points(frame: Frame, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel coordinates (..., 2) and depth (...) of world points in a frame's colour image."""
-    camera = (points - frame.camera_center) @ frame.camera_to_world[:3, :3]
-    k = frame.intrinsics
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = k.fx * camera[..., 0] / camera[..., 2] + k.cx
-        v = k.fy * camera[..., 1] / camera[..., 2] + k.cy
-    return np.stack([u, v], axis=-1), camera[..., 2]
-
-
 def gradient_magnitude(image: np.ndarray) -> np.ndarray:
     """Sobel gradient magnitude of the grey image, in units of 0..1 intensity (8-bit or
     0..1 float input)."""
@@ -144,7 +136,7 @@ def load_rgb(frame: Frame) -> np.ndarray:
 
 def view_candidates(mesh: TriangleMesh, frames: list[Frame], blocked: RayBlocked | None,
                     settings: ViewSettings = ViewSettings(),
-                    progress: Callable[[float, str], None] = lambda f, t: None,
+                    progress: Progress = no_progress,
                     images: list[np.ndarray] | None = None) -> Candidates:
     """Every (face, view) pair that passes the candidate tests, with its data quality.
     `images` are the frames' RGB images (read_rgb8) when already loaded (else each is read
@@ -170,7 +162,7 @@ def _frame_candidates(mesh, corners, centroids, normals, frame: Frame, index: in
     cosine = np.einsum("ij,ij->i", normals, to_camera) / np.maximum(distance, 1e-12)
     pixels, depths = project_points(frame, corners)
     margin = settings.margin_px
-    inside = ((depths > 0.05).all(axis=1)
+    inside = ((depths > NEAR_M).all(axis=1)
               & (pixels[..., 0] >= margin - 0.5).all(axis=1)
               & (pixels[..., 0] <= k.width - 0.5 - margin).all(axis=1)
               & (pixels[..., 1] >= margin - 0.5).all(axis=1)
@@ -223,16 +215,10 @@ def _depth_consistent(frame: Frame, centroids: np.ndarray, settings: ViewSetting
     camera and a wall), while a layout plane that lies a little in front of or behind the
     measured wall, as annotated layouts do, keeps its views.
     """
-    depth = frame.load_depth()
-    camera = frame.depth_camera()
-    local = (centroids - frame.camera_center) @ frame.camera_to_world[:3, :3]
-    u = np.round(camera.fx * local[:, 0] / local[:, 2] + camera.cx).astype(int)
-    v = np.round(camera.fy * local[:, 1] / local[:, 2] + camera.cy).astype(int)
-    inside = (u >= 0) & (u < camera.width) & (v >= 0) & (v < camera.height)
-    measured = np.zeros(len(centroids))
-    measured[inside] = depth[v[inside], u[inside]]
-    tolerance = settings.depth_tolerance_m + settings.depth_tolerance_ratio * local[:, 2]
-    return (measured <= 0) | (measured >= local[:, 2] - tolerance)
+    measured, expected, _ = sample_depth_map(frame.depth_camera(), frame.camera_to_world,
+                                             frame.load_depth(), centroids)
+    tolerance = settings.depth_tolerance_m + settings.depth_tolerance_ratio * expected
+    return (measured <= 0) | (measured >= expected - tolerance)
 
 
 def remove_photometric_outliers(candidates: Candidates, sigma: float = 0.1,

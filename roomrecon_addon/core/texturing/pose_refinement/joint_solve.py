@@ -1,0 +1,123 @@
+"""One Gauss-Newton over a photo's pose and its references' poses.
+
+Each reference is held by its registration's information; the reprojection of the references'
+plane points in the photo is minimised with Huber weights.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...camera import NEAR_M, camera_pixels, camera_rays, stepped_pose, to_camera
+from ...scan import Frame
+from .settings import PoseRefinementSettings
+from .tracking import Matches
+
+
+@dataclass
+class StackedMatches:
+    """The matches of a photo with all its references in one set of arrays, so the joint
+    solve is vectorised over them: each match's reference index (N,), photo pixel (N, 2), ray
+    in that reference's camera (N, 3, z = 1) and the plane it lies on (normals (N, 3),
+    offsets (N,))."""
+
+    owner: np.ndarray
+    photo_pixels: np.ndarray
+    camera_rays: np.ndarray
+    normals: np.ndarray
+    offsets: np.ndarray
+
+    @classmethod
+    def of(cls, matches: list[Matches]) -> "StackedMatches":
+        owner = np.repeat(np.arange(len(matches)), [len(m) for m in matches])
+        rays = np.concatenate([camera_rays(m.reference.frame.intrinsics, m.reference_pixels)
+                               for m in matches])
+        return cls(owner, np.concatenate([m.photo_pixels for m in matches]), rays,
+                   *(np.concatenate([getattr(m, name) for m in matches])
+                     for name in ("normals", "offsets")))
+
+
+def solve_jointly(photo: Frame, matches: list[Matches], photo_prior: np.ndarray,
+                  settings: PoseRefinementSettings) -> tuple[np.ndarray, np.ndarray]:
+    """The photo's pose and its references' poses that best explain the matches.
+
+    Gauss-Newton over all of them: each reference keeps its registration to the planes as a
+    Gaussian prior (its information matrix), so a reference pins the photo only in the
+    directions its planes constrain, and the photo in turn corrects a reference along a
+    direction its planes leave free. Matches are weighted by Huber IRLS, and those beyond 3
+    robust widths are dropped after the first iteration. `photo_prior` is the 6x6 information
+    of the photo's starting pose. Returns the photo pose (4x4) and every match's final
+    reprojection error (N,, px).
+    """
+    stacked = StackedMatches.of(matches)
+    count = len(matches)
+    informations = np.array([m.reference.information for m in matches])
+    pose = photo.camera_to_world
+    references = np.array([m.reference.frame.camera_to_world for m in matches])
+    offsets = np.zeros((1 + count, 6))
+    rows = np.searchsorted(np.repeat(stacked.owner, 2), np.arange(count))
+    for iteration in range(settings.solve_iterations):
+        error, jacobian = _linearised(photo, pose, stacked, references)
+        norm = np.linalg.norm(error.reshape(-1, 2), axis=1)
+        weight = np.minimum(1.0, settings.robust_px / np.maximum(norm, 1e-12))
+        if iteration:
+            weight[norm > 3 * settings.robust_px] = 0.0
+        weight = np.repeat(weight, 2) / settings.robust_px ** 2
+        blocks = np.add.reduceat(jacobian[:, :, None] * (jacobian * weight[:, None])[:, None, :],
+                                 rows, axis=0)
+        sums = np.add.reduceat(jacobian * (weight * error)[:, None], rows, axis=0)
+        hessian = np.zeros((6 * (1 + count),) * 2)
+        gradient = np.zeros(6 * (1 + count))
+        hessian[:6, :6] = photo_prior + blocks[:, :6, :6].sum(axis=0)
+        gradient[:6] = photo_prior @ offsets[0] + sums[:, :6].sum(axis=0)
+        for number in range(count):
+            block = slice(6 + 6 * number, 12 + 6 * number)
+            hessian[block, block] = blocks[number, 6:, 6:] + informations[number]
+            hessian[block, :6] = blocks[number, 6:, :6]
+            hessian[:6, block] = blocks[number, :6, 6:]
+            gradient[block] = sums[number, 6:] + informations[number] @ offsets[1 + number]
+        step = -np.linalg.solve(hessian, gradient).reshape(-1, 6)
+        offsets += step
+        pose = stepped_pose(pose, step[0])
+        references = np.array([stepped_pose(r, d) for r, d in zip(references, step[1:])])
+        if np.abs(step).max() < 1e-8:
+            break
+    error, _ = _linearised(photo, pose, stacked, references)
+    return pose, np.linalg.norm(error.reshape(-1, 2), axis=1)
+
+
+def _linearised(photo: Frame, pose: np.ndarray, matches: StackedMatches,
+                references: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Reprojection errors (2N,, flattened; 1e3 px where a point is behind the photo) and
+    their analytic Jacobian (2N x 12) with respect to steps of the photo's pose and of each
+    match's reference pose (rotation vector about the centre in world axes, then translation,
+    as `stepped_pose` takes them)."""
+    rotations, centres = references[matches.owner, :3, :3], references[matches.owner, :3, 3]
+    rays = np.einsum("nij,nj->ni", rotations, matches.camera_rays)
+    normals = matches.normals
+    facing = np.einsum("ij,ij->i", normals, rays)
+    depth = (matches.offsets - np.einsum("ij,ij->i", normals, centres)) / facing
+    points = centres + depth[:, None] * rays
+    camera = to_camera(pose, points)
+    kp = photo.intrinsics
+    z = camera[:, 2]
+    valid = z > NEAR_M
+    z = np.where(valid, z, 1.0)
+    error = camera_pixels(kp, camera, z) - matches.photo_pixels
+    # d(pixel)/d(camera point), (N, 2, 3)
+    d_pixel = np.zeros((len(z), 2, 3))
+    d_pixel[:, 0, 0], d_pixel[:, 0, 2] = kp.fx / z, -kp.fx * camera[:, 0] / z ** 2
+    d_pixel[:, 1, 1], d_pixel[:, 1, 2] = kp.fy / z, -kp.fy * camera[:, 1] / z ** 2
+    d_world = d_pixel @ pose[:3, :3].T
+    relative = points - pose[:3, 3]
+    photo_rotation = np.cross(d_world, relative[:, None, :], axis=2)
+    # A reference step moves the point along the plane: P (t + lambda * omega x ray).
+    slide = np.eye(3) - rays[:, :, None] * normals[:, None, :] / facing[:, None, None]
+    d_point = d_world @ slide
+    reference_rotation = depth[:, None, None] * np.cross(rays[:, None, :], d_point, axis=2)
+    jacobian = np.concatenate([photo_rotation, -d_world, reference_rotation, d_point], axis=2)
+    error = np.where(valid[:, None], error, 1e3)
+    jacobian = np.where(valid[:, None, None], jacobian, 0.0)
+    return error.ravel(), jacobian.reshape(-1, 12)

@@ -1,0 +1,204 @@
+"""The refinement of every photo's pose: registrations, references, tracking and solves.
+
+A photo with depth is registered to the planes first; when that pins every direction it is the
+result. Otherwise its corners are tracked into its references and one joint solve moves it;
+when that solve moved the photo's view by more than a pixel, the warps were that far off: the
+corners are tracked again from the new pose and solved once more.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Callable
+
+import numpy as np
+
+from ...camera import pixels_in_front
+from ...layout import Layout
+from ...pipeline.parallel import parallel_map, single_threaded_blas
+from ...pipeline.progress import Progress, no_progress
+from ...scan import Frame
+from .joint_solve import solve_jointly
+from .planes import LayoutPlanes, on_planes
+from .references import Candidate, Reference, choose_references
+from .registration import Registration, register, spread
+from .result import REFINED, PoseRefinement, kept, refinement
+from .settings import PoseRefinementSettings
+from .tracking import Matches, corner_planes, photo_image, tracked_matches
+
+
+def refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
+                 settings: PoseRefinementSettings = PoseRefinementSettings(),
+                 progress: Progress = no_progress,
+                 images: list[np.ndarray] | Callable[[], list[np.ndarray]] | None = None
+                 ) -> list[PoseRefinement]:
+    """Refine each photo's pose against the layout planes (one result per photo, in order).
+
+    A photo with a depth map is first registered to the planes; when that pins every
+    direction, it is the result. Otherwise (or without depth) the photo picks the
+    `references` (frames with depth, typically the scan's) that see what it sees, those are
+    registered the same way, and its corners are tracked into them. Scan frames may be passed
+    as photos too (C_sampled): they have depth. `images` are the photos' decoded RGB images
+    (8-bit or 0..1 float) when the caller has them, or a function that returns them: it is
+    called once the references are ready, so the photos can be decoded meanwhile. References and
+    photos are processed in parallel threads, BLAS on one thread (single_threaded_blas).
+    """
+    with single_threaded_blas():
+        return _refine_poses(photos, layout, references, settings, progress, images)
+
+
+def _refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
+                  settings: PoseRefinementSettings, progress: Progress,
+                  images: list[np.ndarray] | Callable[[], list[np.ndarray]] | None
+                  ) -> list[PoseRefinement]:
+    planes = LayoutPlanes.of(layout)
+    candidates = parallel_map(lambda frame: Candidate(frame, frame.load_depth()),
+                              [frame for frame in references if frame.depth is not None])
+    photo_registration = _photo_registrations(photos, candidates, planes, settings)
+    known = {_frame_key(photo): registration
+             for photo, registration in zip(photos, photo_registration) if registration}
+    chosen = [[] if _pinned(registration, settings) else
+              choose_references(photo, candidates, planes, settings)
+              for photo, registration in zip(photos, photo_registration)]
+    needed = sorted(set().union(*chosen))
+    progress(0.0, f"Registering {len(needed)} reference frames to the layout planes")
+    registered = dict(zip(needed, parallel_map(
+        lambda index: Reference.of(candidates[index], planes, settings,
+                                   known.get(_frame_key(candidates[index].tracked))),
+        needed)))
+    images = images() if callable(images) else images
+    images = images if images is not None else [None] * len(photos)
+
+    def refine(number: int) -> PoseRefinement:
+        return _refine_one(photos[number], [registered[i] for i in chosen[number]], planes,
+                           settings, photo_registration[number], images[number])
+
+    progress(0.0, f"Refining the poses of {len(photos)} photos")
+    results = parallel_map(refine, range(len(photos)), lambda count, number: progress(
+        count / len(photos), f"Refined the pose of {photos[number].name}"))
+    progress(1.0, "Poses refined")
+    return results
+
+
+def _photo_registrations(photos: list[Frame], candidates: list[Candidate],
+                         planes: LayoutPlanes, settings: PoseRefinementSettings
+                         ) -> list[Registration | None]:
+    """Each photo's registration to the planes by its depth map (None without depth); a
+    photo that is also a candidate reference (a scan frame) has its depth read already."""
+    depths = {_frame_key(c.tracked): c.depth for c in candidates}
+
+    def registration(photo: Frame) -> Registration | None:
+        if photo.depth is None:
+            return None
+        depth = depths.get(_frame_key(photo))
+        return register(photo, photo.load_depth() if depth is None else depth, planes,
+                        settings)
+
+    return parallel_map(registration, photos)
+
+
+def _frame_key(frame: Frame) -> tuple[str, bytes]:
+    """What identifies a frame as a reference: its image and its pose."""
+    return str(frame.image_path), frame.camera_to_world.tobytes()
+
+
+def _pinned(registration: Registration | None, settings: PoseRefinementSettings) -> bool:
+    """Whether a photo's registration to the planes is tight enough to keep untracked."""
+    if registration is None or not registration[0].moved:
+        return False
+    spread_m, spread_deg = spread(registration[2])
+    return spread_m <= settings.pinned_translation_m and \
+        spread_deg <= settings.pinned_rotation_deg
+
+
+def _refine_one(photo: Frame, references: list[Reference], planes: LayoutPlanes,
+                settings: PoseRefinementSettings, registration: Registration | None,
+                rgb: np.ndarray | None = None) -> PoseRefinement:
+    """A photo with depth is registered to the planes first (`registration`); a pinned
+    registration is the result. Otherwise its corners are tracked into the references,
+    starting from that registration and held by its information (so the planes it sees keep
+    their say). When tracking finds too little, the registration alone is used: the
+    directions its planes leave free stay where they were."""
+    if registration is None or not registration[0].moved:
+        return _refine_photo(photo, references, planes, settings, rgb=rgb)
+    registered, _, information = registration
+    if _pinned(registration, settings):
+        return replace(registered, reason="registered to the planes: its depth pins every "
+                                          "direction")
+    tracked = _refine_photo(photo, references, planes, settings, registered.frame,
+                            information, rgb)
+    if tracked.moved:
+        return tracked
+    return replace(registered, reason=f"registered to the planes only ({tracked.reason}); "
+                                      + (registered.reason or "every direction constrained"))
+
+
+def _refine_photo(photo: Frame, references: list[Reference], planes: LayoutPlanes,
+                  settings: PoseRefinementSettings, start: Frame | None = None,
+                  prior: np.ndarray | None = None, rgb: np.ndarray | None = None
+                  ) -> PoseRefinement:
+    """Refine one photo (no depth needed) by corners tracked into its chosen references (those
+    registered to the planes).
+
+    The solve starts from `start` (the photo itself by default) held by `prior` (6x6, by
+    default the photo's expected error); the change is reported from the photo's own pose.
+    `rgb` is the photo's decoded image, when the caller has it.
+    """
+    start = start or photo
+    prior = _photo_prior(settings) if prior is None else prior
+    chosen = [r for r in references if r.refinement.moved]
+    if not chosen:
+        return kept(photo, "no registered reference frame sees what this photo sees")
+    image = photo_image(photo, settings, rgb)
+    names = [r.frame.name for r in chosen]
+    pose = start.camera_to_world
+    for _ in range(settings.rounds):
+        labels = corner_planes(photo, pose, image, planes)
+        matches = [m for m in (tracked_matches(photo, pose, image, labels, r, planes, settings)
+                               for r in chosen) if m is not None and len(m)]
+        count = sum(len(m) for m in matches)
+        if count < settings.min_matches:
+            return kept(photo, f"only {count} matches on the layout planes "
+                               f"(need {settings.min_matches})", inliers=count,
+                        references=names)
+        solved, norms = solve_jointly(start, matches, prior, settings)
+        inliers = int(np.sum(norms < 3 * settings.robust_px))
+        if inliers < settings.min_matches:
+            return kept(photo, f"only {inliers} consistent matches", inliers=inliers,
+                        references=names)
+        shift = _view_shift_px(photo, pose, solved, matches) * image.scale
+        pose = solved
+        if shift <= settings.retrack_px:
+            break
+    names = [m.reference.frame.name for m in matches]
+    result = refinement(photo, pose, REFINED, inliers=inliers,
+                        residual_px=float(np.median(norms[norms < 3 * settings.robust_px])),
+                        references=names)
+    if result.residual_px > settings.max_median_residual_px:
+        return kept(photo, f"refused: matches disagree ({result.residual_px:.1f} px median "
+                           "reprojection error)", inliers=result.inliers, references=names)
+    if result.translation_m > settings.max_translation_m or \
+            result.rotation_deg > settings.max_rotation_deg:
+        return kept(photo, f"refused: the matches move the pose {result.translation_m * 1000:.0f}"
+                           f" mm and {result.rotation_deg:.2f} degrees", inliers=result.inliers,
+                    references=names)
+    return result
+
+
+def _photo_prior(settings: PoseRefinementSettings) -> np.ndarray:
+    """The 6x6 information of a photo's reported pose: its expected rotation and translation
+    error."""
+    return np.diag(np.concatenate([np.full(3, np.radians(settings.photo_prior_rotation_deg) ** -2),
+                                   np.full(3, settings.photo_prior_translation_m ** -2)]))
+
+
+def _view_shift_px(photo: Frame, before: np.ndarray, after: np.ndarray,
+                   matches: list[Matches]) -> float:
+    """How far (median, full-resolution pixels) the matched plane points moved in the photo
+    from pose `before` to `after`."""
+    pixels = np.concatenate([m.photo_pixels for m in matches])
+    normals = np.concatenate([m.normals for m in matches])
+    offsets = np.concatenate([m.offsets for m in matches])
+    points = on_planes(photo, before, pixels, normals, offsets)
+    moved = pixels_in_front(photo.intrinsics, after, points)
+    return float(np.nanmedian(np.linalg.norm(moved - pixels, axis=1)))
