@@ -93,27 +93,75 @@ def local_views(scan_dir: Path, result) -> list[dict]:
 
 def held_out_views(frames, result) -> list[dict]:
     """The model at real held-out frames' poses against those photos, where the model has
-    texture on a layout plane and the frame's depth agrees with the rendered depth."""
-    import cv2
-
+    texture and the frame's own depth lies on a large flat surface of the room (a wall, the
+    floor or the ceiling: permanent_surface), so the mask does not depend on the layout being
+    judged: a wall moved to its true place stays in the score."""
     from roomrecon_addon.core.evaluation.metrics import psnr, ssim
     from roomrecon_addon.core.texturing.view_rendering import render_view
     from roomrecon_addon.core.texturing.views import load_rgb
 
     rows = []
     for frame in frames:
+        if frame.depth is None:
+            continue
         view = render_view(result.mesh, result.atlas, frame)
-        mask = view.textured(result.atlas) & (result.mesh.labels[np.maximum(view.faces, 0)] >= 0)
-        if frame.depth is not None:
-            k = frame.intrinsics
-            depth = cv2.resize(frame.load_depth().astype(np.float32), (k.width, k.height),
-                               interpolation=cv2.INTER_NEAREST)
-            mask &= (depth > 0) & (np.abs(depth - view.depth) < 0.1 + 0.03 * depth)
+        mask = view.textured(result.atlas) & permanent_surface(frame)
         if mask.mean() > 0.05:
             photo = load_rgb(frame)
             rows.append({"psnr": psnr(view.image, photo, mask),
                          "ssim": ssim(view.image, photo, mask)})
     return rows
+
+
+def permanent_surface(frame, planes: int = 5, min_share: float = 0.08) -> np.ndarray:
+    """(H, W) bool at the frame's colour resolution: pixels whose own depth lies on one of
+    the frame's largest flat surfaces that are vertical or horizontal (walls, floor,
+    ceiling), found by RANSAC on its depth points; furniture and clutter are left out."""
+    import cv2
+
+    from roomrecon_addon.core.camera import unproject
+
+    k = frame.intrinsics
+    depth = frame.load_depth().astype(np.float64)
+    scale_x, scale_y = depth.shape[1] / k.width, depth.shape[0] / k.height
+    rows, columns = np.nonzero(depth > 0)
+    pixels = np.stack([(columns + 0.5) / scale_x - 0.5, (rows + 0.5) / scale_y - 0.5], axis=-1)
+    points = unproject(k, pixels, depth[rows, columns]) @ frame.camera_to_world[:3, :3].T
+    surface = np.zeros(depth.shape, bool)
+    free = np.ones(len(points), bool)
+    generator = np.random.default_rng(0)
+    for _ in range(planes):
+        inliers = _largest_plane(points, free, depth[rows, columns], generator)
+        if inliers is None or inliers.sum() < min_share * len(points):
+            break
+        surface[rows[inliers], columns[inliers]] = True
+        free &= ~inliers
+    return cv2.resize(surface.astype(np.uint8), (k.width, k.height),
+                      interpolation=cv2.INTER_NEAREST).astype(bool)
+
+
+def _largest_plane(points, free, depth, generator, trials: int = 300):
+    """The inliers (N,) of the largest vertical or horizontal plane among the free points
+    (within 2 cm + 1 % of the depth), or None."""
+    candidates = np.nonzero(free)[0]
+    if len(candidates) < 3:
+        return None
+    best, best_count = None, 0
+    tolerance = 0.02 + 0.01 * depth
+    for _ in range(trials):
+        a, b, c = points[generator.choice(candidates, 3, replace=False)]
+        normal = np.cross(b - a, c - a)
+        length = np.linalg.norm(normal)
+        if length < 1e-9:
+            continue
+        normal /= length
+        if 0.15 < abs(normal[2]) < 0.985:  # neither a wall (normal horizontal) nor level
+            continue
+        inliers = free & (np.abs((points - a) @ normal) < tolerance)
+        count = int(inliers.sum())
+        if count > best_count:
+            best, best_count = inliers, count
+    return best
 
 
 def spread(rows: list[dict]) -> dict:
@@ -158,34 +206,44 @@ def simulated_tables(rooms: list[str], methods: list[str], scans: dict[str, Path
 
 
 def real_tables(scan_dir: Path, methods: list[str]) -> dict:
-    """Every method on the real scan, every tenth frame held out: hold-out PSNR and SSIM."""
+    """Every method on the real scan, every tenth frame held out: hold-out PSNR and SSIM,
+    with the layout as annotated and as fitted to the fused mesh."""
+    from roomrecon_addon.core.mesh_processing.layout_fit import LayoutFitSettings
+
+    return {"as annotated": real_table(scan_dir, methods, None),
+            "fitted": real_table(scan_dir, methods, LayoutFitSettings())}
+
+
+def real_table(scan_dir: Path, methods: list[str], fit) -> dict:
+    """real_tables for one layout: fitted with `fit`, or as annotated (None)."""
     import bpy
 
     from roomrecon_addon.blender.capture_plan import bvh_line_of_sight
     from roomrecon_addon.blender.mesh_io import read_mesh_file
     from roomrecon_addon.blender.mesh_processing import mathutils_cdt
-    from roomrecon_addon.core.capture_plan.plan import plan_capture
-    from roomrecon_addon.core.formats import load_scan
     from roomrecon_addon.core.capture_plan.frame_sampling import (frame_blurriness,
                                                                   sample_sharp_frames)
-    from roomrecon_addon.core.mesh_processing.process import (MeshProcessingSettings, original_mesh,
-                                                              process_mesh)
     from roomrecon_addon.core.capture_plan.photo_assignment import nearest_frames
+    from roomrecon_addon.core.capture_plan.plan import plan_capture
+    from roomrecon_addon.core.formats import load_scan
+    from roomrecon_addon.core.mesh_processing.process import (MeshProcessingSettings,
+                                                              original_mesh, process_mesh)
+    from roomrecon_addon.core.pipeline.timing import StepClock
     from roomrecon_addon.core.settings import AcquisitionSettings, TexturingSettings
     from roomrecon_addon.core.texturing.pipeline import method_photos, texture_mesh
     from roomrecon_addon.core.texturing.views import open3d_ray_blocker
-    from roomrecon_addon.core.pipeline.timing import StepClock
 
     empty_scene(bpy)
     scan = load_scan(scan_dir)
     held_out = scan.frames[::10]
     scan.frames = [f for i, f in enumerate(scan.frames) if i % 10]
-    settings = MeshProcessingSettings()
+    settings = MeshProcessingSettings(layout_fit=fit)
     processed = process_mesh(scan.layout, original_mesh(scan, settings.fusion, read_mesh_file),
                              settings, mathutils_cdt, StepClock())
+    layout = processed.layout
     blur = [frame_blurriness(f) for f in scan.frames]
     sampled = sample_sharp_frames(scan.frames, blur)
-    plan = plan_capture(scan.layout, scan.k_average(),
+    plan = plan_capture(layout, scan.k_average(),
                         line_of_sight=bvh_line_of_sight(processed.filtered))
     chosen = sorted({a.frame for a in nearest_frames(plan, scan.frames, blur,
                                                       AcquisitionSettings().assignment())
@@ -196,13 +254,13 @@ def real_tables(scan_dir: Path, methods: list[str]) -> dict:
     for method in methods:
         settings = TexturingSettings(method=method)
         photos = method_photos(settings, scan.frames, sampled, recaptured)
-        result = texture_mesh(combined, photos, settings, scan.layout,
+        result = texture_mesh(combined, photos, settings, layout,
                               open3d_ray_blocker(combined), [scan.frames[i] for i in sampled])
         rows = held_out_views(held_out, result)
         table[method] = {"local": {m: s for m, s in spread(rows).items()
                                    if m in ("psnr", "ssim")}, "views": len(rows)}
         psnr = table[method]["local"]["psnr"]
-        print(f"  real    {method:17s} hold-out PSNR "
+        print(f"  real ({'fitted' if fit else 'as annotated'}) {method:17s} hold-out PSNR "
               f"{psnr['mean'] if isinstance(psnr, dict) else float('nan'):5.2f} dB over "
               f"{len(rows)} of {len(held_out)} held-out frames", flush=True)
     return table

@@ -109,6 +109,7 @@ def run(args: argparse.Namespace) -> dict:
 
     from roomrecon_addon.blender.pipeline import PipelineState, RunOptions, run_steps
     from roomrecon_addon.core.capture_plan.plan import write_plan
+    from roomrecon_addon.core.formats.layout_file import write_layout_file
     from roomrecon_addon.core.settings import load_settings
     from roomrecon_addon.core.pipeline.timing import StepClock
 
@@ -127,6 +128,9 @@ def run(args: argparse.Namespace) -> dict:
     state.report["settings"] = settings.to_document()
     steps = steps_for(state.scan, args.stop_after)
     run_steps(steps[:2], bpy.context.scene, state, settings, clock, options)
+    if state.mesh is not None:
+        write_layout_file(state.layout, args.out / "layout.json")
+        state.report.setdefault("outputs", {})["layout"] = str(args.out / "layout.json")
     if state.acquisition is not None:
         write_plan(state.acquisition.plan, args.out / "capture_plan.json")
         state.report.setdefault("outputs", {})["capture_plan"] = str(args.out / "capture_plan.json")

@@ -30,9 +30,9 @@ def test_real_scan_runs_end_to_end_and_writes_the_room_and_the_report(tmp_path):
     result = run_batch("--scan", str(realdata_path("roomscanalpha")), "--out", str(out),
                        "--config", str(config))
     assert result.returncode == 0, result.stderr
-    steps = ["import", "fusion", "layout_parsing", "loop_check", "form_floor_ceiling",
-             "mesh_processing", "blur", "capture_plan", "texturing", "plane2image",
-             "post_texturing", "export"]
+    steps = ["import", "fusion", "layout_fitting", "layout_parsing", "loop_check",
+             "form_floor_ceiling", "mesh_processing", "blur", "capture_plan", "texturing",
+             "plane2image", "post_texturing", "export"]
     assert list(TIMINGS) == steps
     for number, step in enumerate(steps, start=1):
         assert f"[{number}/{len(steps)}] {step} done in" in result.stdout

@@ -103,8 +103,8 @@ def test_closed_rooms_remesh_into_one_closed_labelled_surface(name):
     count = len(layout.walls)
     assert set(np.unique(remeshed.labels)) == set(range(count + 2))
     assert set(np.unique(result.combined.labels)) == set(range(-1, count + 2))
-    assert set(clock.timings_ms) == {"layout_parsing", "loop_check", "form_floor_ceiling",
-                                     "mesh_processing"}
+    assert set(clock.timings_ms) == {"layout_fitting", "layout_parsing", "loop_check",
+                                     "form_floor_ceiling", "mesh_processing"}
 
 
 def test_remeshed_planes_face_into_the_room_on_a_five_per_metre_grid():

@@ -11,25 +11,30 @@ the scan, never silently made up.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import json
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, NamedTuple
 
 import bpy
 
-from ..core.pipeline.progress import Progress
 from ..core.errors import RoomReconError
-from ..core.pipeline.steps import PIPELINE
+from ..core.formats.layout_file import layout_from_document, layout_to_document
+from ..core.pipeline.progress import Progress
 from ..core.pipeline.report import capture_summary, mesh_summary, scan_summary
-from ..core.settings import Settings
+from ..core.pipeline.steps import PIPELINE
 from ..core.pipeline.timing import StepClock
+from ..core.settings import Settings
 from .capture_plan import acquire_images, mark_captured, show_guides
 from .mesh_processing import mesh_processing_work, show_mesh_processing
 from .scan_import import import_scan, read_scan, resolve_scan_path
+from .scene_building import replace_layout_objects
 from .scene_reading import object_faces, object_triangles
 from .texturing import show_textured, texturing_work
 
 
+#: The scene property that keeps the layout mesh processing fitted (a layout.json document).
+FITTED_LAYOUT = "roomrecon_fitted_layout"
 #: The steps whose `work` makes no bpy calls (the UI runs it in a worker thread).
 THREADED = frozenset(("mesh", "capture", "texturing"))
 
@@ -41,6 +46,9 @@ class RunOptions:
     scan_path: Path
     photos: Path | None = None
     out_dir: Path | None = None
+    #: The layout mesh processing fitted, as a layout.json document (the UI keeps it on the
+    #: scene, since the scan read again holds the layout as given).
+    fitted_layout: dict | None = None
 
 
 @dataclass
@@ -49,6 +57,7 @@ class PipelineState:
 
     scan: Any = None
     mesh: Any = None
+    layout: Any = None
     combined: Any = None
     obstacles: Any = None
     acquisition: Any = None
@@ -83,11 +92,24 @@ def _scan(state: PipelineState, settings: Settings, options: RunOptions):
 
 
 def _layout(state: PipelineState, settings: Settings, options: RunOptions):
-    """The scan's layout, or an error saying it has none."""
-    scan = _scan(state, settings, options)
-    if scan.layout is None:
-        raise RoomReconError(f"{options.scan_path}: the scan has no layout")
-    return scan.layout
+    """The layout the steps after mesh processing use: the fitted one, else the scan's (or
+    an error saying it has none)."""
+    if state.layout is None:
+        scan = _scan(state, settings, options)
+        if scan.layout is None:
+            raise RoomReconError(f"{options.scan_path}: the scan has no layout")
+        state.layout = scan.layout
+        if options.fitted_layout is not None:
+            fitted = layout_from_document(options.fitted_layout, options.scan_path)
+            state.layout = replace(scan.layout, walls=fitted.walls,
+                                   floor_height=fitted.floor_height,
+                                   ceiling_height=fitted.ceiling_height)
+    return state.layout
+
+
+def _scan_on_layout(state: PipelineState, settings: Settings, options: RunOptions):
+    """The scan with the layout the later steps use in place of its own."""
+    return replace(_scan(state, settings, options), layout=_layout(state, settings, options))
 
 
 def _combined(state: PipelineState):
@@ -117,6 +139,8 @@ def prepare_import(scene, state, settings, clock, options) -> StepWork:
     def apply(scan) -> None:
         state.scan = scan
         state.report["scan"] = scan_summary(scan)
+        if FITTED_LAYOUT in scene:
+            del scene[FITTED_LAYOUT]
 
     return StepWork(work, apply)
 
@@ -129,6 +153,10 @@ def prepare_mesh(scene, state, settings, clock, options) -> StepWork:
     def apply(result) -> None:
         show_mesh_processing(scene, scan, result, settings.mesh.separate_objects)
         state.mesh, state.combined, state.obstacles = result, result.combined, result.filtered
+        state.layout = result.layout
+        if result.layout is not scan.layout:
+            replace_layout_objects(scene, result.layout)
+        scene[FITTED_LAYOUT] = json.dumps(layout_to_document(result.layout))
         state.report["mesh"] = mesh_summary(result, scan.layout)
 
     return StepWork(work, apply)
@@ -136,8 +164,7 @@ def prepare_mesh(scene, state, settings, clock, options) -> StepWork:
 
 def prepare_capture(scene, state, settings, clock, options) -> StepWork:
     """Blurriness, C_sampled, the capture plan and C_recaptured; the plan's guides shown."""
-    scan = _scan(state, settings, options)
-    _layout(state, settings, options)
+    scan = _scan_on_layout(state, settings, options)
     obstacles = _obstacles(state)
 
     def work(progress: Progress):
@@ -161,7 +188,7 @@ def prepare_capture(scene, state, settings, clock, options) -> StepWork:
 def prepare_texturing(scene, state, settings, clock, options) -> StepWork:
     """Texture M_combined with the chosen method; M_textured shown in the scene. Without the
     capture step's result in the state, image acquisition runs again first (no guides)."""
-    scan, layout, combined = _scan(state, settings, options), \
+    scan, layout, combined = _scan_on_layout(state, settings, options), \
         _layout(state, settings, options), _combined(state)
     acquisition = state.acquisition
 
@@ -304,7 +331,8 @@ def scene_options(scene: bpy.types.Scene) -> RunOptions:
     """The imported scan and the assigned photos' folder of the N-panel."""
     props = scene.roomrecon
     photos = Path(bpy.path.abspath(props.recaptured_path)) if props.recaptured_path else None
-    return RunOptions(Path(bpy.path.abspath(props.scan_path)), photos)
+    fitted = json.loads(scene[FITTED_LAYOUT]) if FITTED_LAYOUT in scene else None
+    return RunOptions(Path(bpy.path.abspath(props.scan_path)), photos, fitted_layout=fitted)
 
 
 def scene_scan(scene: bpy.types.Scene):

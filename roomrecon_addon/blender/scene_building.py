@@ -109,3 +109,14 @@ def scan_mesh_object(path: Path, y_up: bool, collection: bpy.types.Collection) -
     obj = mesh_object("ScanMesh", read_mesh_file(path, y_up), collection)
     obj["rr_plane"] = "scan_mesh"
     return obj
+
+
+def replace_layout_objects(scene: bpy.types.Scene, layout: Layout) -> None:
+    """The RoomRecon collection's plane objects (walls with their openings, floor, ceiling)
+    rebuilt for `layout`, e.g. once it has been fitted to the scan."""
+    collection = roomrecon_collection(scene)
+    for obj in list(collection.objects):
+        if "rr_plane" in obj or "rr_opening" in obj:
+            bpy.data.objects.remove(obj)
+    for obj in layout_objects(layout, collection):
+        obj.name = re.sub(r"\.\d{3}$", "", obj.name)

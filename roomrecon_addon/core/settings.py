@@ -39,6 +39,11 @@ class ImportSettings:
 class MeshSettings:
     """Capturing (TSDF fusion) and mesh processing: the paper's section 3.3-3.4 parameters."""
 
+    fit_layout: bool = setting(True, "Move each layout plane onto the scanned surface near "
+                                     "it before filtering (a layout is never exact)")
+    fit_max_offset: float = setting(0.5, "Layout fitting: how far a plane may move (m)")
+    fit_max_turn_deg: float = setting(10.0, "Layout fitting: how far a wall may turn about "
+                                            "the vertical (degrees)")
     voxel_size: float = setting(0.02, "TSDF voxel size (m)")
     truncation_voxels: float = setting(4.0, "TSDF truncation distance, in voxels")
     depth_max: float = setting(4.0, "Depth beyond this is not fused (m)")
@@ -58,6 +63,7 @@ class MeshSettings:
         """The typed settings of the core mesh-processing functions."""
         from .mesh_processing.fusion import FusionSettings
         from .mesh_processing.filtering import FilterSettings
+        from .mesh_processing.layout_fit import LayoutFitSettings
         from .mesh_processing.process import MeshProcessingSettings
         from .mesh_processing.remeshing import RemeshSettings
 
@@ -66,7 +72,9 @@ class MeshSettings:
                            self.simplify_ratio),
             FilterSettings(self.filter_distance, self.normal_band, self.normal_angle_deg,
                            self.loop_filter),
-            RemeshSettings(self.wall_points_per_metre, self.floor_grid))
+            RemeshSettings(self.wall_points_per_metre, self.floor_grid),
+            LayoutFitSettings(self.fit_max_offset, self.fit_max_turn_deg)
+            if self.fit_layout else None)
 
 
 @dataclass

@@ -24,7 +24,11 @@ LAYOUT_FILE = "layout.json"
 
 def read_layout_file(path: Path) -> Layout:
     """Read a layout.json into a Layout (walls clockwise, normals into the room)."""
-    document = load_json(path)
+    return layout_from_document(load_json(path), path)
+
+
+def layout_from_document(document, path: Path) -> Layout:
+    """A Layout from a layout.json document read from `path` (named in errors)."""
     with malformed_as_format_error(path, "layout"):
         if require(document, "format", path, str) != "roomrecon-layout":
             raise ScanFormatError(path, "not a roomrecon-layout document")

@@ -18,6 +18,7 @@ from ..layout_geometry import point_in_polygon
 from .loop_check import LoopCheck, check_loop
 from .mbb import MinimumBoundingBox, layout_bounding_box
 from .filtering import FilterSettings, filter_mesh
+from .layout_fit import LayoutFitSettings, fit_layout
 from ..plane_frames import layout_plane_frames
 from .remeshing import RemeshSettings, Triangulate, horizontal_meshes, layout_mesh, remesh_walls
 from ..scan import Scan
@@ -34,9 +35,12 @@ ENCLOSED_MARGIN = 0.3
 
 @dataclass(frozen=True)
 class MeshProcessingSettings:
+    """Fusion, filtering and remeshing; layout fitting unless `layout_fit` is None."""
+
     fusion: FusionSettings = FusionSettings()
     filtering: FilterSettings = FilterSettings()
     remeshing: RemeshSettings = RemeshSettings()
+    layout_fit: LayoutFitSettings | None = LayoutFitSettings()
 
 
 @dataclass
@@ -50,6 +54,8 @@ class MeshProcessingResult:
     loop: LoopCheck
     mbb: MinimumBoundingBox
     filter_counts: dict
+    layout: Layout
+    layout_fits: dict = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
 
 
@@ -93,7 +99,12 @@ def _grown(outline: np.ndarray, margin: float) -> np.ndarray:
 
 def process_mesh(layout: Layout, original: TriangleMesh, settings: MeshProcessingSettings,
                  triangulate: Triangulate, clock: StepClock) -> MeshProcessingResult:
-    """Filter, remesh and combine; timed under the paper's column names."""
+    """Fit the layout (unless its settings are None), then filter, remesh and combine against
+    it; timed under the paper's column names. The result holds the layout it used."""
+    fits = {}
+    if settings.layout_fit is not None:
+        with clock.step("layout_fitting"):
+            layout, fits = fit_layout(layout, original, settings.layout_fit)
     with clock.step("layout_parsing"):
         layout_plane_frames(layout)
     with clock.step("loop_check"):
@@ -109,4 +120,4 @@ def process_mesh(layout: Layout, original: TriangleMesh, settings: MeshProcessin
         remeshed = layout_mesh(walls, floor, ceiling)
         combined = concatenate([remeshed, filtered])
     return MeshProcessingResult(original, filtered, remeshed, combined, loop, mbb,
-                                result.counts())
+                                result.counts(), layout, fits)

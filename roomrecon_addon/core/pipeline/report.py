@@ -18,9 +18,15 @@ def scan_summary(scan) -> dict:
 
 
 def mesh_summary(result, layout) -> dict:
-    """The report's "mesh" section, with how well M_original agrees with each plane."""
+    """The report's "mesh" section: how well M_original agrees with each plane of the layout
+    mesh processing used (fitted, unless fitting was off) and of the given `layout`, and
+    what fitting did to each plane."""
+    fitted = result.layout is not layout
     return {"original_faces": result.original.face_count, "filtering": result.filter_counts,
-            "plane_agreement": plane_agreement(result.original, layout),
+            "plane_agreement": plane_agreement(result.original, result.layout),
+            "plane_agreement_before_fit": plane_agreement(result.original, layout)
+            if fitted else None,
+            "layout_fit": {name: fit.to_report() for name, fit in result.layout_fits.items()},
             "layout_faces": result.layout_mesh.face_count,
             "combined_faces": result.combined.face_count, "closed": result.loop.closed,
             "mbb": {"center": result.mbb.center.tolist(), "width": result.mbb.width,

@@ -1,0 +1,113 @@
+"""Layout fitting: a layout that is off (as every app's or hand-drawn one is) is moved onto
+the scanned walls, floor and ceiling; planes without support stay where they were."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import realdata_path
+from roomrecon_addon.core.layout import Layout, Opening, layout_from_corners
+from roomrecon_addon.core.mesh_processing.layout_fit import LayoutFitSettings, fit_layout
+from roomrecon_addon.core.triangle_mesh import TriangleMesh
+
+#: Per wall: (move along its normal in m, turn about the vertical in degrees).
+MOVES = [(0.30, 5.0), (-0.22, -3.0), (0.12, 4.0), (-0.28, -5.0), (0.25, 2.0), (-0.18, 3.5)]
+
+
+def moved_layout(layout: Layout, moves, floor_move: float, ceiling_move: float) -> Layout:
+    """`layout` with each wall line moved and turned about its centre, corners re-met."""
+    lines = []
+    for wall, (offset, turn) in zip(layout.walls, moves):
+        angle = np.radians(turn)
+        rotation = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+        centre = (wall.start + wall.end) / 2 + offset * wall.normal[:2]
+        lines.append((centre, rotation @ wall.direction))
+    corners = [line_intersection(lines[i - 1], lines[i]) for i in range(len(lines))]
+    return layout_from_corners(corners, layout.floor_height + floor_move,
+                               layout.ceiling_height + ceiling_move)
+
+
+def line_intersection(first, second) -> np.ndarray:
+    (p, d), (q, e) = first, second
+    t = np.linalg.solve(np.column_stack([d, -e]), q - p)[0]
+    return p + t * d
+
+
+def wall_errors(fitted: Layout, truth: Layout) -> list[tuple[float, float]]:
+    """Per wall: the fitted line's distance from the true wall's centre (m) and the angle
+    between them (degrees)."""
+    errors = []
+    for got, want in zip(fitted.walls, truth.walls):
+        centre = (want.start + want.end) / 2
+        distance = abs((centre - got.start) @ got.normal[:2])
+        cosine = np.clip(abs(got.direction @ want.direction), -1.0, 1.0)
+        errors.append((float(distance), float(np.degrees(np.arccos(cosine)))))
+    return errors
+
+
+def test_a_layout_moved_up_to_30_cm_and_5_degrees_per_wall_is_fitted_back(small_sample_fused):
+    """Every wall back within 1 cm and 0.5 degrees of the truth; the floor and the ceiling
+    back on the fused surfaces (the small scan's fused ceiling lies 1.1 cm below the true
+    one: its plane_agreement offset)."""
+    scan, original = small_sample_fused
+    truth = scan.layout
+    off = moved_layout(truth, MOVES[:len(truth.walls)], 0.15, -0.2)
+    fitted, fits = fit_layout(off, original)
+    for number, (distance, angle) in enumerate(wall_errors(fitted, truth)):
+        assert distance < 0.01 and angle < 0.5, (number, distance, angle, fits)
+    assert abs(fitted.floor_height - truth.floor_height) < 0.015
+    assert abs(fitted.ceiling_height - truth.ceiling_height) < 0.015
+    assert all(fit.status == "fitted" for fit in fits.values())
+    assert fits["wall_00"].offset_m == pytest.approx(-0.30, abs=0.03)
+
+
+def test_the_exact_layout_stays_exactly_where_it_is(small_sample_fused):
+    """Its planes lie within the fused surfaces' own accuracy of them, so none moves."""
+    scan, original = small_sample_fused
+    fitted, fits = fit_layout(scan.layout, original)
+    np.testing.assert_array_equal(fitted.corners(), scan.layout.corners())
+    assert (fitted.floor_height, fitted.ceiling_height) == \
+        (scan.layout.floor_height, scan.layout.ceiling_height)
+    assert all(fit.status.startswith("kept: on its surface") for fit in fits.values())
+
+
+def test_openings_stay_where_they_were_in_the_room(small_sample_fused):
+    scan, original = small_sample_fused
+    off = moved_layout(scan.layout, [(0.1, 0.0)] * len(scan.layout.walls), 0.0, 0.0)
+    door_wall = off.walls[0]
+    door_wall.openings.append(Opening("door", 1.0, 1.9, 0.0, 2.0))
+    world_before = door_wall.start + 1.0 * door_wall.direction
+    fitted, _ = fit_layout(off, original)
+    wall = fitted.walls[0]
+    world_after = wall.start + wall.openings[0].u0 * wall.direction
+    along = (world_after - world_before) @ wall.direction
+    assert abs(along) < 0.01 and wall.openings[0].u1 - wall.openings[0].u0 == pytest.approx(0.9)
+
+
+def test_a_plane_without_support_stays_and_says_so():
+    layout = layout_from_corners([(0, 0), (0, 4), (5, 4), (5, 0)], 0.0, 2.6)
+    floor_only = TriangleMesh(np.array([[0.5, 0.5, 0.05], [4.5, 0.5, 0.05], [4.5, 3.5, 0.05],
+                                        [0.5, 3.5, 0.05]]), np.array([[0, 1, 2], [0, 2, 3]]))
+    fitted, fits = fit_layout(layout, floor_only, LayoutFitSettings(min_faces=1))
+    assert fits["wall_00"].status.startswith("kept")
+    np.testing.assert_allclose(fitted.corners(), layout.corners())
+    assert fits["floor"].status == "fitted" and fitted.floor_height == pytest.approx(0.05)
+    assert fitted.ceiling_height == 2.6
+
+
+def test_the_real_scans_seen_walls_end_on_the_fused_walls():
+    """The iPhone scan's annotated walls are 8-37 cm off its fused walls; after fitting,
+    the walls with a clear surface lie on it (plane_agreement median within 3 cm)."""
+    from roomrecon_addon.core.formats import load_scan
+    from roomrecon_addon.core.mesh_processing.fusion import fused_mesh
+    from roomrecon_addon.core.mesh_processing.plane_agreement import plane_agreement
+
+    scan = load_scan(realdata_path("roomscanalpha"))
+    mesh = fused_mesh(scan.frames)
+    before = plane_agreement(mesh, scan.layout)
+    fitted, fits = fit_layout(scan.layout, mesh)
+    after = plane_agreement(mesh, fitted)
+    for name in ("wall_02", "wall_04", "wall_05"):
+        assert before[name]["median_m"] > 0.07 and after[name]["median_m"] < 0.03, name
+    assert abs(fitted.floor_height - scan.layout.floor_height) < 0.03
