@@ -286,9 +286,10 @@ def run_paper(args: argparse.Namespace) -> int:
     """Every method on the simulated rooms (and the real scan): the paper's tables."""
     import paper_tables
 
-    rooms, methods = args.rooms.split(","), args.methods.split(",")
+    rooms = [room for room in args.rooms.split(",") if room]  # --rooms "": the real scan only
+    methods = args.methods.split(",")
     scans = {room: cached_room_scan(room) for room in rooms}
-    results = paper_tables.simulated_tables(rooms, methods, scans)
+    results = paper_tables.simulated_tables(rooms, methods, scans) if rooms else {}
     real = None
     real_scan = REPO.parent / "shared" / "realdata" / "roomscanalpha"
     if args.real:

@@ -216,6 +216,22 @@ def test_seven_scenes_without_intrinsics_uses_kinect_camera(tmp_path):
     assert len(loaded.warnings) == 1 and "585" in loaded.warnings[0]
 
 
+def test_seven_scenes_with_jpeg_colour_frames_reads_like_the_png_ones(tmp_path):
+    """frame-XXXXXX.color.jpg, as several public copies of 7-Scenes ship them."""
+    scene = make_scene(tmp_path / "source")
+    scannet.write(scene, tmp_path / "export", "7scenes")
+    for png in (tmp_path / "export").glob("frame-*.color.png"):
+        cv2.imwrite(str(png.with_suffix(".jpg")), cv2.imread(str(png)),
+                    [cv2.IMWRITE_JPEG_QUALITY, 100])
+        png.unlink()
+    loaded = load_scan(tmp_path / "export")
+    assert loaded.format == "7scenes" and len(loaded.frames) == FRAME_COUNT
+    assert [f.name for f in loaded.frames[:2]] == ["frame-000000", "frame-000001"]
+    assert all(f.image_path.suffix == ".jpg" and f.depth is not None for f in loaded.frames)
+    np.testing.assert_allclose(loaded.frames[0].camera_to_world,
+                               scene.frames[0].camera_to_world, atol=1e-6)
+
+
 def test_seven_scenes_scene_of_sequences(tmp_path):
     """A scene folder reads all its seq-XX folders in order, timestamps counting on."""
     scene = make_scene(tmp_path / "source")

@@ -101,6 +101,20 @@ def test_depth_maps_veto_faces_that_something_else_stands_in_front_of(tmp_path):
     assert 0 < len(seen) < mesh.face_count
 
 
+def test_faces_the_camera_sees_through_are_not_painted_with_what_lies_beyond(tmp_path):
+    """Where the frame's depth lies well behind the wall (a doorway, a window, a plane still
+    off), the room beyond would be painted onto it: those faces have no view there."""
+    mesh = wall()
+    depth = np.full((30, 40), 3.0)
+    depth[:, :20] = 4.5  # the left half of the view looks 1.5 m through the wall
+    depth[:, 20:] = 3.1  # the right half: the wall, measured 10 cm behind the plane
+    front = frame(tmp_path, "front", (3.0, 1, 1), depth=depth)
+    seen = faces_of(view_candidates(mesh, [front], None), 0)
+    through = np.nonzero(mesh.face_centroids()[:, 1] < 0.9)[0]  # the image's left: -y
+    on_wall = np.nonzero(mesh.face_centroids()[:, 1] > 1.1)[0]
+    assert set(on_wall.tolist()) <= seen and not seen & set(through.tolist())
+
+
 def test_sharper_views_get_lower_costs(tmp_path):
     mesh = wall()
     sharp = frame(tmp_path, "sharp", (3.0, 1, 1))

@@ -10,7 +10,8 @@ ScanNet, as exported from a .sens file by ScanNet's SensReader:
 A pose of "-inf" values marks lost tracking; such a frame is refused as bad input.
 
 7-Scenes (Microsoft), a scene folder of seq-XX/ folders, or one sequence folder:
-    frame-XXXXXX.color.png, frame-XXXXXX.depth.png (uint16 mm, 65535 = none),
+    frame-XXXXXX.color.png (or .jpg, as several public copies ship them),
+    frame-XXXXXX.depth.png (uint16 mm, 65535 = none),
     frame-XXXXXX.pose.txt (4x4 camera-to-world, OpenCV camera)
 The sequences of a scene share one world frame. 7-Scenes ships no intrinsics: a
 camera-intrinsics.txt or intrinsics.txt (3x3 or 4x4) in the folder is read when present,
@@ -44,7 +45,7 @@ if TYPE_CHECKING:
 SCANNET = "scannet"
 SEVEN_SCENES = "7scenes"
 COLOUR_SUFFIXES = (".jpg", ".jpeg", ".png")
-SEVEN_SCENES_COLOUR = re.compile(r"frame-([0-9]+)\.color\.png")
+SEVEN_SCENES_COLOUR = re.compile(r"frame-([0-9]+)\.color\.(?:png|jpe?g)", re.IGNORECASE)
 SEVEN_SCENES_INTRINSICS_FILES = ("camera-intrinsics.txt", "intrinsics.txt")
 #: The Kinect camera the 7-Scenes documentation gives, for its 640x480 images.
 SEVEN_SCENES_DEFAULT_CAMERA = Intrinsics(585.0, 585.0, 320.0, 240.0, 640, 480)
@@ -193,9 +194,10 @@ def _scannet_mesh(folder: Path) -> Path | None:
 
 
 def _seven_scenes_frames(folder: Path) -> list[tuple[int, Path]]:
-    """A 7-Scenes sequence's frame-XXXXXX.color.png files as (number, path), sorted."""
+    """A 7-Scenes sequence's frame-XXXXXX.color.png (or .jpg) files as (number, path),
+    sorted."""
     found = []
-    for path in folder.glob("frame-*.color.png"):
+    for path in folder.glob("frame-*.color.*"):
         match = SEVEN_SCENES_COLOUR.fullmatch(path.name)
         if match:
             found.append((int(match.group(1)), path))
@@ -245,7 +247,7 @@ def _read_seven_scenes(folder: Path) -> Scan:
 def _seven_scenes_frame(image: Path, prefix: str, intrinsics: Intrinsics, timestamp: int,
                         has_depth: bool) -> Frame:
     """One 7-Scenes frame from its colour image and the pose and depth files beside it."""
-    stem = image.name[:-len(".color.png")]
+    stem = image.name[:image.name.lower().rindex(".color.")]
     frame = Frame(name=f"{prefix}{stem}", image_path=image, intrinsics=intrinsics,
                   camera_to_world=_read_pose(image.with_name(f"{stem}.pose.txt")),
                   timestamp=float(timestamp))

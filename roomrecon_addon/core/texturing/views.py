@@ -45,6 +45,9 @@ class ViewSettings:
     margin_px: float = 2.0
     depth_tolerance_m: float = 0.10
     depth_tolerance_ratio: float = 0.03
+    #: A face whose frame depth lies this much farther away is not there in that view: the
+    #: camera sees through it (a doorway, a window, an opening, or a plane still off).
+    beyond_tolerance_m: float = 0.25
     data_term: str = "gmi"
     occlusion_offset_m: float = 0.01
 
@@ -209,16 +212,17 @@ def _unoccluded(mesh: TriangleMesh, faces: np.ndarray, frame: Frame, blocked: Ra
 
 
 def _depth_consistent(frame: Frame, centroids: np.ndarray, settings: ViewSettings) -> np.ndarray:
-    """Faces that nothing in the depth map stands in front of (or where it has no depth).
-
-    The test is one-sided: it catches what the mesh lacks (a thin table top between the
-    camera and a wall), while a layout plane that lies a little in front of or behind the
-    measured wall, as annotated layouts do, keeps its views.
-    """
+    """Faces the depth map agrees with (or where it has no depth): nothing stands in front of
+    them, which catches what the mesh lacks (a thin table top between the camera and a
+    wall), and the depth does not lie well beyond them, so the room seen through a doorway,
+    a window or a plane still off is never painted onto the plane. A layout plane a little
+    in front of or behind the measured wall keeps its views."""
     measured, expected, _ = sample_depth_map(frame.depth_camera(), frame.camera_to_world,
                                              frame.load_depth(), centroids)
     tolerance = settings.depth_tolerance_m + settings.depth_tolerance_ratio * expected
-    return (measured <= 0) | (measured >= expected - tolerance)
+    beyond = settings.beyond_tolerance_m + settings.depth_tolerance_ratio * expected
+    return (measured <= 0) | ((measured >= expected - tolerance)
+                              & (measured <= expected + beyond))
 
 
 def remove_photometric_outliers(candidates: Candidates, sigma: float = 0.1,
