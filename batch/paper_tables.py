@@ -177,7 +177,7 @@ def spread(rows: list[dict]) -> dict:
 
 def simulated_tables(rooms: list[str], methods: list[str], scans: dict[str, Path]) -> dict:
     """Every method on every simulated room: global and local metrics, texturing time."""
-    from benchmark import texturing_inputs
+    from benchmark_rooms import texturing_inputs
     from roomrecon_addon.core.settings import TexturingSettings
     from roomrecon_addon.core.texturing.pipeline import method_photos, texture_mesh
     from roomrecon_addon.core.texturing.views import open3d_ray_blocker
@@ -208,55 +208,34 @@ def simulated_tables(rooms: list[str], methods: list[str], scans: dict[str, Path
 def real_tables(scan_dir: Path, methods: list[str]) -> dict:
     """Every method on the real scan, every tenth frame held out: hold-out PSNR and SSIM,
     with the layout as annotated and as fitted to the fused mesh."""
-    from roomrecon_addon.core.mesh_processing.layout_fit import LayoutFitSettings
-
-    return {"as annotated": real_table(scan_dir, methods, None),
-            "fitted": real_table(scan_dir, methods, LayoutFitSettings())}
+    return {"as annotated": real_table(scan_dir, methods, False),
+            "fitted": real_table(scan_dir, methods, True)}
 
 
-def real_table(scan_dir: Path, methods: list[str], fit) -> dict:
-    """real_tables for one layout: fitted with `fit`, or as annotated (None)."""
+def real_table(scan_dir: Path, methods: list[str], fit: bool) -> dict:
+    """real_tables for one layout, fitted or as annotated: the pipeline's mesh and capture
+    steps on the scan less its held-out frames (whose nearest frames stand in for photos),
+    then its texturing step per method."""
     import bpy
 
-    from roomrecon_addon.blender.capture_plan import bvh_line_of_sight
-    from roomrecon_addon.blender.mesh_io import read_mesh_file
-    from roomrecon_addon.blender.mesh_processing import mathutils_cdt
-    from roomrecon_addon.core.capture_plan.frame_sampling import (frame_blurriness,
-                                                                  sample_sharp_frames)
-    from roomrecon_addon.core.capture_plan.photo_assignment import nearest_frames
-    from roomrecon_addon.core.capture_plan.plan import plan_capture
+    from roomrecon_addon.blender.pipeline import PipelineState, RunOptions, run_steps
     from roomrecon_addon.core.formats import load_scan
-    from roomrecon_addon.core.mesh_processing.process import (MeshProcessingSettings,
-                                                              original_mesh, process_mesh)
     from roomrecon_addon.core.pipeline.timing import StepClock
-    from roomrecon_addon.core.settings import AcquisitionSettings, TexturingSettings
-    from roomrecon_addon.core.texturing.pipeline import method_photos, texture_mesh
-    from roomrecon_addon.core.texturing.views import open3d_ray_blocker
+    from roomrecon_addon.core.settings import Settings
 
     empty_scene(bpy)
     scan = load_scan(scan_dir)
     held_out = scan.frames[::10]
     scan.frames = [f for i, f in enumerate(scan.frames) if i % 10]
-    settings = MeshProcessingSettings(layout_fit=fit)
-    processed = process_mesh(scan.layout, original_mesh(scan, settings.fusion, read_mesh_file),
-                             settings, mathutils_cdt, StepClock())
-    layout = processed.layout
-    blur = [frame_blurriness(f) for f in scan.frames]
-    sampled = sample_sharp_frames(scan.frames, blur)
-    plan = plan_capture(layout, scan.k_average(),
-                        line_of_sight=bvh_line_of_sight(processed.filtered))
-    chosen = sorted({a.frame for a in nearest_frames(plan, scan.frames, blur,
-                                                      AcquisitionSettings().assignment())
-                     if a.frame is not None})
-    recaptured = [scan.frames[i] for i in chosen]
-    combined = processed.combined
+    settings, state = Settings(), PipelineState(scan=scan)
+    settings.mesh.fit_layout = fit
+    options, scene = RunOptions(scan_dir), bpy.context.scene
+    run_steps(["mesh", "capture"], scene, state, settings, StepClock(), options)
     table = {}
     for method in methods:
-        settings = TexturingSettings(method=method)
-        photos = method_photos(settings, scan.frames, sampled, recaptured)
-        result = texture_mesh(combined, photos, settings, layout,
-                              open3d_ray_blocker(combined), [scan.frames[i] for i in sampled])
-        rows = held_out_views(held_out, result)
+        settings.texturing.method = method
+        run_steps(["texturing"], scene, state, settings, StepClock(), options)
+        rows = held_out_views(held_out, state.textured)
         table[method] = {"local": {m: s for m, s in spread(rows).items()
                                    if m in ("psnr", "ssim")}, "views": len(rows)}
         psnr = table[method]["local"]["psnr"]

@@ -1,0 +1,131 @@
+"""The texture benchmark: each method's texturing time on the simulated rooms (medians after
+a warm-up run), the walls' PSNR against the ground truth, and the refined photo poses."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+from benchmark_rooms import cached_sample_scan, recaptured_folder, texturing_inputs
+
+#: The paper's texturing times (s) on its 12-core desktop.
+PAPER_TEXTURING_S = {"colormapopt": 78.50, "planeopt": 273.79, "mvstex": 8.48,
+                     "seamlesstex": 32.62, "ours-mvstex": 3.23, "ours-seamlesstex": 4.44}
+OURS_MVSTEX_TARGET_S = 3.2
+SPEEDUP_TARGET = 2.5
+#: Pose refinement of the recaptured photos, from the default drift and placement noise.
+POSE_TARGET_MM, POSE_TARGET_DEG = 3.0, 0.05
+
+
+def wall_psnr(scan, result) -> float:
+    """Mean PSNR of the textured walls against gt/planes (atlas lookup, hidden parts masked)."""
+    import cv2
+    import numpy as np
+
+    from roomrecon_addon.core.evaluation.metrics import psnr
+    from roomrecon_addon.core.plane_frames import layout_plane_frames
+    from roomrecon_addon.core.texturing.plane_lookup import plane_image
+
+    scores = []
+    for index, frame in enumerate(layout_plane_frames(scan.layout)[:len(scan.layout.walls)]):
+        faces = np.nonzero(result.mesh.labels == index)[0]
+        image, seen = plane_image(frame, result.mesh, result.atlas, faces)
+        planes = scan.root / "gt" / "planes"
+        truth = cv2.cvtColor(cv2.imread(str(planes / f"{frame.name}.png")), cv2.COLOR_BGR2RGB)
+        hidden = cv2.imread(str(planes / f"{frame.name}_mask.png"), cv2.IMREAD_GRAYSCALE) > 0
+        scores.append(psnr(image, truth / 255.0, seen & ~hidden))
+    return statistics.mean(scores)
+
+
+#: The texture benchmark's rooms (cache folder, frame size, keyframe files): the sample room
+#: as the simulator scans it by default, and the same room scanned as the real iPhone capture
+#: records it (../shared/realdata: 1920x1440 JPEG keyframes), the paper's C_sampled frames.
+
+
+
+TEXTURE_ROOMS = {"sample": ("sample-room", 640, 480, "png"),
+                 "sample-phone": ("sample-room-1920-jpg", 1920, 1440, "jpg")}
+
+
+def run_texture(args: argparse.Namespace) -> int:
+    """Texturing time of each method on the sample room (ray caster, view selection, chart
+    alignment, atlas, seam leveling, pose refinement where the method has it)."""
+    for room in args.rooms.split(","):
+        if room not in TEXTURE_ROOMS:
+            raise SystemExit(f"unknown room {room!r}: choose from {', '.join(TEXTURE_ROOMS)}")
+        _texture_room(room, args.methods.split(","), args.runs)
+    return 0
+
+
+def _texture_room(room: str, methods: list[str], runs: int) -> None:
+    """The texture benchmark on one room: each method's median, then the targets."""
+    from roomrecon_addon.core.settings import TexturingSettings
+    from roomrecon_addon.core.texturing.pipeline import method_photos, texture_mesh
+    from roomrecon_addon.core.texturing.views import open3d_ray_blocker
+
+    name, width, height, image_format = TEXTURE_ROOMS[room]
+    scan, combined, sampled, recaptured = texturing_inputs(
+        cached_sample_scan(name, 120, width, height, image_format))
+    references = [scan.frames[i] for i in sampled]
+    print(f"{room} ({width}x{height} {image_format.upper()} scan frames): "
+          f"{combined.face_count} faces, C_sampled "
+          f"{len(sampled)} frames, C_recaptured {len(recaptured)} photos; median of {runs} "
+          "runs per method after a warm-up run", flush=True)
+    medians = {}
+    variants = [(m, TexturingSettings(method=m)) for m in methods]
+    if "ours-mvstex" in methods:
+        variants.append(("ours-mvstex, no pose refinement",
+                         TexturingSettings(method="ours-mvstex", pose_refinement="off")))
+    for method, settings in variants:
+        photos = method_photos(settings, scan.frames, sampled, recaptured)
+        durations = []
+        for _ in range(runs + 1):
+            start = time.perf_counter()
+            result = texture_mesh(combined, photos, settings, scan.layout,
+                                  open3d_ray_blocker(combined), references)
+            durations.append(time.perf_counter() - start)
+        # The first run is a warm-up: on these VMs memory a process touches for the first
+        # time costs up to 10 us a page, which made first runs up to 3x slower.
+        medians[method] = statistics.median(durations[1:])
+        steps = ", ".join(f"{k} {v / 1000:.2f}" for k, v in result.timings_ms.items())
+        print(f"  {method:32s} {len(photos):3d} photos  median {medians[method]:6.2f} s "
+              f"(paper {PAPER_TEXTURING_S.get(method, float('nan')):5.2f} s)  walls "
+              f"{wall_psnr(scan, result):5.2f} dB  [{steps}]", flush=True)
+        if settings.refines_poses and photos is recaptured:
+            print_pose_errors(scan.root, result.frames)
+    for ours_name in ("ours-mvstex", "ours-mvstex, no pose refinement"):
+        if ours_name not in medians:
+            continue
+        ours = medians[ours_name]
+        print(f"{room}: {ours_name}: {ours:.2f} s; target <= {OURS_MVSTEX_TARGET_S} s "
+              f"({'meets' if ours <= OURS_MVSTEX_TARGET_S else 'MISSES'})")
+        if "mvstex" in medians:
+            ratio = medians["mvstex"] / ours
+            print(f"  mvstex / {ours_name}: {ratio:.2f}x; target >= {SPEEDUP_TARGET}x "
+                  f"({'meets' if ratio >= SPEEDUP_TARGET else 'MISSES'}); paper 2.63x")
+
+
+def print_pose_errors(scan_dir: Path, refined: list) -> None:
+    """The refined photo poses against the simulator's true ones (gt/recaptured.json), walls
+    apart from floor and ceiling, with the target (3 mm and 0.05 degrees)."""
+    import numpy as np
+
+    from roomrecon_addon.core.texturing.pose_refinement import pose_change
+
+    truth_file = recaptured_folder(scan_dir) / "gt" / "recaptured.json"
+    truth = json.loads(truth_file.read_text())["true_camera_to_world"]
+    groups: dict[str, list[tuple[float, float]]] = {"walls": [], "floor/ceiling": []}
+    for photo, true_pose in zip(refined, truth):
+        looks_up_or_down = abs(photo.camera_to_world[2, 2]) > 0.7
+        groups["floor/ceiling" if looks_up_or_down else "walls"].append(
+            pose_change(np.array(true_pose), photo.camera_to_world))
+    for name, errors in groups.items():
+        if errors:
+            metres, degrees = (max(e[i] for e in errors) for i in (0, 1))
+            met = metres * 1000 <= POSE_TARGET_MM and degrees <= POSE_TARGET_DEG
+            print(f"    pose error of the {len(errors)} {name} photos: at most "
+                  f"{metres * 1000:.2f} mm, {degrees:.3f} deg; target <= {POSE_TARGET_MM} "
+                  f"mm, {POSE_TARGET_DEG} deg ({'meets' if met else 'MISSES'})", flush=True)
