@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..camera import unproject
 from ..errors import ScanFormatError
 from ..scan import Frame
 
@@ -40,9 +41,7 @@ def _world_points_and_normals(frame: Frame, stride: int) -> tuple[np.ndarray, np
     depth = full[::stride, ::stride]
     camera = frame.depth_camera()
     rows, cols = np.mgrid[0:full.shape[0]:stride, 0:full.shape[1]:stride]
-    x = (cols - camera.cx) / camera.fx * depth
-    y = (rows - camera.cy) / camera.fy * depth
-    grid = np.stack([x, y, depth], axis=-1)
+    grid = unproject(camera, np.stack([cols, rows], axis=-1), depth)
     normals = np.cross(grid[1:, :-1] - grid[:-1, :-1], grid[:-1, 1:] - grid[:-1, :-1])
     points = grid[:-1, :-1]
     valid = ((depth[:-1, :-1] > 0.1) & (depth[:-1, :-1] < MAX_DEPTH)

@@ -7,10 +7,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .image_sampling import sample_bilinear
+from ..camera import world_rays
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh
 from .atlas import TextureAtlas
+from .image_sampling import sample_bilinear
 
 
 @dataclass
@@ -33,8 +34,8 @@ def render_view(mesh: TriangleMesh, atlas: TextureAtlas, frame: Frame) -> Render
 
     k = frame.intrinsics
     rows, columns = np.mgrid[0:k.height, 0:k.width]
-    rays = np.stack([(columns - k.cx) / k.fx, (rows - k.cy) / k.fy, np.ones(rows.shape)], -1)
-    directions = rays.reshape(-1, 3) @ frame.camera_to_world[:3, :3].T
+    pixels = np.stack([columns, rows], axis=-1).reshape(-1, 2)
+    directions = world_rays(k, frame.camera_to_world, pixels)
     origins = np.broadcast_to(frame.camera_center, directions.shape)
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.core.Tensor(mesh.vertices.astype(np.float32)),
