@@ -16,14 +16,14 @@ import numpy as np
 from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
-from ..core.capture_plan.plan import CapturePlan, LineOfSight, PlanSettings, plan_capture
 from ..core.capture_plan.frame_sampling import frame_blurriness, sample_sharp_frames
+from ..core.capture_plan.plan import CapturePlan, LineOfSight, PlanSettings, plan_capture
 from ..core.capture_plan.photo_assignment import (Assignment, assign_photos, coverage_report,
                                                   nearest_frames)
-from ..core.scan import Frame, Scan
-from ..core.simulation.capture import base_intrinsics
-from ..core.settings import AcquisitionSettings, ImportSettings
 from ..core.pipeline.timing import StepClock
+from ..core.scan import Frame, Scan
+from ..core.settings import AcquisitionSettings, ImportSettings
+from ..core.simulation.capture import base_intrinsics
 from ..core.triangle_mesh import TriangleMesh
 from .datablocks import undone_on_error
 from .scan_import import read_scan

@@ -22,8 +22,8 @@ import bmesh
 import bpy
 
 from ..core.errors import RoomReconError
-from ..core.mesh_processing.process import OBJECT_LABEL
 from ..core.export.plane_geometry import overlapping_rooms
+from ..core.mesh_processing.process import OBJECT_LABEL
 from .revert import RoomPlanes, plane_image_node, revert_rooms
 from .texturing import TEXTURED_OBJECT, TEXTURED_OBJECTS
 

@@ -18,8 +18,8 @@ from ..core.errors import ScanFormatError
 from ..core.mesh_processing.process import (OBJECT_LABEL, MeshProcessingResult,
                                             MeshProcessingSettings, check_original, original_mesh,
                                             process_mesh)
-from ..core.scan import Scan
 from ..core.pipeline.timing import StepClock
+from ..core.scan import Scan
 from .datablocks import undone_on_error
 from .mesh_io import mesh_object, read_mesh_file
 from .scene_building import new_collection, replace_collection, roomrecon_collection

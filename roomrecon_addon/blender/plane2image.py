@@ -23,16 +23,16 @@ from typing import Generator, Iterator
 import bpy
 import numpy as np
 
-from ..core.pipeline.progress import Progress, no_progress
 from ..core import conventions
 from ..core.errors import RoomReconError
-from ..core.settings import PLANE2IMAGE_ENGINES
 from ..core.layout import Layout
 from ..core.pipeline.lazy_import import lazy_module
+from ..core.pipeline.progress import Progress, no_progress
+from ..core.settings import PLANE2IMAGE_ENGINES
 from ..core.plane2image.cameras import (bake_quad, orthographic_view, plane_labels,
                                         srgb_from_linear)
-from ..core.plane_frames import PIXELS_PER_METRE, PlaneFrame, layout_plane_frames
 from ..core.pipeline.timing import StepClock
+from ..core.plane_frames import PIXELS_PER_METRE, PlaneFrame, layout_plane_frames
 from .datablocks import remove_created_since, snapshot, undone_on_error
 from .plane_images import image_pixels, new_plane_image, plane_image_from_file
 from .simulation import quiet_stdout

@@ -17,10 +17,10 @@ from pathlib import Path
 import bpy
 import numpy as np
 
+from ..core.export.plane_geometry import PlaneGeometry, layout_plane_geometry, room_plane_name
 from ..core.layout import Layout
 from ..core.mesh_processing.mbb import MinimumBoundingBox
 from ..core.plane_frames import layout_plane_frames
-from ..core.export.plane_geometry import PlaneGeometry, layout_plane_geometry, room_plane_name
 from .datablocks import undone_on_error
 from .mesh_processing import mathutils_cdt
 from .plane_images import plane_image_name, plane_pixels_per_metre

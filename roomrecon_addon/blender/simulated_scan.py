@@ -17,12 +17,12 @@ from typing import Iterator
 
 import numpy as np
 
-from ..core.pipeline.progress import Progress, no_progress
 from ..core.errors import RoomReconError, ScanFormatError
 from ..core.formats.depth import write_uint16_png
 from ..core.formats.jsondoc import load_json, malformed_as_format_error, require
 from ..core.formats.roomrecon_scan import write_document
 from ..core.pipeline.lazy_import import lazy_module
+from ..core.pipeline.progress import Progress, no_progress
 from ..core.plane_frames import PIXELS_PER_METRE, layout_plane_frames
 from ..core.scan import DepthSource, Frame, Intrinsics
 from ..core.simulation.appearance import PlaneAppearance, plane_appearance

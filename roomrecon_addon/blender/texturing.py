@@ -12,12 +12,12 @@ from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
 from ..core.layout import Layout
+from ..core.pipeline.timing import StepClock
 from ..core.scan import Frame
 from ..core.settings import TexturingSettings
 from ..core.texturing.atlas import TextureAtlas
 from ..core.texturing.pipeline import TexturingResult, method_photos, texture_mesh
 from ..core.texturing.views import RayBlocked
-from ..core.pipeline.timing import StepClock
 from ..core.triangle_mesh import TriangleMesh
 from .datablocks import undone_on_error
 from .mesh_io import mesh_object

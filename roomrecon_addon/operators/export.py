@@ -7,8 +7,8 @@ import bpy
 from bpy_extras.io_utils import ExportHelper
 
 from ..blender.export import export_room
-from ..blender.revert import PLANES_COLLECTION, revert_layout, scene_plane_images
 from ..blender.pipeline import scene_scan
+from ..blender.revert import PLANES_COLLECTION, revert_layout, scene_plane_images
 from ..core.errors import RoomReconError
 from .progress import NeedsScan, run_step
 

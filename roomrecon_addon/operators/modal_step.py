@@ -7,9 +7,9 @@ import bpy
 
 from ..blender.pipeline import forget_scene_states, prepare_scene_step
 from ..blender.step_status import mark_failed, mark_finished
+from ..core.errors import RoomReconError
 from ..core.pipeline.background_work import BackgroundWork, Cancelled
 from ..core.pipeline.progress import no_progress
-from ..core.errors import RoomReconError
 from ..core.pipeline.timing import StepClock
 from .progress import run_step
 

@@ -3,12 +3,12 @@ rendered or baked orthographically."""
 
 import bpy
 
-from ..blender.plane2image import plane_image_steps, textured_object
 from ..blender.pipeline import scene_scan
+from ..blender.plane2image import plane_image_steps, textured_object
 from ..core.errors import RoomReconError
 from ..core.pipeline.background_work import SteppedWork
-from ..core.settings import PLANE2IMAGE_ENGINES
 from ..core.plane_frames import PIXELS_PER_METRE, layout_plane_frames
+from ..core.settings import PLANE2IMAGE_ENGINES
 from ..properties import enum_items
 from .modal_step import ModalStep
 from .progress import run_step

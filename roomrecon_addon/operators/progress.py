@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Callable, TypeVar
 
-from ..core.pipeline.progress import Progress
 from ..blender.step_status import mark_failed, mark_finished
 from ..core.errors import RoomReconError
+from ..core.pipeline.progress import Progress
 
 Result = TypeVar("Result")
 

@@ -6,8 +6,8 @@ import bpy
 from bpy_extras.io_utils import ImportHelper
 
 from ..blender.pipeline import RunOptions, prepare_step, scene_settings, scene_state
-from ..core.settings import ImportSettings
 from ..core.pipeline.timing import StepClock
+from ..core.settings import ImportSettings
 from ..properties import ImportSettingsProperties
 from .progress import run_step
 

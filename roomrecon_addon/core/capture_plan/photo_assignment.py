@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..camera import NEAR_M, project_points
-from .plan import CapturePlan, SubPlane, grid_points
 from ..scan import Frame
+from .plan import CapturePlan, SubPlane, grid_points
 
 
 @dataclass(frozen=True)

@@ -18,8 +18,8 @@ import numpy as np
 from ..layout import Layout
 from ..layout_geometry import floor_outline, point_in_polygon
 from ..mesh_processing.mbb import MinimumBoundingBox, layout_bounding_box
-from ..plane_frames import PIXELS_PER_METRE, PlaneFrame, layout_plane_frames
 from ..mesh_processing.remeshing import Triangulate
+from ..plane_frames import PIXELS_PER_METRE, PlaneFrame, layout_plane_frames
 
 #: The two triangles of a wall quad (bottom-first, bottom-second, top-second, top-first),
 #: counter-clockwise seen from inside, so they face into the room.

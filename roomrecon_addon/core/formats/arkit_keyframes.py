@@ -20,9 +20,9 @@ import numpy as np
 
 from .. import conventions
 from ..errors import ScanFormatError
-from .floor_estimation import estimate_floor_height
 from ..layout import Layout, layout_from_corners
 from ..scan import DepthSource, Frame, Intrinsics, Scan, validate_intrinsics, validate_pose
+from .floor_estimation import estimate_floor_height
 from .images import check_image_size
 from .jsondoc import load_json, malformed_as_format_error, require
 

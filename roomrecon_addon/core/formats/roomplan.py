@@ -19,9 +19,9 @@ import numpy as np
 from .. import conventions
 from ..errors import MissingDependencyError, ScanFormatError
 from ..layout import Layout, LayoutObject
-from .layout_assembly import OpeningBox, WallSegment, assemble_layout
 from ..scan import Scan
 from .jsondoc import load_json, malformed_as_format_error, require
+from .layout_assembly import OpeningBox, WallSegment, assemble_layout
 
 NAME = "roomplan"
 SURFACE_KINDS = {"doors": "door", "windows": "window", "openings": "opening"}

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..layout import Layout
-from .loop_check import LoopCheck
 from ..layout_geometry import point_in_polygon
 from ..triangle_mesh import TriangleMesh
+from .loop_check import LoopCheck
 
 REMOVED_OUTSIDE, REMOVED_DISTANCE, REMOVED_NORMAL = 1, 2, 3
 

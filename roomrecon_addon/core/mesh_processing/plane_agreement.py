@@ -7,10 +7,10 @@ import numpy as np
 
 from ..layout import Layout
 from ..layout_geometry import point_in_polygon
-from .loop_check import check_loop
-from .filtering import plane_distances
 from ..plane_frames import wall_plane_name
 from ..triangle_mesh import TriangleMesh
+from .filtering import plane_distances
+from .loop_check import check_loop
 
 
 def plane_agreement(mesh: TriangleMesh, layout: Layout, band: float = 0.5,

@@ -12,18 +12,18 @@ from typing import Callable
 import numpy as np
 
 from ..errors import RoomReconError
-from .fusion import FusionSettings, fused_mesh
 from ..layout import Layout
 from ..layout_geometry import point_in_polygon
+from ..pipeline.timing import StepClock
+from ..plane_frames import layout_plane_frames
+from ..scan import Scan
+from ..triangle_mesh import TriangleMesh, concatenate
+from .filtering import FilterSettings, filter_mesh
+from .fusion import FusionSettings, fused_mesh
+from .layout_fit import LayoutFitSettings, fit_layout
 from .loop_check import LoopCheck, check_loop
 from .mbb import MinimumBoundingBox, layout_bounding_box
-from .filtering import FilterSettings, filter_mesh
-from .layout_fit import LayoutFitSettings, fit_layout
-from ..plane_frames import layout_plane_frames
 from .remeshing import RemeshSettings, Triangulate, horizontal_meshes, layout_mesh, remesh_walls
-from ..scan import Scan
-from ..pipeline.timing import StepClock
-from ..triangle_mesh import TriangleMesh, concatenate
 
 OBJECT_LABEL = -1
 #: A mesh wider than this is not in metres.

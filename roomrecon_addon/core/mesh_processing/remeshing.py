@@ -16,9 +16,9 @@ import numpy as np
 
 from ..layout import Layout
 from ..layout_geometry import distance_to_outline, point_in_polygon
+from ..triangle_mesh import TriangleMesh, concatenate, weld
 from .loop_check import LoopCheck
 from .mbb import MinimumBoundingBox
-from ..triangle_mesh import TriangleMesh, concatenate, weld
 
 #: (points (N, 2), constraint edges (E, 2)) -> (vertices (M, 2), triangles (T, 3)), keeping
 #: only the triangles inside the constraint edges.

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import RoomReconError
-from ..plane_frames import PIXELS_PER_METRE, PlaneFrame, wall_plane_name
 from ..export.plane_geometry import plane_uvs
+from ..plane_frames import PIXELS_PER_METRE, PlaneFrame, wall_plane_name
 
 #: How far in front of its plane the camera stands (metres); it sees only what lies
 #: within CLIP_MARGIN of the plane.

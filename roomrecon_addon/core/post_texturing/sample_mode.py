@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import RoomReconError
-from ..texturing.image_sampling import sample_bilinear
 from ..plane_frames import PIXELS_PER_METRE, PlaneFrame
+from ..texturing.image_sampling import sample_bilinear
 
 
 @dataclass(frozen=True)

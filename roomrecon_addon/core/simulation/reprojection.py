@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..texturing.image_sampling import sample_bilinear
 from ..plane_frames import PIXELS_PER_METRE, PlaneFrame
 from ..scan import Intrinsics
+from ..texturing.image_sampling import sample_bilinear
 from .capture import pixel_rays
 from .geometry import RoomGeometry
 

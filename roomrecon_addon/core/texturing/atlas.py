@@ -9,12 +9,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..camera import project_points
 from ..errors import RoomReconError
 from ..pipeline.lazy_import import lazy_module
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh, face_adjacency
 from .mrf import NONE
-from ..camera import project_points
 from .views import unit_float
 
 sparse = lazy_module("scipy.sparse", "scipy")

@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .image_sampling import sample_bilinear
+from ..camera import project_points
 from ..pipeline.lazy_import import lazy_module
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh, face_adjacency
 from .atlas import texture_patches
+from .image_sampling import sample_bilinear
 from .mrf import NONE
-from ..camera import project_points
 
 cv2 = lazy_module("cv2", "opencv-python-headless")
 

@@ -12,12 +12,12 @@ from typing import Callable
 
 import numpy as np
 
-from ..pipeline.progress import Progress
 from ..errors import RoomReconError
 from ..layout import Layout
+from ..pipeline.progress import Progress
+from ..pipeline.timing import StepClock
 from ..scan import Frame
 from ..settings import TexturingSettings
-from ..pipeline.timing import StepClock
 from ..triangle_mesh import TriangleMesh
 from .atlas import TextureAtlas, build_atlas
 from .view_selection import SelectionSettings, ViewSelection, select_face_views

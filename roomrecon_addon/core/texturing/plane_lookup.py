@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .image_sampling import sample_bilinear
 from ..pipeline.lazy_import import lazy_module
 from ..plane_frames import PIXELS_PER_METRE, PlaneFrame
 from ..triangle_mesh import TriangleMesh
 from .atlas import TextureAtlas
+from .image_sampling import sample_bilinear
 
 cv2 = lazy_module("cv2", "opencv-python-headless")
 

@@ -18,12 +18,12 @@ import numpy as np
 
 from ..camera import NEAR_M, project_points, sample_depth_map
 from ..errors import ScanFormatError
-from .image_sampling import sample_bilinear
 from ..pipeline.lazy_import import lazy_module
 from ..pipeline.parallel import parallel_map
 from ..pipeline.progress import Progress, no_progress
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh
+from .image_sampling import sample_bilinear
 
 cv2 = lazy_module("cv2", "opencv-python-headless")
 
