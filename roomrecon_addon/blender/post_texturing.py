@@ -13,8 +13,10 @@ import bpy
 import numpy as np
 
 from ..core.errors import RoomReconError
+from ..core.pipeline.progress import Progress, no_progress
 from ..core.post_texturing.inpainting import inpaint, untextured_mask
 from ..core.post_texturing.sample_mode import SampleSettings, cut_sample, fit_image, tile_sample
+from .datablocks import undone_on_error
 from .plane_images import (find_plane_image, image_pixels, plane_image_name, plane_images,
                            plane_pixels_per_metre, read_image_file, set_image_pixels)
 
@@ -101,14 +103,48 @@ def post_texture_planes(inpaint_method: str | None = "telea", model_path: str | 
         apply_sample(image, read_image_file(path), sample_settings)
         done[image.name] = f"tiled with {Path(path).name}"
     if inpaint_method:
-        for image in plane_images():
-            if untextured_mask(image_pixels(image)).all():
-                done[image.name] = "no texture to inpaint from: give it a sample (SampleMode)"
-                continue
-            filled = inpaint_plane_image(image, inpaint_method, model_path, radius)
-            if filled:
-                done[image.name] = f"{filled} pixels inpainted ({inpaint_method})"
+        pending, notes = planes_to_inpaint()
+        filled = inpaint_planes(pending, inpaint_method, model_path, radius)
+        write_inpainted(filled)
+        done.update(notes | inpainted_notes(pending, inpaint_method))
     return done
+
+
+def planes_to_inpaint() -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """Every plane image with untextured pixels and texture to fill them from, by name, as
+    (H, W, 4) pixels (main thread); and a note for each plane with no texture at all."""
+    pending, notes = {}, {}
+    for image in plane_images():
+        pixels = image_pixels(image)
+        holes = untextured_mask(pixels)
+        if holes.all():
+            notes[image.name] = "no texture to inpaint from: give it a sample (SampleMode)"
+        elif holes.any():
+            pending[image.name] = pixels
+    return pending, notes
+
+
+def inpaint_planes(pending: dict[str, np.ndarray], method: str, model_path: str | None,
+                   radius: float, progress: Progress = no_progress) -> dict[str, np.ndarray]:
+    """The pending planes' pixels with their holes filled (no bpy calls: any thread)."""
+    filled = {}
+    for number, (name, pixels) in enumerate(pending.items()):
+        progress(number / max(1, len(pending)), f"Inpainting {name}")
+        filled[name] = inpaint(pixels, method=method, model_path=model_path, radius=radius)
+    return filled
+
+
+def write_inpainted(filled: dict[str, np.ndarray]) -> None:
+    """Store inpainted pixels in their plane images, all of them or (on failure) none."""
+    with undone_on_error():
+        for name, pixels in filled.items():
+            set_image_pixels(bpy.data.images[name], pixels)
+
+
+def inpainted_notes(pending: dict[str, np.ndarray], method: str) -> dict[str, str]:
+    """What inpainting did to each pending plane, for the report."""
+    return {name: f"{int(untextured_mask(pixels).sum())} pixels inpainted ({method})"
+            for name, pixels in pending.items()}
 
 
 def _sample_image(image: bpy.types.Image, width: int, height: int) -> bpy.types.Image:

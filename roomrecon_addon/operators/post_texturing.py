@@ -6,12 +6,12 @@ import bpy
 from bpy_extras.io_utils import ImportHelper
 
 from ..blender.datablocks import undone_on_error
-from ..blender.plane_images import (find_plane_image, image_pixels, plane_images,
-                                    read_image_file, reload_undone_images, set_image_pixels)
-from ..blender.post_texturing import (apply_sample, inpaint_plane_image, reload_plane_image,
-                                      replace_plane_image, sample_from_plane)
+from ..blender.plane_images import (find_plane_image, plane_images, read_image_file,
+                                    reload_undone_images)
+from ..blender.post_texturing import (apply_sample, inpaint_plane_image, inpaint_planes,
+                                      inpainted_notes, planes_to_inpaint, reload_plane_image,
+                                      replace_plane_image, sample_from_plane, write_inpainted)
 from ..core.errors import RoomReconError
-from ..core.post_texturing.inpainting import inpaint, untextured_mask
 from ..preferences import onnx_model_path
 from ..properties import INPAINT_METHODS, SAMPLE_SOURCES, SampleParameters
 from .modal_step import ModalStep
@@ -110,37 +110,33 @@ class ROOMRECON_OT_inpaint_all_planes(ModalStep, bpy.types.Operator):
     step = "post_texturing"
 
     method: bpy.props.EnumProperty(name="Method", default="telea", items=INPAINT_METHODS)
+    radius: bpy.props.FloatProperty(name="Radius", default=3.0, min=1.0, max=50.0,
+                                    description="Neighbourhood of each filled pixel, in pixels "
+                                                "(Telea and Navier-Stokes)")
 
     @classmethod
     def poll(cls, context):
-        return bool(plane_images())
+        if plane_images():
+            return True
+        cls.poll_message_set("There are no plane images: run Plane2Image first")
+        return False
 
     def prepare(self, context, progress):
         """Read every plane image with something to inpaint from (main thread)."""
-        model, method = onnx_model_path(context) or None, self.method
-        pending = {}
-        for image in plane_images():
-            pixels = image_pixels(image)
-            holes = untextured_mask(pixels)
-            if holes.any() and not holes.all():
-                pending[image.name] = pixels
-
-        def work(report):
-            filled = {}
-            for number, (name, pixels) in enumerate(pending.items()):
-                report(number / max(1, len(pending)), f"Inpainting {name}")
-                filled[name] = inpaint(pixels, method=method, model_path=model)
-            return filled
-
-        return work
+        model, method, radius = onnx_model_path(context) or None, self.method, self.radius
+        self._pending, self._notes = planes_to_inpaint()
+        pending = self._pending
+        return lambda report: inpaint_planes(pending, method, model, radius, report)
 
     def apply(self, context, result) -> None:
-        with undone_on_error():
-            for name, pixels in result.items():
-                set_image_pixels(bpy.data.images[name], pixels)
+        write_inpainted(result)
 
     def report_result(self, context, result) -> None:
-        self.report({"INFO"}, f"{len(result)} plane images inpainted ({self.method})")
+        notes = self._notes | inpainted_notes(self._pending, self.method)
+        for name, note in self._notes.items():
+            self.report({"WARNING"}, f"{name}: {note}")
+        self.report({"INFO"}, f"{len(result)} of {len(notes)} plane images inpainted "
+                              f"({self.method})")
 
 
 class ROOMRECON_OT_edit_plane_image(bpy.types.Operator):
