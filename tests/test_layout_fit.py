@@ -111,3 +111,39 @@ def test_the_real_scans_seen_walls_end_on_the_fused_walls():
     for name in ("wall_02", "wall_04", "wall_05"):
         assert before[name]["median_m"] > 0.07 and after[name]["median_m"] < 0.03, name
     assert abs(fitted.floor_height - scan.layout.floor_height) < 0.03
+
+
+def quad(corners) -> tuple[np.ndarray, np.ndarray]:
+    """Two triangles of a planar quad, wound so that their normal is (b - a) x (c - a)."""
+    return np.array(corners, float), np.array([[0, 1, 2], [0, 2, 3]])
+
+
+def room_surfaces(width: float, depth: float, height: float) -> TriangleMesh:
+    """The four walls of a box room (0..width, 0..depth), facing inwards, floor and ceiling."""
+    w, d, h = width, depth, height
+    quads = [[(0, 0, 0), (0, d, 0), (0, d, h), (0, 0, h)],
+             [(0, d, 0), (w, d, 0), (w, d, h), (0, d, h)],
+             [(w, d, 0), (w, 0, 0), (w, 0, h), (w, d, h)],
+             [(w, 0, 0), (0, 0, 0), (0, 0, h), (w, 0, h)],
+             [(0, 0, 0.0), (w, 0, 0.0), (w, d, 0.0), (0, d, 0.0)],
+             [(0, 0, h), (0, d, h), (w, d, h), (w, 0, h)]]
+    vertices, faces = [], []
+    for corners in quads:
+        v, f = quad(corners)
+        faces.append(f + len(vertices) * 4)
+        vertices.append(v)
+    return TriangleMesh(np.concatenate(vertices), np.concatenate(faces))
+
+
+def test_a_jog_that_the_scan_does_not_show_keeps_a_short_wall_and_says_so():
+    """The annotation puts a 10 cm jog in the wall x = 0 that the scan shows as one plane:
+    both parts land on it, but the jog keeps 5 cm rather than collapse to nothing."""
+    mesh = room_surfaces(4.0, 3.0, 2.5)
+    corners = [(0.0, 0.0), (0.0, 1.5), (0.1, 1.5), (0.1, 3.0), (4.0, 3.0), (4.0, 0.0)]
+    layout = layout_from_corners(corners, 0.0, 2.5)
+    fitted, fits = fit_layout(layout, mesh, LayoutFitSettings(min_faces=1))
+    lengths = [wall.length for wall in fitted.walls]
+    assert min(lengths) == pytest.approx(0.05, abs=1e-6)
+    assert any("keeps 5 cm" in fit.status for fit in fits.values())
+    assert all(wall.direction @ given.direction > 0.99
+               for wall, given in zip(fitted.walls, layout.walls))

@@ -29,6 +29,8 @@ NORMAL_TOLERANCE_DEG = 20.0
 #: Consecutive walls closer to parallel than this meet where the old corner projects.
 PARALLEL_DEG = 5.0
 _ON_SURFACE = "kept: on its surface already ({:+.3f} m, {:+.2f} deg)"
+#: A fitted wall shorter than this (or than a fifth of its given length) has collapsed.
+MIN_FITTED_WALL_M = 0.05
 #: Faces this far beyond a wall's ends still count for it (its corners move too).
 END_MARGIN_M = 0.3
 #: Above this height over the floor a wall's surface is rarely hidden by furniture (tables,
@@ -91,8 +93,70 @@ def fit_layout(layout: Layout, mesh: TriangleMesh,
     if ceiling - floor < 0.5:
         floor, ceiling = layout.floor_height, layout.ceiling_height
         fits["floor"] = fits["ceiling"] = PlaneFit(0.0, 0.0, 0.0, 0, "kept: fitted room too low")
-    walls = _intersected_walls(layout, lines, floor, ceiling)
+    walls = _kept_whole(layout, lines, fits, floor, ceiling)
     return replace(layout, walls=walls, floor_height=floor, ceiling_height=ceiling), fits
+
+
+def _kept_whole(layout: Layout, lines: list, fits: dict, floor: float, ceiling: float
+                ) -> list[Wall]:
+    """The walls between the fitted lines, with no wall collapsed or turned round. A short
+    jog between two walls fitted onto nearly one line (the annotation's jog hardly exists)
+    keeps MIN_FITTED_WALL_M, its neighbours moved apart by half the shortfall each; any
+    other collapse keeps the less supported neighbour's line as given, then the other's."""
+    given = [(wall.start, wall.direction) for wall in layout.walls]
+    count = len(lines)
+    for _ in range(2 * count):
+        walls = _intersected_walls(layout, lines, floor, ceiling)
+        collapsed = [index for index, (new, old) in enumerate(zip(walls, layout.walls))
+                     if new.length < max(MIN_FITTED_WALL_M, 0.2 * old.length)
+                     or new.direction @ old.direction < 0]
+        if not collapsed:
+            return walls
+        index = collapsed[0]
+        if not _open_jog(lines, fits, index, layout.walls[index], walls[index]):
+            _keep_a_neighbour(lines, given, fits, index)
+    return list(layout.walls)
+
+
+def _open_jog(lines: list, fits: dict, index: int, given: Wall, fitted: Wall) -> bool:
+    """Move the less supported of the two near-parallel neighbours of wall `index` away from
+    the other, so that the wall keeps MIN_FITTED_WALL_M; False where they are not near
+    parallel."""
+    count = len(lines)
+    before, after = (index - 1) % count, (index + 1) % count
+    (_, d), (_, e) = lines[before], lines[after]
+    if abs(d[0] * e[1] - d[1] * e[0]) >= np.sin(np.radians(PARALLEL_DEG)):
+        return False
+    shortfall = MIN_FITTED_WALL_M - float((fitted.end - fitted.start) @ given.direction)
+    moved = min((before, after), key=lambda i: fits[wall_plane_name(i)].support_m2)
+    point, direction = lines[moved]
+    normal = np.array([direction[1], -direction[0]])
+    across = float(normal @ given.direction)
+    if abs(across) < 1e-6:
+        return False
+    # Its corner on the wall slides along the wall by (line shift) / across: outwards.
+    sign = -1.0 if moved == before else 1.0
+    lines[moved] = (point + normal * sign * shortfall * across, direction)
+    fit = fits[wall_plane_name(moved)]
+    fits[wall_plane_name(moved)] = replace(
+        fit, offset_m=fit.offset_m + sign * shortfall * across,
+        status=f"fitted, {shortfall * 100:.1f} cm off its surface so that "
+               f"{wall_plane_name(index)} keeps {MIN_FITTED_WALL_M * 100:.0f} cm")
+    return True
+
+
+def _keep_a_neighbour(lines: list, given: list, fits: dict, index: int) -> None:
+    """Give the less supported fitted neighbour of wall `index` (or the wall itself) its
+    line as given, and say why."""
+    count = len(lines)
+    moved = [i for i in ((index - 1) % count, (index + 1) % count, index)
+             if fits[wall_plane_name(i)].status == "fitted"] or [index]
+    keep = min(moved[:2], key=lambda i: fits[wall_plane_name(i)].support_m2)
+    lines[keep] = given[keep]
+    fit = fits[wall_plane_name(keep)]
+    fits[wall_plane_name(keep)] = PlaneFit(0.0, 0.0, fit.support_m2, fit.faces,
+                                           f"kept: fitting would collapse "
+                                           f"{wall_plane_name(index)}")
 
 
 def _fit_wall(wall: Wall, faces: _Faces, settings: LayoutFitSettings
@@ -220,7 +284,8 @@ def _corner(lines, first: int | None, second: int | None, old: np.ndarray) -> np
 def _moved_wall(wall: Wall, start: np.ndarray, end: np.ndarray, floor: float,
                 ceiling: float) -> Wall:
     """`wall` between new corners and heights, its openings where they were in the room."""
-    direction = (end - start) / np.linalg.norm(end - start)
+    length = np.linalg.norm(end - start)
+    direction = (end - start) / length if length > 1e-12 else wall.direction
     shift = float((wall.start - start) @ direction)
     openings = [Opening(o.kind, o.u0 + shift, o.u1 + shift, o.z0, o.z1) for o in wall.openings]
     return Wall(start, end, floor, ceiling, openings)
