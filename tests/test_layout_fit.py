@@ -147,3 +147,17 @@ def test_a_jog_that_the_scan_does_not_show_keeps_a_short_wall_and_says_so():
     assert any("keeps 5 cm" in fit.status for fit in fits.values())
     assert all(wall.direction @ given.direction > 0.99
                for wall, given in zip(fitted.walls, layout.walls))
+
+
+def test_a_wall_of_surfaces_at_several_depths_stays_and_says_so():
+    """The wall x = 0 is four strips at four depths, 10 cm apart (furniture as tall as the
+    room, jogs the layout lacks): no surface is clearly the wall, so it keeps its place."""
+    strips = [quad([(-depth, y, 0), (-depth, y + 0.75, 0), (-depth, y + 0.75, 2.5),
+                    (-depth, y, 2.5)])
+              for depth, y in zip((0.0, 0.1, 0.2, 0.3), (0.0, 0.75, 1.5, 2.25))]
+    mesh = TriangleMesh(np.concatenate([v for v, _ in strips]),
+                        np.concatenate([f + 4 * i for i, (_, f) in enumerate(strips)]))
+    layout = layout_from_corners([(0.1, 0.0), (0.1, 3.0), (4.0, 3.0), (4.0, 0.0)], 0.0, 2.5)
+    fitted, fits = fit_layout(layout, mesh, LayoutFitSettings(min_faces=1))
+    assert fits["wall_00"].status.startswith("kept: no clear surface")
+    assert fitted.walls[0].start[0] == pytest.approx(0.1)

@@ -46,6 +46,11 @@ class LayoutFitSettings:
     max_turn_deg: float = 10.0
     min_support_m2: float = 0.2
     min_faces: int = 50
+    #: A wall's surface must hold this share of the area facing into the room near it; with
+    #: less, several surfaces at other depths compete (furniture along it, a jog the layout
+    #: lacks) and none is clearly the wall. Measured: 0.56-0.82 on the real scan's clear
+    #: walls, 1.0 on the simulated rooms, 0.20 on its wall_03 (two surfaces 16 cm apart).
+    min_share: float = 0.35
     #: A plane this close to its surface stays: the fused surface itself is only this
     #: accurate (a 2 cm TSDF puts a simulated room's walls up to 1.6 cm off the true ones).
     min_offset_m: float = 0.02
@@ -195,6 +200,11 @@ def _fit_wall(wall: Wall, faces: _Faces, settings: LayoutFitSettings
     if support < settings.min_support_m2 or count < settings.min_faces:
         return kept, PlaneFit(0.0, 0.0, support, count,
                               f"kept: too little support ({support:.2f} m2, {count} faces)")
+    share = support / float(faces.areas[candidates].sum())
+    if share < settings.min_share:
+        return kept, PlaneFit(0.0, 0.0, support, count,
+                              f"kept: no clear surface (the likeliest holds {share:.0%} of the "
+                              "faces near it)")
     if abs(turn) > settings.max_turn_deg or abs(move) > settings.max_offset_m:
         return kept, PlaneFit(0.0, 0.0, support, count,
                               f"kept: the surface found is {move:+.2f} m and {turn:+.1f} deg "
