@@ -47,6 +47,15 @@ def test_orthographic_camera_sees_pixel_centres_where_the_convention_puts_them()
     assert (width, height) == frame.image_size(200)
 
 
+def test_a_plane_narrower_than_a_pixel_still_gets_a_one_pixel_image():
+    from roomrecon_addon.core.layout import layout_from_corners
+
+    layout = layout_from_corners([(0, 0), (0, 2), (0.004, 2), (0.004, 4), (3, 4), (3, 0)],
+                                 0.0, 2.5)
+    sliver = next(f for f in layout_plane_frames(layout) if f.width < 0.01)
+    assert sliver.image_size(100.0) == (1, 250)
+
+
 def test_bake_quad_uvs_put_pixel_centres_on_the_plane_convention():
     frame = _tilted_frame()
     corners, uvs = bake_quad(frame, 200)

@@ -35,9 +35,10 @@ class PlaneFrame:
     height: float
 
     def image_size(self, pixels_per_metre: float = PIXELS_PER_METRE) -> tuple[int, int]:
-        """(columns, rows) of this plane's image."""
-        return (int(np.floor(self.width * pixels_per_metre + 1e-6)),
-                int(np.floor(self.height * pixels_per_metre + 1e-6)))
+        """(columns, rows) of this plane's image: at least one of each, however narrow the
+        plane (a wall a few millimetres long still gets its image)."""
+        return (max(1, int(np.floor(self.width * pixels_per_metre + 1e-6))),
+                max(1, int(np.floor(self.height * pixels_per_metre + 1e-6))))
 
     def pixel_to_world(self, columns, rows, pixels_per_metre: float = PIXELS_PER_METRE
                        ) -> np.ndarray:
