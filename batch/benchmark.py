@@ -30,6 +30,8 @@ from texture_benchmark import PAPER_TEXTURING_S, TEXTURE_ROOMS, run_texture  # n
 
 SIMULATE_TARGET_S = 90.0
 MESH_PROCESSING_TARGET_S = 0.25
+#: Layout fitting plus estimation on the real scan (issue 3/9).
+LAYOUT_TARGET_S = 1.0
 FUSION_TARGET_S = 10.0
 #: Paper, supplementary table (iPhone 12 Pro, ms): layout parsing, loop check, form
 #: floor/ceiling, mesh processing.
@@ -144,7 +146,8 @@ def _median_mesh_timings(layout, original, settings, runs: int) -> dict:
         clock = StepClock()
         process_mesh(layout, original, settings, mathutils_cdt, clock)
         samples.append(clock.timings_ms)
-    return {column: statistics.median(s[column] for s in samples) for column in MESH_COLUMNS}
+    return {column: statistics.median(s[column] for s in samples)
+            for column in MESH_COLUMNS + ("layout_fitting",)}
 
 
 def _print_mesh_row(label: str, faces: int, timings: dict) -> None:
@@ -166,11 +169,17 @@ def run_mesh(args: argparse.Namespace) -> int:
     print(f"{'scan':<28} {'faces':>8} " + " ".join(f"{c:>12}" for c in MESH_COLUMNS) + "  [ms]")
     _print_mesh_row("paper (iPhone 12 Pro)", 0, PAPER_MESH_MS)
     originals = {}
+    fitting = {}
     for label, folder in scans.items():
         scan = load_scan(folder)
         originals[label] = (scan, fused_mesh(scan.frames, settings.fusion))
-        _print_mesh_row(label, originals[label][1].face_count,
-                        _median_mesh_timings(scan.layout, originals[label][1], settings, args.runs))
+        timings = _median_mesh_timings(scan.layout, originals[label][1], settings, args.runs)
+        _print_mesh_row(label, originals[label][1].face_count, timings)
+        fitting[label] = timings["layout_fitting"] / 1000
+    for label, seconds in fitting.items():
+        print(f"layout fitting, {label}: median {seconds:.3f} s of {args.runs}; target (with "
+              f"layout estimation) <= {LAYOUT_TARGET_S:.0f} s "
+              f"({'meets' if seconds <= LAYOUT_TARGET_S else 'MISSES'})")
     scan, original = originals["real scan (roomscanalpha)" if real.is_dir()
                                else "sample room (simulated)"]
     hundred_k = simplify(original, 100_000 / original.face_count)
