@@ -75,7 +75,7 @@ def progress_line(name: str, milliseconds: float | None) -> None:
         print(f"{number} {name} done in {milliseconds:.0f} ms", flush=True)
 
 
-#: Where --stop-after ends the run: after that step of core.pipeline_steps.PIPELINE.
+#: Where --stop-after ends the run: after that step of core.pipeline.steps.PIPELINE.
 STOP_AFTER = {"capture_plan": "capture", "texturing": "texturing", "export": "export"}
 
 
@@ -127,14 +127,17 @@ def run(args: argparse.Namespace) -> dict:
     run_steps(["import"], bpy.context.scene, state, settings, clock, options)
     state.report["settings"] = settings.to_document()
     steps = steps_for(state.scan, args.stop_after)
-    run_steps(steps[:2], bpy.context.scene, state, settings, clock, options)
-    if state.mesh is not None:
+    planning = [name for name in steps if name in ("mesh", "capture")]
+    run_steps(planning, bpy.context.scene, state, settings, clock, options)
+    outputs = state.report.setdefault("outputs", {})
+    if state.mesh is not None:  # the layout the room is built on, and the plan, come first
         write_layout_file(state.layout, args.out / "layout.json")
-        state.report.setdefault("outputs", {})["layout"] = str(args.out / "layout.json")
+        outputs["layout"] = str(args.out / "layout.json")
     if state.acquisition is not None:
         write_plan(state.acquisition.plan, args.out / "capture_plan.json")
-        state.report.setdefault("outputs", {})["capture_plan"] = str(args.out / "capture_plan.json")
-    run_steps(steps[2:], bpy.context.scene, state, settings, clock, options)
+        outputs["capture_plan"] = str(args.out / "capture_plan.json")
+    run_steps([name for name in steps if name not in planning], bpy.context.scene, state,
+              settings, clock, options)
     for warning in state.exported.warnings if state.exported else []:
         print(f"warning: {warning}", flush=True)
     report = state.report

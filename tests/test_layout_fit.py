@@ -66,6 +66,7 @@ def test_the_exact_layout_stays_exactly_where_it_is(small_sample_fused):
     """Its planes lie within the fused surfaces' own accuracy of them, so none moves."""
     scan, original = small_sample_fused
     fitted, fits = fit_layout(scan.layout, original)
+    assert fitted is scan.layout
     np.testing.assert_array_equal(fitted.corners(), scan.layout.corners())
     assert (fitted.floor_height, fitted.ceiling_height) == \
         (scan.layout.floor_height, scan.layout.ceiling_height)

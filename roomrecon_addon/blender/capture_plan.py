@@ -1,8 +1,8 @@
 """The capture plan on the Blender side: line of sight through Blender's BVH tree, and the
 AR-style guides (red targets with white edges, phone markers at X*, arrows along the walk).
 
-Both the operators and batch/run.py call `run_capture_planning` and `run_acquisition`; the
-Texture operator calls the scene-free `acquire_images` in its worker.
+The pipeline's capture step (blender/pipeline.py) runs the scene-free `acquire_images`,
+then shows the plan with `show_guides`.
 """
 
 from __future__ import annotations
@@ -140,14 +140,6 @@ def set_guides_visible(visible: bool) -> None:
         collection.hide_viewport = not visible
 
 
-def run_capture_planning(scene: bpy.types.Scene, scan: Scan, settings: PlanSettings,
-                         obstacles: TriangleMesh | None = None) -> CapturePlan:
-    """Plan the capture for the scan's layout and show it as guides (replacing old ones)."""
-    plan = scan_capture_plan(scan, settings, obstacles)
-    show_guides(scene, plan)
-    return plan
-
-
 def scan_capture_plan(scan: Scan, settings: PlanSettings,
                       obstacles: TriangleMesh | None = None) -> CapturePlan:
     """The capture plan for the scan's layout (no bpy calls: it may run in a worker)."""
@@ -182,22 +174,6 @@ class AcquisitionResult:
     assignments: list[Assignment]
     coverage: dict
     source: str
-
-
-def run_acquisition(scene: bpy.types.Scene, scan: Scan, settings: AcquisitionSettings,
-                    clock: StepClock, obstacles: TriangleMesh | None = None,
-                    photos: Path | None = None,
-                    progress: Callable[[float, str], None] = lambda f, t: None
-                    ) -> AcquisitionResult:
-    """acquire_images, with the plan shown as guides and the targets that got a photo of
-    the user's marked captured."""
-    acquisition = acquire_images(scan, settings, clock, obstacles, photos, progress)
-    show_guides(scene, acquisition.plan)
-    for assignment in acquisition.assignments:
-        target = bpy.data.objects.get(f"Target_{assignment.subplane:02d}")
-        if target is not None and assignment.frame is not None and photos is not None:
-            mark_captured(target)
-    return acquisition
 
 
 def acquire_images(scan: Scan, settings: AcquisitionSettings, clock: StepClock,

@@ -1,9 +1,8 @@
 """The mesh processing step on the Blender side: CDT from mathutils, mesh files read with
 Blender's importers, and M_combined shown with a material per semantic class.
 
-batch/run.py calls `run_mesh_processing`; the operator calls its two halves,
-`mesh_processing_work` (no bpy calls after reading the scan's own mesh) and
-`show_mesh_processing`.
+The pipeline's mesh step (blender/pipeline.py) calls its two halves, `mesh_processing_work`
+(no bpy calls after reading the scan's own mesh) and `show_mesh_processing`.
 """
 
 from __future__ import annotations
@@ -88,15 +87,3 @@ def show_mesh_processing(scene: bpy.types.Scene, scan: Scan, result: MeshProcess
                 part = result.combined.subset(result.combined.labels == label)
                 mesh_object(label_name(int(label), walls), part, collection, walls)
     replace_collection(old, collection, MESH_COLLECTION)
-
-
-def run_mesh_processing(scene: bpy.types.Scene, scan: Scan, settings: MeshProcessingSettings,
-                        clock: StepClock, separate_objects: bool = False,
-                        progress: Callable[[float, str], None] = lambda f, t: None
-                        ) -> MeshProcessingResult:
-    """M_original, filtering, remeshing and M_combined shown in the scene (batch mode and
-    background runs)."""
-    result = mesh_processing_work(scan, settings, clock)(progress)
-    show_mesh_processing(scene, scan, result, separate_objects)
-    progress(1.0, "Mesh processed")
-    return result

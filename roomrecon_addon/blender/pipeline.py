@@ -1,12 +1,12 @@
 """The pipeline's steps at work, the same for the operators, Run All, batch/run.py and the
 benchmarks, with their results kept in one PipelineState for the later steps.
 
-`core.pipeline_steps.PIPELINE` lists the steps; here each gets a `prepare` that reads what
+`core.pipeline.steps.PIPELINE` lists the steps; here each gets a `prepare` that reads what
 it needs from the state on the main thread and returns a StepWork: `work(progress)` computes
-(with no bpy calls where the step is THREADED, so the UI runs it in a worker thread), and
-`apply(result)` shows the result in the scene and keeps it in the state. What a step needs
-and the state lacks (a file reloaded, a step run on its own) is read back from the scene or
-the scan, never silently made up.
+(with no bpy calls for mesh, capture and texturing, whose operators run it in a worker
+thread), and `apply(result)` shows the result in the scene and keeps it in the state. What a
+step needs and the state lacks (a file reloaded, a step run on its own) is read back from
+the scene or the scan, never silently made up.
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ import bpy
 
 from ..core.errors import RoomReconError
 from ..core.formats.layout_file import layout_from_document, layout_to_document
-from ..core.pipeline.progress import Progress
+from ..core.pipeline.progress import Progress, no_progress
 from ..core.pipeline.report import capture_summary, mesh_summary, scan_summary
-from ..core.pipeline.steps import PIPELINE
+from ..core.pipeline.steps import PIPELINE, pipeline_step
 from ..core.pipeline.timing import StepClock
 from ..core.settings import Settings
 from .capture_plan import acquire_images, mark_captured, show_guides
@@ -35,8 +35,6 @@ from .texturing import show_textured, texturing_work
 
 #: The scene property that keeps the layout mesh processing fitted (a layout.json document).
 FITTED_LAYOUT = "roomrecon_fitted_layout"
-#: The steps whose `work` makes no bpy calls (the UI runs it in a worker thread).
-THREADED = frozenset(("mesh", "capture", "texturing"))
 
 
 @dataclass
@@ -275,7 +273,7 @@ def prepare_export(scene, state, settings, clock, options) -> StepWork:
     return StepWork(work, apply)
 
 
-#: Each step's prepare, by the names in core.pipeline_steps.PIPELINE.
+#: Each step's prepare, by the names in core.pipeline.steps.PIPELINE.
 PREPARE = {"import": prepare_import, "mesh": prepare_mesh, "capture": prepare_capture,
            "texturing": prepare_texturing, "plane2image": prepare_plane2image,
            "post_texturing": prepare_post_texturing, "export": prepare_export}
@@ -285,7 +283,7 @@ def prepare_step(name: str, scene: bpy.types.Scene, state: PipelineState, settin
                  clock: StepClock, options: RunOptions) -> StepWork:
     """Step `name` ready to run; its earlier result and the later ones are forgotten when it
     is applied."""
-    step = next(step for step in PIPELINE if step.name == name)
+    step = pipeline_step(name)
     prepared = PREPARE[name](scene, state, settings, clock, options)
 
     def apply(result) -> None:
@@ -297,7 +295,7 @@ def prepare_step(name: str, scene: bpy.types.Scene, state: PipelineState, settin
 
 def run_steps(names: list[str], scene: bpy.types.Scene, state: PipelineState,
               settings: Settings, clock: StepClock, options: RunOptions,
-              progress: Progress = lambda fraction, text: None) -> PipelineState:
+              progress: Progress = no_progress) -> PipelineState:
     """Run the named steps in pipeline order, straight through (batch mode, benchmarks)."""
     for step in PIPELINE:
         if step.name in names:

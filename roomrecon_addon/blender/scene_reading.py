@@ -29,14 +29,6 @@ def object_triangles(obj: bpy.types.Object) -> TriangleMesh:
     return TriangleMesh(world, triangles.reshape(-1, 3), labels)
 
 
-def filtered_objects() -> TriangleMesh | None:
-    """M_filtered: the object faces of M_combined, if mesh processing has run."""
-    combined = bpy.data.objects.get("M_combined")
-    if combined is None:
-        return None
-    return object_faces(object_triangles(combined))
-
-
 def object_faces(combined: TriangleMesh) -> TriangleMesh | None:
     """The object faces (M_filtered) of M_combined read back; None without semantic labels."""
     return combined.subset(combined.labels == OBJECT_LABEL) if combined.labels is not None \

@@ -174,16 +174,3 @@ def show_textured(scene: bpy.types.Scene, layout: Layout, result: TexturingResul
     _drop_earlier_atlases()
     scene.display_settings.display_device = "sRGB"
     scene.view_settings.view_transform = "Standard"
-
-
-def run_texturing(scene: bpy.types.Scene, layout: Layout, combined: TriangleMesh,
-                  frames: list[Frame], sampled: list[int], recaptured: list[Frame],
-                  settings: TexturingSettings, clock: StepClock,
-                  progress: Callable[[float, str], None] = lambda f, t: None
-                  ) -> TexturingResult:
-    """Texture M_combined and show M_textured (batch mode and background runs)."""
-    result = texturing_work(layout, combined, frames, sampled, recaptured, settings,
-                            clock)(progress)
-    show_textured(scene, layout, result)
-    progress(1.0, "Textured")
-    return result

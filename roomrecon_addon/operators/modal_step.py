@@ -99,7 +99,7 @@ def modal_wanted(context) -> bool:
 
 
 class ModalStep:
-    """Mixin for an Operator of a pipeline step (`step`, a name of core.pipeline_steps):
+    """Mixin for an Operator of a pipeline step (`step`, a name of core.pipeline.steps):
     `prepare(context, progress)` (main thread: returns the work, a callable of progress that
     makes no bpy calls), `apply(context, result)` (main thread: show the result) and
     `report_result(context, result)`. By default the step is the pipeline's own

@@ -12,7 +12,7 @@ Result = TypeVar("Result")
 
 def run_step(operator, context, work: Callable[[Progress], Result]) -> Result | None:
     """Run `work(progress)`; on a RoomRecon or file error, report it and return None. The
-    operator's pipeline step (its `step` attribute, see core.pipeline_steps) is marked done,
+    operator's pipeline step (its `step` attribute, see core.pipeline.steps) is marked done,
     and the later ones stale, or failed."""
     window_manager = context.window_manager
     window_manager.progress_begin(0, 100)

@@ -86,8 +86,9 @@ class _Faces:
 
 def fit_layout(layout: Layout, mesh: TriangleMesh,
                settings: LayoutFitSettings = LayoutFitSettings()) -> tuple[Layout, dict]:
-    """The layout with every supported plane moved onto `mesh`'s surface, and each plane's
-    PlaneFit by name (wall_00.., floor, ceiling)."""
+    """The layout with every supported plane moved onto `mesh`'s surface (the given layout
+    itself when no plane moved), and each plane's PlaneFit by name (wall_00.., floor,
+    ceiling)."""
     faces = _Faces(mesh.face_centroids(), mesh.face_normals(), mesh.face_areas())
     lines, fits = [], {}
     for index, wall in enumerate(layout.walls):
@@ -98,6 +99,8 @@ def fit_layout(layout: Layout, mesh: TriangleMesh,
     if ceiling - floor < 0.5:
         floor, ceiling = layout.floor_height, layout.ceiling_height
         fits["floor"] = fits["ceiling"] = PlaneFit(0.0, 0.0, 0.0, 0, "kept: fitted room too low")
+    if not any(fit.status.startswith("fitted") for fit in fits.values()):
+        return layout, fits
     walls = _kept_whole(layout, lines, fits, floor, ceiling)
     return replace(layout, walls=walls, floor_height=floor, ceiling_height=ceiling), fits
 
