@@ -20,10 +20,8 @@ import numpy as np
 from ..layout import Layout, Opening, Wall
 from ..plane_frames import wall_plane_name
 from ..triangle_mesh import TriangleMesh
+from .surface_fit import INLIER_BAND_M, MeshFaces, dominant_surface, weighted_line
 
-#: Histogram bin for the distance mode, and the band around a surface that is fitted.
-BIN_M = 0.02
-INLIER_BAND_M = 0.03
 #: How far a face may lean from the plane's normal and still belong to its surface.
 NORMAL_TOLERANCE_DEG = 20.0
 #: Consecutive walls closer to parallel than this meet where the old corner projects.
@@ -75,21 +73,12 @@ class PlaneFit:
                 "status": self.status}
 
 
-@dataclass(frozen=True)
-class _Faces:
-    """M_original's faces as centroids (F, 3), unit normals (F, 3) and areas (F,)."""
-
-    centroids: np.ndarray
-    normals: np.ndarray
-    areas: np.ndarray
-
-
 def fit_layout(layout: Layout, mesh: TriangleMesh,
                settings: LayoutFitSettings = LayoutFitSettings()) -> tuple[Layout, dict]:
     """The layout with every supported plane moved onto `mesh`'s surface (the given layout
     itself when no plane moved), and each plane's PlaneFit by name (wall_00.., floor,
     ceiling)."""
-    faces = _Faces(mesh.face_centroids(), mesh.face_normals(), mesh.face_areas())
+    faces = MeshFaces.of(mesh)
     lines, fits = [], {}
     for index, wall in enumerate(layout.walls):
         line, fits[wall_plane_name(index)] = _fit_wall(wall, faces, settings)
@@ -114,7 +103,7 @@ def _kept_whole(layout: Layout, lines: list, fits: dict, floor: float, ceiling: 
     given = [(wall.start, wall.direction) for wall in layout.walls]
     count = len(lines)
     for _ in range(2 * count):
-        walls = _intersected_walls(layout, lines, floor, ceiling)
+        walls = intersected_walls(layout, lines, floor, ceiling)
         collapsed = [index for index, (new, old) in enumerate(zip(walls, layout.walls))
                      if new.length < max(MIN_FITTED_WALL_M, 0.2 * old.length)
                      or new.direction @ old.direction < 0]
@@ -167,7 +156,7 @@ def _keep_a_neighbour(lines: list, given: list, fits: dict, index: int) -> None:
                                            f"{wall_plane_name(index)}")
 
 
-def _fit_wall(wall: Wall, faces: _Faces, settings: LayoutFitSettings
+def _fit_wall(wall: Wall, faces: MeshFaces, settings: LayoutFitSettings
               ) -> tuple[tuple[np.ndarray, np.ndarray], PlaneFit]:
     """The fitted wall line (a point and a unit direction in x, y) and its PlaneFit."""
     direction, normal = wall.direction, wall.normal[:2]
@@ -184,14 +173,14 @@ def _fit_wall(wall: Wall, faces: _Faces, settings: LayoutFitSettings
     kept = (wall.start, direction)
     above = candidates & (height > wall.floor_height + ABOVE_FURNITURE_M)
     if faces.areas[above].sum() >= settings.min_support_m2:
-        surface = _dominant_surface(across, faces.areas, above, settings.max_offset_m)
+        surface = dominant_surface(across, faces.areas, above, settings.max_offset_m)
     else:
-        surface = _dominant_surface(across, faces.areas, candidates, settings.max_offset_m)
+        surface = dominant_surface(across, faces.areas, candidates, settings.max_offset_m)
     if surface is None:
         return kept, PlaneFit(0.0, 0.0, 0.0, 0, "kept: no surface near it")
     inliers = candidates & (np.abs(across - surface) <= INLIER_BAND_M)
     for _ in range(3):
-        point, fitted = _weighted_line(faces.centroids[inliers, :2], faces.areas[inliers],
+        point, fitted = weighted_line(faces.centroids[inliers, :2], faces.areas[inliers],
                                        direction)
         distance = (faces.centroids[:, :2] - point) @ np.array([-fitted[1], fitted[0]])
         inliers = candidates & (np.abs(distance) <= INLIER_BAND_M)
@@ -217,32 +206,7 @@ def _fit_wall(wall: Wall, faces: _Faces, settings: LayoutFitSettings
     return (point, fitted), PlaneFit(move, turn, support, count, "fitted")
 
 
-def _dominant_surface(distances: np.ndarray, areas: np.ndarray, candidates: np.ndarray,
-                      window: float) -> float | None:
-    """The distance (m) of the largest surface among the candidate faces: the area-weighted
-    mode of their distances, smoothed over three bins; None without candidates."""
-    if not candidates.any():
-        return None
-    edges = np.arange(-window, window + BIN_M, BIN_M)
-    histogram, _ = np.histogram(distances[candidates], bins=edges, weights=areas[candidates])
-    smoothed = np.convolve(histogram, np.ones(3), mode="same")
-    peak = int(np.argmax(smoothed))
-    return float((edges[peak] + edges[peak + 1]) / 2)
-
-
-def _weighted_line(points: np.ndarray, weights: np.ndarray, reference: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray]:
-    """The area-weighted total-least-squares line through (N, 2) points: a point on it and
-    its unit direction, signed to agree with `reference`."""
-    centre = (points * weights[:, None]).sum(axis=0) / weights.sum()
-    spread = points - centre
-    scatter = (spread * weights[:, None]).T @ spread
-    _, vectors = np.linalg.eigh(scatter)
-    direction = vectors[:, 1]
-    return centre, direction if direction @ reference >= 0 else -direction
-
-
-def _fit_height(layout: Layout, faces: _Faces, settings: LayoutFitSettings, up: bool
+def _fit_height(layout: Layout, faces: MeshFaces, settings: LayoutFitSettings, up: bool
                 ) -> tuple[float, PlaneFit]:
     """The floor's (up) or the ceiling's fitted height, from faces facing into the room."""
     height = layout.floor_height if up else layout.ceiling_height
@@ -250,7 +214,7 @@ def _fit_height(layout: Layout, faces: _Faces, settings: LayoutFitSettings, up: 
     across = sign * (faces.centroids[:, 2] - height)
     candidates = ((faces.normals[:, 2] * sign >= np.cos(np.radians(NORMAL_TOLERANCE_DEG)))
                   & (np.abs(across) <= settings.max_offset_m))
-    surface = _dominant_surface(across, faces.areas, candidates, settings.max_offset_m)
+    surface = dominant_surface(across, faces.areas, candidates, settings.max_offset_m)
     if surface is None:
         return height, PlaneFit(0.0, 0.0, 0.0, 0, "kept: no surface near it")
     inliers = candidates & (np.abs(across - surface) <= INLIER_BAND_M)
@@ -265,7 +229,7 @@ def _fit_height(layout: Layout, faces: _Faces, settings: LayoutFitSettings, up: 
     return height + sign * move, PlaneFit(move, 0.0, support, count, "fitted")
 
 
-def _intersected_walls(layout: Layout, lines: list[tuple[np.ndarray, np.ndarray]],
+def intersected_walls(layout: Layout, lines: list[tuple[np.ndarray, np.ndarray]],
                        floor: float, ceiling: float) -> list[Wall]:
     """The walls between the corners where consecutive fitted lines meet (an open chain's
     two ends: the old ends projected onto their lines), openings kept where they were."""
