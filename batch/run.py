@@ -94,9 +94,8 @@ def steps_for(scan, stop_after: str) -> list[str]:
 
     names = [step.name for step in PIPELINE]
     names = names[1:names.index(STOP_AFTER[stop_after]) + 1]
-    if scan.layout is None:
-        print("later steps skipped: the scan has no layout", flush=True)
-        return []
+    if scan.layout is None and (scan.frames or scan.mesh_path):
+        print("the scan has no layout: mesh processing estimates one", flush=True)
     if not (scan.frames or scan.mesh_path):
         print("mesh processing skipped: the scan has no depth frames or mesh", flush=True)
         return []

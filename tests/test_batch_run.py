@@ -30,12 +30,14 @@ def test_real_scan_runs_end_to_end_and_writes_the_room_and_the_report(tmp_path):
     result = run_batch("--scan", str(realdata_path("roomscanalpha")), "--out", str(out),
                        "--config", str(config))
     assert result.returncode == 0, result.stderr
-    steps = ["import", "fusion", "layout_fitting", "layout_parsing", "loop_check",
-             "form_floor_ceiling", "mesh_processing", "blur", "capture_plan", "texturing",
-             "plane2image", "post_texturing", "export"]
-    assert list(TIMINGS) == steps
-    for number, step in enumerate(steps, start=1):
-        assert f"[{number}/{len(steps)}] {step} done in" in result.stdout
+    assert list(TIMINGS) == ["import", "fusion", "layout_estimation", "layout_fitting",
+                             "layout_parsing", "loop_check", "form_floor_ceiling",
+                             "mesh_processing", "blur", "capture_plan", "texturing",
+                             "plane2image", "post_texturing", "export"]
+    steps = [step for step in TIMINGS if step != "layout_estimation"]  # it has a layout
+    for step in steps:
+        assert f"[{TIMINGS.index(step) + 1}/{len(TIMINGS)}] {step} done in" in result.stdout
+    assert "layout_estimation" not in result.stdout
     report = json.loads((out / "report.json").read_text())
     scan = report["scan"]
     assert (scan["format"], scan["frames"], scan["walls"], scan["closed"]) == \
@@ -63,6 +65,40 @@ def test_real_scan_runs_end_to_end_and_writes_the_room_and_the_report(tmp_path):
     assert planes == {f"wall_{i:02d}" for i in range(6)} | {"floor", "ceiling"}
     assert all((out / "planes" / f"{name}.png").is_file() for name in planes)
     assert all((out / "plane2image" / f"{name}.png").is_file() for name in planes)
+    assert mesh["layout_source"] == "given"
+
+
+def test_a_real_scan_without_a_layout_gets_one_estimated_and_runs_to_the_room(tmp_path):
+    """The iPhone scan with its corner annotation removed (the scan's files linked, never
+    written): a closed layout estimated from the fused mesh, and the whole pipeline."""
+    from roomrecon_addon.core.export.gltf_check import summarize
+
+    source = realdata_path("roomscanalpha")
+    scan = tmp_path / "scan"
+    scan.mkdir()
+    for name in ("images", "depth", "poses"):
+        (scan / name).symlink_to(source / name)
+    metadata = json.loads((source / "metadata.json").read_text())
+    del metadata["corner_annotation"]
+    (scan / "metadata.json").write_text(json.dumps(metadata))
+    config = tmp_path / "settings.json"
+    config.write_text(json.dumps({"plane2image": {"pixels_per_metre": 100.0},
+                                  "texturing": {"pose_refinement": "off"}}))
+    out = tmp_path / "out"
+    result = run_batch("--scan", str(scan), "--out", str(out), "--config", str(config))
+    assert result.returncode == 0, result.stderr
+    assert "the scan has no layout: mesh processing estimates one" in result.stdout
+    assert f"[3/{len(TIMINGS)}] layout_estimation done in" in result.stdout
+    report = json.loads((out / "report.json").read_text())
+    assert report["scan"]["walls"] == 0
+    mesh = report["mesh"]
+    assert mesh["layout_source"] == "estimated" and mesh["closed"]
+    walls = mesh["layout_walls"]
+    assert walls >= 4
+    layout = json.loads((out / "layout.json").read_text())
+    assert layout["closed"] and len(layout["corners"]) == walls
+    room = summarize(out / "room.glb")
+    assert room.mesh_count == walls + 2 and len(room.images) == walls + 2
 
 
 def test_runs_the_way_blender_runs_it(tmp_path):

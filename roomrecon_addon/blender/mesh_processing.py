@@ -13,10 +13,9 @@ import bpy
 import numpy as np
 from mathutils.geometry import delaunay_2d_cdt
 
-from ..core.errors import ScanFormatError
 from ..core.mesh_processing.process import (OBJECT_LABEL, MeshProcessingResult,
-                                            MeshProcessingSettings, check_original, original_mesh,
-                                            process_mesh)
+                                            MeshProcessingSettings, check_original,
+                                            estimates_layout, original_mesh, process_mesh)
 from ..core.pipeline.timing import StepClock
 from ..core.scan import Scan
 from .datablocks import undone_on_error
@@ -50,8 +49,6 @@ def mesh_processing_work(scan: Scan, settings: MeshProcessingSettings, clock: St
     """The mesh processing computation, ready to run. A scan's own mesh is read here with
     Blender's importer; the rest (fusion, filtering, remeshing) makes no bpy calls, so the
     UI can run it in a worker thread."""
-    if scan.layout is None:
-        raise ScanFormatError(scan.root, "mesh processing needs a layout, and the scan has none")
     own = None
     if scan.mesh_path is not None:
         with clock.step("fusion"):
@@ -62,9 +59,14 @@ def mesh_processing_work(scan: Scan, settings: MeshProcessingSettings, clock: St
         if original is None:
             with clock.step("fusion"):
                 original = original_mesh(scan, settings.fusion, read_mesh_file, progress)
-        warnings = check_original(original, scan.layout, str(scan.mesh_path or scan.root))
+        source = str(scan.mesh_path or scan.root)
+        warnings = [] if estimates_layout(scan.layout, settings) else \
+            check_original(original, scan.layout, source)
         progress(0.8, "Filtering and remeshing")
-        result = process_mesh(scan.layout, original, settings, mathutils_cdt, clock)
+        cameras = np.array([frame.camera_to_world[:3, 3] for frame in scan.frames]
+                           ).reshape(-1, 3)
+        result = process_mesh(scan.layout, original, settings, mathutils_cdt, clock, cameras,
+                              source)
         result.warnings += warnings
         return result
 
@@ -78,7 +80,7 @@ def show_mesh_processing(scene: bpy.types.Scene, scan: Scan, result: MeshProcess
     old = bpy.data.collections.get(MESH_COLLECTION)
     with undone_on_error():
         collection = new_collection(scene, MESH_COLLECTION, roomrecon_collection(scene))
-        walls = len(scan.layout.walls)
+        walls = len(result.layout.walls)
         hidden = mesh_object("M_original", result.original, collection)
         hidden.hide_viewport = hidden.hide_render = True
         mesh_object("M_combined", result.combined, collection, walls)

@@ -16,6 +16,8 @@ from ..core.scan import Frame
 from .mesh_io import mesh_object, read_mesh_file
 
 COLLECTION_NAME = "RoomRecon"
+#: The rr_plane tags of the layout's own objects.
+LAYOUT_PLANES = ("wall", "floor", "ceiling")
 
 
 def new_collection(scene: bpy.types.Scene, name: str,
@@ -113,10 +115,11 @@ def scan_mesh_object(path: Path, y_up: bool, collection: bpy.types.Collection) -
 
 def replace_layout_objects(scene: bpy.types.Scene, layout: Layout) -> None:
     """The RoomRecon collection's plane objects (walls with their openings, floor, ceiling)
-    rebuilt for `layout`, e.g. once it has been fitted to the scan."""
+    rebuilt for `layout`, e.g. once it has been fitted to the scan or estimated from it; the
+    scan's own mesh and the cameras stay."""
     collection = roomrecon_collection(scene)
     for obj in list(collection.objects):
-        if "rr_plane" in obj or "rr_opening" in obj:
+        if obj.get("rr_plane") in LAYOUT_PLANES or "rr_opening" in obj:
             bpy.data.objects.remove(obj)
     for obj in layout_objects(layout, collection):
         obj.name = re.sub(r"\.\d{3}$", "", obj.name)

@@ -39,6 +39,9 @@ class ImportSettings:
 class MeshSettings:
     """Capturing (TSDF fusion) and mesh processing: the paper's section 3.3-3.4 parameters."""
 
+    estimate_layout: bool = setting(False, "Estimate the layout from the scanned walls, floor "
+                                           "and ceiling even when the scan has one (a scan "
+                                           "without a layout always gets an estimated one)")
     fit_layout: bool = setting(True, "Move each layout plane onto the scanned surface near "
                                      "it before filtering (a layout is never exact)")
     fit_max_offset: float = setting(0.5, "Layout fitting: how far a plane may move (m)")
@@ -74,7 +77,7 @@ class MeshSettings:
                            self.loop_filter),
             RemeshSettings(self.wall_points_per_metre, self.floor_grid),
             LayoutFitSettings(self.fit_max_offset, self.fit_max_turn_deg)
-            if self.fit_layout else None)
+            if self.fit_layout else None, self.estimate_layout)
 
 
 @dataclass

@@ -7,7 +7,7 @@ import bpy
 from bpy_extras.io_utils import ExportHelper
 
 from ..blender.export import export_room
-from ..blender.pipeline import scene_scan
+from ..blender.pipeline import scene_layout
 from ..blender.revert import PLANES_COLLECTION, revert_layout, scene_plane_images
 from ..core.errors import RoomReconError
 from .progress import NeedsScan, run_step
@@ -34,12 +34,9 @@ class ROOMRECON_OT_revert_planes(NeedsScan, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
-        props = context.scene.roomrecon
 
         def work(progress):
-            layout = scene_scan(context.scene).layout
-            if layout is None:
-                raise RoomReconError(f"{props.scan_path}: the scan has no layout to revert")
+            layout = scene_layout(context.scene)
             images = scene_plane_images(layout)
             return revert_layout(context.scene, layout, None, images), len(images)
 

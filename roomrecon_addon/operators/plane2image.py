@@ -3,7 +3,7 @@ rendered or baked orthographically."""
 
 import bpy
 
-from ..blender.pipeline import scene_scan
+from ..blender.pipeline import scene_layout
 from ..blender.plane2image import plane_image_steps, textured_object
 from ..core.errors import RoomReconError
 from ..core.pipeline.background_work import SteppedWork
@@ -42,10 +42,7 @@ class ROOMRECON_OT_plane_to_image(ModalStep, bpy.types.Operator):
         textured = textured_object()
         if not props.scan_path:
             raise RoomReconError("Plane2Image needs the scan's layout: import a scan first")
-        scan = scene_scan(context.scene)
-        if scan.layout is None:
-            raise RoomReconError(f"{props.scan_path}: the scan has no layout")
-        frames = layout_plane_frames(scan.layout)
+        frames = layout_plane_frames(scene_layout(context.scene))
         self._count = len(frames)
         return plane_image_steps(textured, frames, self.engine, self.pixels_per_metre,
                                  progress)

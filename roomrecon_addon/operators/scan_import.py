@@ -69,7 +69,8 @@ class ROOMRECON_OT_import_scan(ImportSettingsProperties, bpy.types.Operator, Imp
             props.floor_height, props.ceiling_height = layout.floor_height, layout.ceiling_height
         props.import_status = (f"{scan.format}: {len(scan.frames)} frames, "
                                f"{props.wall_count} walls"
-                               + (" (closed)" if props.closed else " (open)" if layout else ""))
+                               + (" (closed)" if props.closed else " (open)" if layout else
+                                  ": Process Mesh estimates the layout"))
 
 
 classes = (ROOMRECON_OT_import_scan,)

@@ -20,6 +20,7 @@ from ..scan import Scan
 from ..triangle_mesh import TriangleMesh, concatenate
 from .filtering import FilterSettings, filter_mesh
 from .fusion import FusionSettings, fused_mesh
+from .layout_estimation import LayoutEstimationSettings, estimate_layout
 from .layout_fit import LayoutFitSettings, fit_layout
 from .loop_check import LoopCheck, check_loop
 from .mbb import MinimumBoundingBox, layout_bounding_box
@@ -35,12 +36,15 @@ ENCLOSED_MARGIN = 0.3
 
 @dataclass(frozen=True)
 class MeshProcessingSettings:
-    """Fusion, filtering and remeshing; layout fitting unless `layout_fit` is None."""
+    """Fusion, filtering and remeshing; layout fitting unless `layout_fit` is None; layout
+    estimation for a scan without a layout, or for every scan with `estimate_layout`."""
 
     fusion: FusionSettings = FusionSettings()
     filtering: FilterSettings = FilterSettings()
     remeshing: RemeshSettings = RemeshSettings()
     layout_fit: LayoutFitSettings | None = LayoutFitSettings()
+    estimate_layout: bool = False
+    estimation: LayoutEstimationSettings = LayoutEstimationSettings()
 
 
 @dataclass
@@ -97,11 +101,24 @@ def _grown(outline: np.ndarray, margin: float) -> np.ndarray:
                                                                       keepdims=True), 1e-9))
 
 
-def process_mesh(layout: Layout, original: TriangleMesh, settings: MeshProcessingSettings,
-                 triangulate: Triangulate, clock: StepClock) -> MeshProcessingResult:
-    """Fit the layout (unless its settings are None), then filter, remesh and combine against
-    it; timed under the paper's column names. The result holds the layout it used."""
+def estimates_layout(layout: Layout | None, settings: MeshProcessingSettings) -> bool:
+    """Whether mesh processing estimates the layout from the scan rather than take `layout`."""
+    return layout is None or settings.estimate_layout
+
+
+def process_mesh(layout: Layout | None, original: TriangleMesh,
+                 settings: MeshProcessingSettings, triangulate: Triangulate, clock: StepClock,
+                 cameras: np.ndarray | None = None, source: str = "scan"
+                 ) -> MeshProcessingResult:
+    """Estimate the layout from `original` and the camera positions (N, 3) when there is
+    none or the settings ask, fit it (unless fitting's settings are None), then filter,
+    remesh and combine against it; timed under the paper's column names. The result holds
+    the layout it used."""
     fits = {}
+    if estimates_layout(layout, settings):
+        with clock.step("layout_estimation"):
+            layout = estimate_layout(original, np.zeros((0, 3)) if cameras is None else cameras,
+                                     settings.estimation, source)
     if settings.layout_fit is not None:
         with clock.step("layout_fitting"):
             layout, fits = fit_layout(layout, original, settings.layout_fit)

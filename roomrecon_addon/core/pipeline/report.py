@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from ..mesh_processing.layout_estimation import ESTIMATED_SOURCE
 from ..mesh_processing.plane_agreement import plane_agreement
 
 
@@ -20,9 +21,13 @@ def scan_summary(scan) -> dict:
 def mesh_summary(result, layout) -> dict:
     """The report's "mesh" section: how well M_original agrees with each plane of the layout
     mesh processing used (fitted, unless fitting was off) and of the given `layout`, and
-    what fitting did to each plane."""
-    fitted = result.layout is not layout
+    what fitting did to each plane. An estimated layout (the scan had none, or the settings
+    asked) is described by its walls and whether they close."""
+    estimated = result.layout.source == ESTIMATED_SOURCE
+    fitted = result.layout is not layout and layout is not None and not estimated
     return {"original_faces": result.original.face_count, "filtering": result.filter_counts,
+            "layout_source": "estimated" if estimated else "given",
+            "layout_walls": len(result.layout.walls),
             "plane_agreement": plane_agreement(result.original, result.layout),
             "plane_agreement_before_fit": plane_agreement(result.original, layout)
             if fitted else None,
