@@ -111,3 +111,41 @@ def test_panel_draws_the_import_section(addon):
                for name, args, _ in calls)
     assert any(name == "label" and "7 walls (closed)" in kwargs.get("text", "")
                for name, _, kwargs in calls)
+
+
+def test_a_moved_wall_object_becomes_the_layout_with_its_corners_dragged_along(addon,
+                                                                              small_sample_scan):
+    """Apply Layout Edits: Wall_00 (x = 0, from y 0 to 4) moved 0.3 m into the room and the
+    ceiling lowered 0.1 m; the neighbouring walls end and start on the moved wall, the
+    objects are rebuilt, and the scene's later steps use the edited layout."""
+    from roomrecon_addon.blender.pipeline import scene_layout
+
+    bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan))
+    objects = bpy.data.collections["RoomRecon"].objects
+    objects["Wall_00"].location.x += 0.3
+    objects["Ceiling"].location.z -= 0.1
+    assert bpy.ops.roomrecon.apply_layout_edits() == {"FINISHED"}
+    layout = scene_layout(bpy.context.scene)
+    np.testing.assert_allclose(layout.walls[0].start, [0.3, 0.0], atol=1e-6)
+    np.testing.assert_allclose(layout.walls[0].end, [0.3, 4.0], atol=1e-6)
+    np.testing.assert_allclose(layout.walls[-1].end, [0.3, 0.0], atol=1e-6)
+    np.testing.assert_allclose(layout.walls[1].start, [0.3, 4.0], atol=1e-6)
+    assert layout.ceiling_height == pytest.approx(2.5)
+    rebuilt = bpy.data.collections["RoomRecon"].objects["Wall_00"]
+    assert tuple(rebuilt.location) == (0.0, 0.0, 0.0)
+    assert rebuilt.data.vertices[0].co.x == pytest.approx(0.3)
+    props = bpy.context.scene.roomrecon
+    assert not props.mesh.fit_layout and not props.mesh.estimate_layout
+    assert len(layout.walls[0].openings) == len(
+        [o for o in objects if o.get("rr_opening") and o.parent.name == "Wall_00"])
+
+
+def test_a_deleted_wall_object_is_refused_and_the_layout_stays(addon, small_sample_scan):
+    from roomrecon_addon.blender.pipeline import scene_layout
+
+    bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan))
+    before = scene_layout(bpy.context.scene).corners().copy()
+    bpy.data.objects.remove(bpy.data.objects["Wall_02"])
+    with pytest.raises(RuntimeError, match="not added or deleted"):
+        bpy.ops.roomrecon.apply_layout_edits()
+    np.testing.assert_array_equal(scene_layout(bpy.context.scene).corners(), before)

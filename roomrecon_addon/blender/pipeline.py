@@ -20,6 +20,7 @@ import bpy
 
 from ..core.errors import RoomReconError
 from ..core.formats.layout_file import layout_from_document, layout_to_document
+from ..core.layout_edits import edited_layout
 from ..core.pipeline.progress import Progress, no_progress
 from ..core.pipeline.report import capture_summary, mesh_summary, scan_summary
 from ..core.pipeline.steps import PIPELINE, pipeline_step
@@ -29,12 +30,15 @@ from .capture_plan import acquire_images, mark_captured, show_guides
 from .mesh_processing import mesh_processing_work, show_mesh_processing
 from .scan_import import import_scan, read_scan, resolve_scan_path
 from .scene_building import replace_layout_objects
-from .scene_reading import object_faces, object_triangles
+from .scene_reading import layout_object_edits, object_faces, object_triangles
 from .texturing import show_textured, texturing_work
 
 
 #: The scene property that keeps the layout mesh processing fitted (a layout.json document).
 FITTED_LAYOUT = "roomrecon_fitted_layout"
+#: The scene property that keeps the layout as the user corrected it (Apply Layout Edits),
+#: which then stands for the scan's own.
+EDITED_LAYOUT = "roomrecon_edited_layout"
 
 
 @dataclass
@@ -47,6 +51,8 @@ class RunOptions:
     #: The layout mesh processing fitted, as a layout.json document (the UI keeps it on the
     #: scene, since the scan read again holds the layout as given).
     fitted_layout: dict | None = None
+    #: The layout the user corrected in the scene, in place of the scan's (a document).
+    edited_layout: dict | None = None
 
 
 @dataclass
@@ -86,22 +92,26 @@ def _scan(state: PipelineState, settings: Settings, options: RunOptions):
     """The scan, read again when the state has none (the UI after loading a file)."""
     if state.scan is None:
         state.scan = read_scan(resolve_scan_path(options.scan_path), settings.import_)
+        if options.edited_layout is not None:
+            state.scan.layout = layout_from_document(options.edited_layout, options.scan_path)
     return state.scan
 
 
 def _layout(state: PipelineState, settings: Settings, options: RunOptions):
-    """The layout the steps after mesh processing use: the fitted one, else the scan's (or
-    an error saying it has none)."""
+    """The layout the steps after mesh processing use: the fitted or estimated one, else
+    the scan's (or an error saying it has none)."""
     if state.layout is None:
         scan = _scan(state, settings, options)
-        if scan.layout is None:
-            raise RoomReconError(f"{options.scan_path}: the scan has no layout")
-        state.layout = scan.layout
         if options.fitted_layout is not None:
             fitted = layout_from_document(options.fitted_layout, options.scan_path)
-            state.layout = replace(scan.layout, walls=fitted.walls,
-                                   floor_height=fitted.floor_height,
-                                   ceiling_height=fitted.ceiling_height)
+            state.layout = fitted if scan.layout is None else replace(
+                scan.layout, walls=fitted.walls, floor_height=fitted.floor_height,
+                ceiling_height=fitted.ceiling_height)
+        elif scan.layout is None:
+            raise RoomReconError(f"{options.scan_path}: the scan has no layout: run Process "
+                                 "Mesh to estimate one")
+        else:
+            state.layout = scan.layout
     return state.layout
 
 
@@ -137,8 +147,9 @@ def prepare_import(scene, state, settings, clock, options) -> StepWork:
     def apply(scan) -> None:
         state.scan = scan
         state.report["scan"] = scan_summary(scan)
-        if FITTED_LAYOUT in scene:
-            del scene[FITTED_LAYOUT]
+        for name in (FITTED_LAYOUT, EDITED_LAYOUT):
+            if name in scene:
+                del scene[name]
 
     return StepWork(work, apply)
 
@@ -330,14 +341,38 @@ def scene_options(scene: bpy.types.Scene) -> RunOptions:
     props = scene.roomrecon
     photos = Path(bpy.path.abspath(props.recaptured_path)) if props.recaptured_path else None
     fitted = json.loads(scene[FITTED_LAYOUT]) if FITTED_LAYOUT in scene else None
-    return RunOptions(Path(bpy.path.abspath(props.scan_path)), photos, fitted_layout=fitted)
+    edited = json.loads(scene[EDITED_LAYOUT]) if EDITED_LAYOUT in scene else None
+    return RunOptions(Path(bpy.path.abspath(props.scan_path)), photos, fitted_layout=fitted,
+                      edited_layout=edited)
 
 
-def scene_scan(scene: bpy.types.Scene):
-    """The imported scan, from the scene's pipeline state (read again after a file load)."""
+def scene_layout(scene: bpy.types.Scene):
+    """The layout the scene's later steps use: fitted or estimated by Process Mesh, else
+    the imported scan's."""
     if not scene.roomrecon.scan_path:
         raise RoomReconError("import a scan first")
-    return _scan(scene_state(scene), scene_settings(scene), scene_options(scene))
+    return _layout(scene_state(scene), scene_settings(scene), scene_options(scene))
+
+
+def apply_layout_edits(scene: bpy.types.Scene):
+    """The layout as the user moved its plane objects, in place of the scan's from now on:
+    walls re-met at their corners, the objects rebuilt, fitting and estimation turned off
+    so that Process Mesh (stale now) keeps the edits. Returns the edited layout."""
+    from .step_status import mark_settings_changed
+
+    layout = scene_layout(scene)
+    bottoms, floor, ceiling = layout_object_edits(scene, layout)
+    edited = edited_layout(layout, bottoms, floor, ceiling, "the layout objects")
+    document = json.dumps(layout_to_document(edited))
+    scene[EDITED_LAYOUT] = scene[FITTED_LAYOUT] = document
+    state = scene_state(scene)
+    if state.scan is not None:
+        state.scan.layout = edited
+    state.layout = edited
+    replace_layout_objects(scene, edited)
+    scene.roomrecon.mesh.fit_layout = scene.roomrecon.mesh.estimate_layout = False
+    mark_settings_changed(scene, "mesh")
+    return edited
 
 
 def prepare_scene_step(name: str, scene: bpy.types.Scene, clock: StepClock) -> StepWork:

@@ -33,3 +33,27 @@ def object_faces(combined: TriangleMesh) -> TriangleMesh | None:
     """The object faces (M_filtered) of M_combined read back; None without semantic labels."""
     return combined.subset(combined.labels == OBJECT_LABEL) if combined.labels is not None \
         else None
+
+
+def layout_object_edits(scene: bpy.types.Scene, layout) -> tuple[list[np.ndarray], float, float]:
+    """The layout's plane objects as the user left them: each wall's bottom corners (2, 2)
+    in world x, y by wall index, and the floor's and the ceiling's heights (the layout's
+    where their object is gone)."""
+    from .scene_building import roomrecon_collection
+
+    objects = roomrecon_collection(scene).objects
+    walls = sorted((obj for obj in objects if obj.get("rr_plane") == "wall"),
+                   key=lambda obj: obj["rr_wall_index"])
+    bottoms = [_world_vertices(obj)[:2, :2] for obj in walls]
+    heights = {}
+    for name, default in (("floor", layout.floor_height), ("ceiling", layout.ceiling_height)):
+        plane = next((obj for obj in objects if obj.get("rr_plane") == name), None)
+        heights[name] = float(_world_vertices(plane)[:, 2].mean()) if plane else default
+    return bottoms, heights["floor"], heights["ceiling"]
+
+
+def _world_vertices(obj: bpy.types.Object) -> np.ndarray:
+    """An object's mesh vertices in world coordinates, (N, 3)."""
+    local = np.array([vertex.co[:] for vertex in obj.data.vertices], dtype=float)
+    matrix = np.array(obj.matrix_world)
+    return local @ matrix[:3, :3].T + matrix[:3, 3]

@@ -4,6 +4,8 @@ remeshing run in a worker thread (see modal_step)."""
 
 import bpy
 
+from ..blender.pipeline import apply_layout_edits
+from ..core.errors import RoomReconError
 from .modal_step import ModalStep
 from .progress import NeedsScan
 
@@ -28,5 +30,24 @@ class ROOMRECON_OT_process_mesh(NeedsScan, ModalStep, bpy.types.Operator):
         self.report({"INFO"}, props.mesh_status)
 
 
-classes = (ROOMRECON_OT_process_mesh,)
+class ROOMRECON_OT_apply_layout_edits(NeedsScan, bpy.types.Operator):
+    """Take the layout from its wall, floor and ceiling objects as you moved them: moved
+    walls drag their corners along, and Process Mesh uses this layout from now on (layout
+    fitting and estimation are turned off so that your edits stay)"""
+
+    bl_idname = "roomrecon.apply_layout_edits"
+    bl_label = "Apply Layout Edits"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        try:
+            layout = apply_layout_edits(context.scene)
+        except RoomReconError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"Layout of {len(layout.walls)} walls applied; run Process Mesh")
+        return {"FINISHED"}
+
+
+classes = (ROOMRECON_OT_process_mesh, ROOMRECON_OT_apply_layout_edits)
 register, unregister = bpy.utils.register_classes_factory(classes)

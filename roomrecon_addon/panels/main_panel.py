@@ -97,6 +97,9 @@ class ROOMRECON_PT_mesh_processing(StepPanel, bpy.types.Panel):
         props = context.scene.roomrecon
         layout = self.layout
         settings = props.mesh
+        draw_settings(layout, settings, ("estimate_layout", "fit_layout", "fit_max_offset",
+                                         "fit_max_turn_deg"), "Layout")
+        layout.operator("roomrecon.apply_layout_edits", icon="MOD_LATTICE")
         draw_settings(layout, settings, ("voxel_size", "truncation_voxels", "depth_max",
                                          "simplify_ratio"), "Fusion (when the scan has no mesh)")
         draw_settings(layout, settings, ("filter_distance", "normal_band", "normal_angle_deg",
