@@ -136,7 +136,9 @@ def run_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _median_mesh_timings(layout, original, settings, runs: int) -> dict:
+def _median_mesh_timings(layout, original, settings, runs: int, cameras=None) -> dict:
+    """Median milliseconds per mesh-processing timing over `runs` runs (layout None: the
+    layout estimated from `original` and the camera positions)."""
     from roomrecon_addon.blender.mesh_processing import mathutils_cdt
     from roomrecon_addon.core.mesh_processing.process import process_mesh
     from roomrecon_addon.core.pipeline.timing import StepClock
@@ -144,10 +146,10 @@ def _median_mesh_timings(layout, original, settings, runs: int) -> dict:
     samples = []
     for _ in range(runs):
         clock = StepClock()
-        process_mesh(layout, original, settings, mathutils_cdt, clock)
+        process_mesh(layout, original, settings, mathutils_cdt, clock, cameras)
         samples.append(clock.timings_ms)
-    return {column: statistics.median(s[column] for s in samples)
-            for column in MESH_COLUMNS + ("layout_fitting",)}
+    return {column: statistics.median(s.get(column, 0.0) for s in samples)
+            for column in MESH_COLUMNS + ("layout_estimation", "layout_fitting")}
 
 
 def _print_mesh_row(label: str, faces: int, timings: dict) -> None:
@@ -157,6 +159,8 @@ def _print_mesh_row(label: str, faces: int, timings: dict) -> None:
 def run_mesh(args: argparse.Namespace) -> int:
     """The paper's mesh columns for the sample room and the real scan, the 100k-face target,
     and TSDF fusion of 300 frames."""
+    import numpy as np
+
     from roomrecon_addon.core.formats import load_scan
     from roomrecon_addon.core.mesh_processing.fusion import fused_mesh, simplify
     from roomrecon_addon.core.settings import MeshSettings
@@ -175,10 +179,17 @@ def run_mesh(args: argparse.Namespace) -> int:
         originals[label] = (scan, fused_mesh(scan.frames, settings.fusion))
         timings = _median_mesh_timings(scan.layout, originals[label][1], settings, args.runs)
         _print_mesh_row(label, originals[label][1].face_count, timings)
-        fitting[label] = timings["layout_fitting"] / 1000
-    for label, seconds in fitting.items():
-        print(f"layout fitting, {label}: median {seconds:.3f} s of {args.runs}; target (with "
-              f"layout estimation) <= {LAYOUT_TARGET_S:.0f} s "
+        cameras = np.array([frame.camera_to_world[:3, 3] for frame in scan.frames])
+        estimated = _median_mesh_timings(None, originals[label][1], settings, args.runs,
+                                         cameras)
+        fitting[label] = (timings["layout_fitting"] / 1000,
+                          estimated["layout_estimation"] / 1000,
+                          estimated["layout_fitting"] / 1000)
+    for label, (given_fit, estimation, estimated_fit) in fitting.items():
+        seconds = estimation + estimated_fit
+        print(f"layout, {label}: fitting the given layout {given_fit:.3f} s; estimating one "
+              f"{estimation:.3f} s and fitting it {estimated_fit:.3f} s, together "
+              f"{seconds:.3f} s (medians of {args.runs}); target <= {LAYOUT_TARGET_S:.0f} s "
               f"({'meets' if seconds <= LAYOUT_TARGET_S else 'MISSES'})")
     scan, original = originals["real scan (roomscanalpha)" if real.is_dir()
                                else "sample room (simulated)"]
