@@ -303,3 +303,30 @@ def test_the_covered_mask_holds_exactly_the_rasterised_texels():
         expected = np.zeros((height, width), bool)
         expected.flat[texels] = True
         np.testing.assert_array_equal(covered_mask(corners, width, height), expected)
+
+
+def test_leveling_keeps_the_walls_mean_colour_where_vertices_are_denser_on_one_side():
+    """The right half's photo is 0.3 brighter (a large jump) and its half is triangulated
+    eight times finer: a correction pinned by the mean over the (vertex, patch) unknowns
+    would lift the wall's mean colour by about 27 levels; the seam closes, and the
+    area-weighted mean colour stays within a level of the photos'."""
+    columns = np.concatenate([np.linspace(0, 1, 3), np.linspace(1, WALL_M, 17)[1:]])
+    rows = np.linspace(0, WALL_M, 9)
+    z, y = np.meshgrid(rows, columns, indexing="ij")
+    vertices = np.column_stack([np.zeros(z.size), y.ravel(), z.ravel()])
+    count = len(columns)
+    a = (np.arange(len(rows) - 1)[:, None] * count + np.arange(count - 1)[None, :]).ravel()
+    b, c, d = a + 1, a + count, a + count + 1
+    mesh = TriangleMesh(vertices, np.concatenate([np.column_stack([a, d, b]),
+                                                  np.column_stack([a, c, d])]))
+    atlas, _ = two_views(lambda p: 0.3, mesh)
+    leveled, _ = global_seam_leveling(mesh, atlas)
+    assert seam_colour_jump(mesh, leveled) < LEVEL
+
+    def area_weighted_mean(result: TextureAtlas) -> np.ndarray:
+        colours, _ = vertex_colours(mesh, result)
+        areas = np.repeat(mesh.face_areas()[~result.untextured], 3)
+        return (colours * areas[:, None]).sum(axis=0) / areas.sum()
+
+    drift = area_weighted_mean(leveled) - area_weighted_mean(atlas)
+    assert np.abs(drift).max() < LEVEL, drift * 255

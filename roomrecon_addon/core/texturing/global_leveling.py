@@ -1,4 +1,5 @@
-"""Global seam leveling: smooth per-(vertex, patch) colour corrections that close the seams."""
+"""Global seam leveling: smooth per-(vertex, patch) colour corrections that close the seams,
+with zero mean over each semantic part so that leveling never drifts a plane's colour."""
 
 from __future__ import annotations
 
@@ -35,9 +36,32 @@ def level_globally(mesh: TriangleMesh, seams: Seams, texels: dict[int, PatchTexe
     first, second, jump = _seam_constraints(seams, unknown, images)
     corrections = _solve_corrections(len(distinct), first, second, jump,
                                      _patch_edges(unknown[textured]), smoothness)
+    offsets = _plane_mean_corrections(mesh, unknown, corrections)
     for patch in texels.values():
-        _add_corrections(patch, patch.region(images[patch.atlas]), unknown, corrections)
+        _add_corrections(patch, patch.region(images[patch.atlas]), unknown, corrections,
+                         offsets)
     return len(distinct)
+
+
+def _plane_mean_corrections(mesh: TriangleMesh, unknown: np.ndarray,
+                            corrections: np.ndarray) -> np.ndarray:
+    """Per face, the area-weighted mean correction of its semantic part (a wall, the floor,
+    the objects; the whole mesh without labels), which is taken off again.
+
+    Seams only fix differences of corrections; the free constant left is the mean over the
+    (vertex, patch) unknowns, which drifts a plane's colour wherever vertices are denser on
+    one side of a seam than the other (measured: +7 levels on a wall of the real scan).
+    Corrections with zero mean over each part keep its mean colour that of its photos."""
+    textured = (unknown >= 0).all(axis=1)
+    face_mean = np.zeros((mesh.face_count, 3))
+    face_mean[textured] = corrections[unknown[textured]].mean(axis=1)
+    parts = np.zeros(mesh.face_count, np.int64) if mesh.labels is None else \
+        np.unique(mesh.labels, return_inverse=True)[1].reshape(-1)
+    weights = np.where(textured, mesh.face_areas(), 0.0)
+    total = np.bincount(parts, weights=weights)
+    means = np.column_stack([np.bincount(parts, weights=weights * face_mean[:, c])
+                             for c in range(3)]) / np.maximum(total, 1e-12)[:, None]
+    return means[parts]
 
 
 def _seam_constraints(seams: Seams, unknown: np.ndarray, images: list[np.ndarray]
@@ -97,7 +121,7 @@ def _solve_corrections(count: int, first: np.ndarray, second: np.ndarray, jump: 
 
 
 def _add_corrections(patch: PatchTexels, region: np.ndarray, unknown: np.ndarray,
-                     corrections: np.ndarray) -> None:
+                     corrections: np.ndarray, offsets: np.ndarray) -> None:
     """Interpolate the corner corrections over each triangle; the padding takes the nearest.
 
     The correction is linear inside each triangle, so on a large patch it is evaluated on a
@@ -105,7 +129,8 @@ def _add_corrections(patch: PatchTexels, region: np.ndarray, unknown: np.ndarray
     linear function exactly; only within a step of a triangle edge does it blend the two
     sides' slopes (differences far below one grey level: the corrections are smooth).
     """
-    corner = corrections[unknown[patch.faces]].astype(np.float32)
+    corner = (corrections[unknown[patch.faces]]
+              - offsets[patch.faces][:, None, :]).astype(np.float32)
     height, width = patch.inside.shape
     step = _CORRECTION_STEP_PX if min(height, width) >= 16 * _CORRECTION_STEP_PX else 1
     coarse_width, coarse_height = -(-width // step), -(-height // step)
