@@ -6,6 +6,7 @@
     python batch/benchmark.py capture [--runs 50]
     python batch/benchmark.py texture [--runs 3] [--methods ours-mvstex,mvstex,...]
                                       [--rooms sample,sample-phone]
+    python batch/benchmark.py exposure [--rooms sample,lshape] [--methods ours-mvstex,mvstex]
     python batch/benchmark.py plane2image [--runs 3] [--engines WORKBENCH,CYCLES_BAKE,EEVEE]
     python batch/benchmark.py export [--runs 3]
     python batch/benchmark.py paper [--rooms sample,lshape,open] [--real] [--json FILE]
@@ -26,7 +27,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # Blender's -P does not add it
 from cli_common import REPO, empty_scene, script_arguments  # noqa: E402
 from benchmark_rooms import cached_room_scan, cached_sample_scan, texturing_inputs  # noqa: E402
-from texture_benchmark import PAPER_TEXTURING_S, TEXTURE_ROOMS, run_texture  # noqa: E402
+from texture_benchmark import (PAPER_TEXTURING_S, TEXTURE_ROOMS, run_exposure,  # noqa: E402
+                               run_texture)
 
 SIMULATE_TARGET_S = 90.0
 MESH_PROCESSING_TARGET_S = 0.25
@@ -66,6 +68,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     texture.add_argument("--rooms", default=",".join(TEXTURE_ROOMS),
                          help="sample (640x480 PNG scan frames), sample-phone (1920x1440 "
                               "JPEG, as an iPhone records them); default both")
+    exposure = commands.add_parser("exposure", help="walls PSNR of rooms scanned with a "
+                                   "phone's auto-exposure, with and without compensation")
+    exposure.add_argument("--rooms", default="sample,lshape")
+    exposure.add_argument("--methods", default="ours-mvstex,mvstex")
     plane2image = commands.add_parser("plane2image", help="time Plane2Image of the sample room")
     plane2image.add_argument("--runs", type=int, default=3)
     plane2image.add_argument("--engines", default="WORKBENCH,CYCLES_BAKE")
@@ -369,7 +375,7 @@ def main(argv: list[str]) -> int:
 
     try:
         return {"planes": run_planes, "simulate": run_simulate, "mesh": run_mesh,
-                "capture": run_capture, "texture": run_texture,
+                "capture": run_capture, "texture": run_texture, "exposure": run_exposure,
                 "plane2image": run_plane2image, "export": run_export,
                 "paper": run_paper}[args.command](args)
     except RoomReconError as error:

@@ -28,17 +28,19 @@ def cached_sample_scan(name: str, frames: int, width: int = 640, height: int = 4
     return folder
 
 
-def cached_room_scan(room: str) -> Path:
-    """A built-in room simulated with the default capture (as `make demo` does), cached."""
-    if room == "sample":
+def cached_room_scan(room: str, phone_exposure: bool = False) -> Path:
+    """A built-in room simulated with the default capture (as `make demo` does), or with a
+    phone's auto-exposure and white balance (its photos too), cached."""
+    if room == "sample" and not phone_exposure:
         return cached_sample_scan("sample-room", 120)
     from roomrecon_addon.blender.simulated_scan import generate_scan
-    from roomrecon_addon.core.simulation.capture import CaptureSettings
+    from roomrecon_addon.core.simulation.capture import PHONE_EXPOSURE, CaptureSettings
 
-    folder = SAMPLE_CACHE / f"{room}-room"
+    folder = SAMPLE_CACHE / (f"{room}-exposure-room" if phone_exposure else f"{room}-room")
     if not (folder / "scan.json").is_file():
         print(f"simulating {folder} ...", flush=True)
-        generate_scan(room, folder, 0, CaptureSettings(), overwrite=True)
+        capture = CaptureSettings(**PHONE_EXPOSURE) if phone_exposure else CaptureSettings()
+        generate_scan(room, folder, 0, capture, overwrite=True)
     return folder
 
 

@@ -109,8 +109,19 @@ def held_out_views(frames, result) -> list[dict]:
         if mask.mean() > 0.05:
             photo = load_rgb(frame)
             rows.append({"psnr": psnr(view.image, photo, mask),
-                         "ssim": ssim(view.image, photo, mask)})
+                         "ssim": ssim(view.image, photo, mask),
+                         "psnr_exposure_matched": psnr(exposure_matched(view.image, photo, mask),
+                                                       photo, mask)})
     return rows
+
+
+def exposure_matched(render: np.ndarray, photo: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The render with the held-out photo's own exposure: a least-squares RGB gain over the
+    mask (a phone exposes and white-balances each frame on its own, which no texture made
+    for all frames can know)."""
+    gain = (photo[mask] * render[mask]).sum(axis=0) / np.maximum(
+        (render[mask] ** 2).sum(axis=0), 1e-12)
+    return np.clip(render * gain, 0.0, 1.0)
 
 
 def permanent_surface(frame, planes: int = 5, min_share: float = 0.08) -> np.ndarray:
@@ -164,10 +175,10 @@ def _largest_plane(points, free, depth, generator, trials: int = 300):
     return best
 
 
-def spread(rows: list[dict]) -> dict:
+def spread(rows: list[dict], metrics: tuple[str, ...] = METRICS) -> dict:
     """Mean and standard deviation of each metric over rows ("unavailable" ones skipped)."""
     summary = {}
-    for metric in METRICS:
+    for metric in metrics:
         values = [row[metric] for row in rows if isinstance(row.get(metric), float)
                   and np.isfinite(row[metric])]
         summary[metric] = ({"mean": statistics.mean(values),
@@ -236,13 +247,19 @@ def real_table(scan_dir: Path, methods: list[str], fit: bool) -> dict:
         settings.texturing.method = method
         run_steps(["texturing"], scene, state, settings, StepClock(), options)
         rows = held_out_views(held_out, state.textured)
-        table[method] = {"local": {m: s for m, s in spread(rows).items()
-                                   if m in ("psnr", "ssim")}, "views": len(rows)}
-        psnr = table[method]["local"]["psnr"]
+        table[method] = {"local": spread(rows, ("psnr", "ssim", "psnr_exposure_matched")),
+                         "views": len(rows)}
+        scores = table[method]["local"]
         print(f"  real ({'fitted' if fit else 'as annotated'}) {method:17s} hold-out PSNR "
-              f"{psnr['mean'] if isinstance(psnr, dict) else float('nan'):5.2f} dB over "
+              f"{_mean(scores['psnr']):5.2f} dB, with each frame's exposure matched "
+              f"{_mean(scores['psnr_exposure_matched']):5.2f} dB, over "
               f"{len(rows)} of {len(held_out)} held-out frames", flush=True)
     return table
+
+
+def _mean(score) -> float:
+    """A spread's mean, NaN where the metric was unavailable."""
+    return score["mean"] if isinstance(score, dict) else float("nan")
 
 
 def cell(value) -> str:

@@ -129,3 +129,45 @@ def print_pose_errors(scan_dir: Path, refined: list) -> None:
             print(f"    pose error of the {len(errors)} {name} photos: at most "
                   f"{metres * 1000:.2f} mm, {degrees:.3f} deg; target <= {POSE_TARGET_MM} "
                   f"mm, {POSE_TARGET_DEG} deg ({'meets' if met else 'MISSES'})", flush=True)
+
+
+#: ours-mvstex's walls on a room scanned with a phone's auto-exposure may lose at most this
+#: much against the same room scanned with one exposure.
+EXPOSURE_LOSS_TARGET_DB = 0.5
+
+
+def run_exposure(args: argparse.Namespace) -> int:
+    """The walls' PSNR of each room scanned with one exposure and with a phone's
+    auto-exposure and white balance (scan frames and photos), texturing with and without
+    exposure compensation; the loss against the one-exposure room beside its target."""
+    from benchmark_rooms import cached_room_scan
+
+    from roomrecon_addon.core.settings import TexturingSettings
+    from roomrecon_addon.core.texturing.pipeline import method_photos, texture_mesh
+    from roomrecon_addon.core.texturing.views import open3d_ray_blocker
+
+    for room in args.rooms.split(","):
+        scores = {}
+        for exposed in (False, True):
+            scan, combined, sampled, recaptured = texturing_inputs(
+                cached_room_scan(room, phone_exposure=exposed))
+            references = [scan.frames[i] for i in sampled]
+            for method in args.methods.split(","):
+                for compensation in (True, False):
+                    settings = TexturingSettings(method=method,
+                                                 exposure_compensation=compensation)
+                    photos = method_photos(settings, scan.frames, sampled, recaptured)
+                    result = texture_mesh(combined, photos, settings, scan.layout,
+                                          open3d_ray_blocker(combined), references)
+                    scores[exposed, method, compensation] = wall_psnr(scan, result)
+        for method in args.methods.split(","):
+            one = scores[False, method, True]
+            compensated, raw = scores[True, method, True], scores[True, method, False]
+            loss = one - compensated
+            print(f"{room} {method}: walls {one:5.2f} dB with one exposure "
+                  f"({scores[False, method, False]:5.2f} without compensation); phone "
+                  f"exposure {compensated:5.2f} dB compensated, {raw:5.2f} dB without: loss "
+                  f"{loss:+.2f} dB (without compensation {one - raw:+.2f} dB); target <= "
+                  f"{EXPOSURE_LOSS_TARGET_DB} dB ({'meets' if loss <= EXPOSURE_LOSS_TARGET_DB else 'MISSES'})",
+                  flush=True)
+    return 0

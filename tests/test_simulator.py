@@ -305,3 +305,51 @@ def test_an_image_file_can_replace_any_texture(tmp_path):
     s, t = np.meshgrid((np.arange(80) + 0.5) / 80 * 2.0, 1.5 - (np.arange(60) + 0.5) / 60 * 1.5)
     colours = evaluate({"image": "photo.png"}, s, t, (2.0, 1.5), tmp_path)
     np.testing.assert_allclose(colours * 255, photo[..., ::-1], atol=0.01)
+
+
+def test_auto_exposure_gives_each_keyframe_and_photo_its_own_recorded_gain(scan, tmp_path):
+    """Phone-like exposure: the same walk and depth, each keyframe's colours scaled by its
+    recorded RGB gain (within +-30 % and +-4 %, changing slowly), and each recaptured photo
+    with a gain of its own; one exposure records gains of exactly 1."""
+    from dataclasses import replace
+
+    from roomrecon_addon.blender.simulated_scan import recapture
+    from roomrecon_addon.core.simulation.capture import PHONE_EXPOSURE
+
+    exposed = generate(tmp_path / "exposed", capture=replace(CAPTURE, **PHONE_EXPOSURE))
+    gains = np.array([f["colour_gain_rgb"] for f in
+                      json.loads((exposed / "gt" / "frames.json").read_text())["frames"]])
+    plain = np.array([f["colour_gain_rgb"] for f in
+                      json.loads((scan / "gt" / "frames.json").read_text())["frames"]])
+    np.testing.assert_array_equal(plain, 1.0)
+    assert gains.min() >= 0.7 * 0.96 - 1e-9 and gains.max() <= 1.3 * 1.04 + 1e-9
+    assert np.ptp(gains[:, 1]) > 0.3, "the exposure moves over the walk"
+    for a, b, gain in zip(load_scan(scan).frames, load_scan(exposed).frames, gains):
+        np.testing.assert_array_equal(a.camera_to_world, b.camera_to_world)
+        np.testing.assert_array_equal(a.load_depth(), b.load_depth())
+        lit, dark = (cv2.imread(str(f.image_path)).astype(float) for f in (b, a))
+        usable = (dark > 20) & (dark < 180)
+        ratio = (lit[usable] / dark[usable]).reshape(-1)
+        channel = np.nonzero(usable)[2]
+        for c in range(3):
+            assert np.median(ratio[channel == c]) == pytest.approx(gain[2 - c], rel=0.02)
+    plan = tmp_path / "capture_plan.json"
+    plan.write_text(json.dumps({"subplanes": [
+        {"position": [1.5, 1.0, 1.2], "view_direction": [0, 1, 0], "up": [0, 0, 1]},
+        {"position": [1.5, 1.5, 1.2], "view_direction": [0, -1, 0], "up": [0, 0, 1]}]}))
+    photos = recapture(exposed, plan, tmp_path / "photos",
+                       settings=RecaptureSettings(width=120, height=160), pixels_per_metre=50)
+    photo_gains = np.array(json.loads((photos / "gt" / "recaptured.json").read_text())
+                           ["colour_gain_rgb"])
+    assert photo_gains.shape == (2, 3) and not np.allclose(photo_gains[0], photo_gains[1])
+
+
+def test_the_auto_exposure_drifts_slowly_over_a_walk_of_120_keyframes():
+    from roomrecon_addon.core.simulation.capture import auto_exposure
+
+    gains = auto_exposure(np.linspace(0, 60, 120), 60.0, 0.3, 0.04, np.random.default_rng(0))
+    assert gains.shape == (120, 3)
+    assert np.abs(np.diff(gains, axis=0)).max() < 0.06
+    assert 0.3 < np.ptp(gains[:, 0]) <= 0.6 * 1.04 + 1e-9
+    np.testing.assert_array_equal(auto_exposure(np.linspace(0, 60, 5), 60.0, 0.0, 0.0,
+                                                np.random.default_rng(0)), 1.0)

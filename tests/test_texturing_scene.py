@@ -116,3 +116,24 @@ def test_with_exact_poses_and_a_sharp_photo_per_wall_each_wall_reproduces_its_tr
         compared = seen & ~hidden
         assert compared.mean() > 0.6, frame.name
         assert psnr(image, truth / 255.0, compared) >= 30.0, frame.name
+
+
+def test_mvstex_from_the_scan_frames_keeps_each_planes_colour_and_invents_no_exposure(
+        processed):
+    """Many views, many seams: leveling leaves every plane's mean colour within 3 levels of
+    its photos' (report.json's mean_colours), and exposure compensation finds the one
+    exposure the simulator used (every gain within 3 % of 1)."""
+    from roomrecon_addon.core.settings import TexturingSettings
+    from roomrecon_addon.core.texturing.pipeline import texture_mesh
+
+    scan, result = processed
+    combined = result.combined
+    textured = texture_mesh(combined, scan.frames[::3], TexturingSettings(method="mvstex"),
+                            scan.layout, open3d_ray_blocker(combined))
+    summary = textured.summary()
+    colours = summary["seam_leveling"]["mean_colours"]
+    assert {"wall_00", "floor", "objects"} <= set(colours)
+    for name, colour in colours.items():
+        assert np.abs(np.subtract(colour["after"], colour["before"])).max() <= 3.0, name
+    gains = np.array(list(summary["exposure"]["gains"].values()))
+    assert np.abs(gains - 1.0).max() < 0.03, gains.round(3)

@@ -27,8 +27,8 @@ from ..core.plane_frames import PIXELS_PER_METRE, layout_plane_frames
 from ..core.scan import DepthSource, Frame, Intrinsics
 from ..core.simulation.appearance import PlaneAppearance, plane_appearance
 from ..core.simulation.capture import (JPEG_QUALITY, CaptureSettings, RecaptureSettings,
-                                       base_intrinsics, soften,
-                                       lidar_depth, motion_blur, perturb_pose, sample_frames)
+                                       apply_gain, auto_exposure, base_intrinsics, lidar_depth,
+                                       motion_blur, perturb_pose, sample_frames, soften)
 from ..core.simulation.geometry import RoomGeometry, room_geometry
 from ..core.simulation.room import Room, load_room, room_from_document
 from ..core.simulation.trajectory import EYE_HEIGHT, handheld_walk, looking_at
@@ -117,12 +117,16 @@ def generate_scan(room: str | Path | Room, out: Path, seed: int = 0,
         write_ground_truth_planes(appearances, staging / "gt" / "planes")
         walk = handheld_walk(geometry, capture.duration_s, rng)
         frames = sample_frames(walk, geometry, capture, rng)
+        gains = auto_exposure(np.array([f.timestamp for f in frames]), capture.duration_s,
+                              capture.exposure_variation, capture.white_balance_variation,
+                              np.random.default_rng([seed, 2]))
         with simulation.RenderSession(geometry, appearances, Path(texture_dir),
                                       pixels_per_metre) as scene:
             scan_frames = []
             for number, frame in enumerate(frames):
                 progress(0.1 + 0.75 * number / len(frames), f"Rendering {frame.name}")
-                scan_frames.append(_capture_frame(scene, geometry, frame, capture, rng, staging))
+                scan_frames.append(_capture_frame(scene, geometry, frame, capture, rng, staging,
+                                                  gains[number]))
             progress(0.87, "Rendering ground-truth close-ups")
             _write_local_views(scene, geometry, layout, capture, staging / "gt" / "local")
         write_document(scan_frames, staging, layout)
@@ -130,7 +134,8 @@ def generate_scan(room: str | Path | Room, out: Path, seed: int = 0,
             "seed": seed, "capture": asdict(capture),
             "frames": [{"name": f.name, "true_camera_to_world": _pose_document(f.true_pose),
                         "reported_camera_to_world": _pose_document(f.reported_pose),
-                        "blur_px": f.blur_px.tolist()} for f in frames]})
+                        "blur_px": f.blur_px.tolist(), "colour_gain_rgb": gain.tolist()}
+                       for f, gain in zip(frames, gains)]})
         _write_json(staging / ROOM_FILE, room_document(room))
     progress(1.0, "Scan written")
     return Path(out)
@@ -156,12 +161,15 @@ def room_document(room: Room) -> dict:
 
 
 def _capture_frame(scene, geometry: RoomGeometry, frame, capture: CaptureSettings,
-                   rng: np.random.Generator, folder: Path) -> Frame:
-    """Render, blur and write one keyframe and its depth; return it as the scan reports it."""
+                   rng: np.random.Generator, folder: Path, gain_rgb: np.ndarray) -> Frame:
+    """Render, blur, expose and write one keyframe and its depth; return it as the scan
+    reports it."""
     rendered = folder / "images" / f"{frame.name}.png"
     simulation.render_view(scene, frame.intrinsics, frame.true_pose, rendered)
     image = motion_blur(soften(cv2.imread(str(rendered)), capture.video_softening_px),
                         frame.blur_px)
+    if not np.all(gain_rgb == 1.0):
+        image = apply_gain(image, gain_rgb)
     image_path = _stored(rendered, capture.image_format, image)
     depth_path = folder / "depth" / f"{frame.name}.png"
     write_uint16_png(depth_path, lidar_depth(geometry, frame.intrinsics, frame.true_pose,
@@ -249,12 +257,14 @@ def recapture(scan: Path, plan: Path, out: Path | None = None, seed: int = 0,
                                     depth_height=settings.depth_height)
     capture = json.loads((scan / "gt" / "frames.json").read_text())["capture"]
     image_format = settings.image_format or capture.get("image_format", "png")
+    exposure = _photo_exposure(settings, capture)
+    gain_rng = np.random.default_rng([seed, 3])
     k = _portrait_intrinsics(settings, capture["horizontal_fov_deg"])
     geometry = room_geometry(room)
     with written_whole(out, overwrite) as staging, tempfile.TemporaryDirectory() as texture_dir:
         appearances = [plane_appearance(geometry, frame, pixels_per_metre)
                        for frame in layout_plane_frames(room.layout())]
-        frames, truth = [], []
+        frames, truth, gains = [], [], []
         with simulation.RenderSession(geometry, appearances, Path(texture_dir),
                                       pixels_per_metre) as scene:
             for number, camera in enumerate(cameras):
@@ -264,7 +274,10 @@ def recapture(scan: Path, plan: Path, out: Path | None = None, seed: int = 0,
                 reported = _jittered(true_pose, rng, settings.pose_error_m, settings.pose_error_deg)
                 rendered = staging / "images" / f"photo_{number:03d}.png"
                 simulation.render_view(scene, k, true_pose, rendered)
-                path = _stored(rendered, image_format)
+                gain = _photo_gain(exposure, gain_rng)
+                gains.append(gain.tolist())
+                path = _stored(rendered, image_format, None if np.all(gain == 1.0) else
+                               apply_gain(cv2.imread(str(rendered)), gain))
                 depth_path = staging / "depth" / f"photo_{number:03d}.png"
                 write_uint16_png(depth_path, lidar_depth(geometry, k, true_pose, depth_capture,
                                                          depth_rng), 0.001)
@@ -274,9 +287,27 @@ def recapture(scan: Path, plan: Path, out: Path | None = None, seed: int = 0,
                 truth.append(_pose_document(true_pose))
         write_document(frames, staging)
         _write_json(staging / "gt" / "recaptured.json",
-                    {"seed": seed, "settings": asdict(settings), "true_camera_to_world": truth})
+                    {"seed": seed, "settings": asdict(settings), "true_camera_to_world": truth,
+                     "colour_gain_rgb": gains})
     progress(1.0, "Recaptured")
     return out
+
+
+def _photo_exposure(settings: RecaptureSettings, capture: dict) -> tuple[float, float]:
+    """The photos' exposure and white-balance ranges: the settings', else the scan's."""
+    def chosen(value: float | None, name: str) -> float:
+        return float(capture.get(name, 0.0)) if value is None else value
+
+    return (chosen(settings.exposure_variation, "exposure_variation"),
+            chosen(settings.white_balance_variation, "white_balance_variation"))
+
+
+def _photo_gain(exposure: tuple[float, float], rng: np.random.Generator) -> np.ndarray:
+    """One photo's RGB gain: its own exposure and white balance within the ranges."""
+    variation, balance = exposure
+    if variation == 0.0 and balance == 0.0:
+        return np.ones(3)
+    return rng.uniform(1 - variation, 1 + variation) * rng.uniform(1 - balance, 1 + balance, 3)
 
 
 def _portrait_intrinsics(settings: RecaptureSettings, landscape_fov_deg: float) -> Intrinsics:

@@ -136,6 +136,9 @@ class TexturingSettings:
     smoothness: float = setting(0.3, "Potts weight on a change of view between neighbours")
     outlier_removal: bool = setting(False, "Drop views whose colour of a face disagrees "
                                            "with the others")
+    exposure_compensation: bool = setting(True, "Even out the photos' exposure and white "
+                                                "balance (a gain per photo and channel, from "
+                                                "where they overlap) before choosing views")
     global_leveling: bool = setting(True, "Even out colour between patches (per-vertex "
                                           "least squares)")
     local_leveling: bool = setting(True, "Poisson-blend a strip along each patch border")

@@ -48,9 +48,42 @@ class CaptureSettings:
     #: Keyframe files: "png" (lossless), or "jpg" as a phone writes them (the real iPhone
     #: capture's keyframes are JPEG), at JPEG_QUALITY.
     image_format: str = "png"
+    #: Auto-exposure: each keyframe's gain varies within +-this share of 1, slowly along the
+    #: walk as a phone's does (0: one exposure for the whole scan).
+    exposure_variation: float = 0.0
+    #: Auto white balance: each channel's gain varies within +-this share, more slowly.
+    white_balance_variation: float = 0.0
 
     def __post_init__(self) -> None:
         _check_image_format(self.image_format)
+
+
+#: A phone's auto-exposure and white balance over a walk, for the benchmarks' phone-like
+#: rooms: gains within +-30 % and channels within +-4 %.
+PHONE_EXPOSURE = {"exposure_variation": 0.3, "white_balance_variation": 0.04}
+
+
+def auto_exposure(times: np.ndarray, duration: float, exposure_variation: float,
+                  white_balance_variation: float, rng: np.random.Generator) -> np.ndarray:
+    """Per keyframe time, the RGB gain (N, 3) of a slowly drifting auto-exposure and white
+    balance: smooth curves of one to three cycles over the walk, scaled to their ranges."""
+    phase = 2 * np.pi * np.asarray(times, float) / max(duration, 1e-9)
+
+    def drift(cycles: tuple[float, ...]) -> np.ndarray:
+        curve = sum(rng.uniform(0.5, 1.0) * np.sin(c * phase + rng.uniform(0, 2 * np.pi))
+                    for c in cycles)
+        return curve / max(np.abs(curve).max(), 1e-12)
+
+    exposure = 1.0 + exposure_variation * drift((1.0, 2.0, 3.0))
+    balance = np.column_stack([1.0 + white_balance_variation * drift((1.0, 1.5))
+                               for _ in range(3)])
+    return exposure[:, None] * balance
+
+
+def apply_gain(image: np.ndarray, gain_rgb: np.ndarray) -> np.ndarray:
+    """An 8-bit BGR image (as OpenCV reads it) taken with an RGB gain, clipped like a sensor."""
+    scaled = image.astype(np.float32) * np.asarray(gain_rgb, np.float32)[::-1]
+    return np.clip(np.round(scaled), 0, 255).astype(np.uint8)
 
 
 #: The quality simulated JPEG keyframes and photos are written at.
@@ -75,6 +108,10 @@ class RecaptureSettings:
     placement_deg: float = 2.0
     pose_error_m: float = 0.01
     pose_error_deg: float = 0.2
+    #: Each photo's own exposure: an RGB gain drawn within these ranges (as the scan's
+    #: auto-exposure and white balance); None: the scan's own ranges.
+    exposure_variation: float | None = None
+    white_balance_variation: float | None = None
     depth_width: int = 192
     depth_height: int = 256
     #: Photo files: "png", or "jpg" as a phone's camera writes them (at JPEG_QUALITY); None:

@@ -14,12 +14,14 @@ import numpy as np
 
 from ..errors import RoomReconError
 from ..layout import Layout
+from ..plane_frames import wall_plane_name
 from ..pipeline.progress import Progress
 from ..pipeline.timing import StepClock
 from ..scan import Frame
 from ..settings import TexturingSettings
 from ..triangle_mesh import TriangleMesh
 from .atlas import TextureAtlas, build_atlas
+from .exposure import ExposureSettings, compensated_images
 from .view_selection import SelectionSettings, ViewSelection, select_face_views
 from .views import RayBlocked, ViewSettings, read_rgb8_images
 
@@ -55,6 +57,8 @@ class TexturingResult:
                 "faces": self.mesh.face_count, "atlases": [a.shape[0] for a in self.atlas.images],
                 "energy": self.selection.energy if self.selection else None,
                 "pose_changes": self.pose_changes, "seam_leveling": self.seam_leveling,
+                "exposure": self.selection.gains.to_report([f.name for f in self.frames])
+                if self.selection and self.selection.gains else None,
                 "timings_ms": {k: round(v, 3) for k, v in self.timings_ms.items()}}
 
 
@@ -114,8 +118,12 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
         selection = select_face_views(
             mesh, photos, blocked,
             ViewSettings(max_angle_deg=settings.max_angle_deg, data_term=settings.data_term),
-            SelectionSettings(settings.smoothness, settings.outlier_removal),
+            SelectionSettings(settings.smoothness, settings.outlier_removal,
+                              exposure=ExposureSettings() if settings.exposure_compensation
+                              else None),
             lambda f, t: progress(0.1 + 0.6 * f, t), images)
+        if selection.gains is not None:
+            images = compensated_images(images, selection.gains)
     progress(0.7, "Building the atlas")
     with clock.step("atlas"):
         shifts = None
@@ -129,16 +137,39 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
     if settings.global_leveling or settings.local_leveling:
         progress(0.85, "Leveling seams")
         with clock.step("seam_leveling"):
-            from .seam_leveling import level_seams, seam_colour_jump
+            from .seam_leveling import level_seams, part_mean_colours, seam_colour_jump
 
-            jump = seam_colour_jump(mesh, atlas)
+            jump, before = seam_colour_jump(mesh, atlas), part_mean_colours(mesh, atlas)
             atlas, report = level_seams(mesh, atlas, settings.global_leveling,
                                         settings.local_leveling, settings.seam_strip_px,
                                         settings.seam_smoothness, in_place=True)
             leveling = dict(asdict(report), jump_before=jump,
-                            jump_after=seam_colour_jump(mesh, atlas))
+                            jump_after=seam_colour_jump(mesh, atlas),
+                            mean_colours=_mean_colour_report(before,
+                                                             part_mean_colours(mesh, atlas),
+                                                             layout))
     return TexturingResult(settings.method, mesh, atlas, photos, selection, pose_changes,
                            clock.timings_ms, leveling)
+
+
+def _mean_colour_report(before: dict, after: dict, layout: Layout | None) -> dict:
+    """Per part (wall_00.., floor, ceiling, objects), its mean RGB (0..255) before and after
+    seam leveling."""
+    walls = len(layout.walls) if layout is not None else 0
+
+    def name(label: int) -> str:
+        if label < 0:
+            return "objects"
+        if label < walls:
+            return wall_plane_name(label)
+        return {walls: "floor", walls + 1: "ceiling"}.get(label, f"part_{label}")
+
+    def levels(colour) -> list[float]:
+        return [round(255 * float(c), 2) for c in colour]
+
+    return {name(label): {"before": levels(before[label]),
+                          "after": levels(after.get(label, before[label]))}
+            for label in sorted(before)}
 
 
 def _refined(photos: list[Frame], layout: Layout, references: list[Frame],

@@ -96,6 +96,36 @@ def seam_colour_jump(mesh: TriangleMesh, atlas: TextureAtlas) -> float:
     return float(np.abs(own - other).mean())
 
 
+#: Barycentric points per face at which part_mean_colours samples the atlas.
+_MEAN_SAMPLES = np.array([[1 / 3, 1 / 3, 1 / 3], [2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6],
+                          [1 / 6, 1 / 6, 2 / 3]])
+
+
+def part_mean_colours(mesh: TriangleMesh, atlas: TextureAtlas) -> dict[int, np.ndarray]:
+    """Per semantic label of the mesh (one part, -1, without labels), the area-weighted mean
+    RGB (0..1) of its textured faces in the atlas, from four points per face: what leveling
+    must keep (it evens out seams, not the colour of a plane)."""
+    from .image_sampling import sample_bilinear
+
+    labels = mesh.labels if mesh.labels is not None else np.full(mesh.face_count, -1)
+    textured = np.nonzero(~atlas.untextured)[0]
+    colours = np.zeros((len(textured), 3))
+    for index, image in enumerate(atlas.images):
+        chosen = atlas.face_atlas[textured] == index
+        if not chosen.any():
+            continue
+        side = image.shape[0]
+        uv = np.einsum("sk,fkd->fsd", _MEAN_SAMPLES, atlas.uvs[textured[chosen]])
+        colours[chosen] = sample_bilinear(image, uv[..., 0] * side - 0.5,
+                                          (1 - uv[..., 1]) * side - 0.5)[..., :3].mean(axis=1)
+    areas = mesh.face_areas()[textured]
+    means = {}
+    for label in np.unique(labels[textured]):
+        part = labels[textured] == label
+        means[int(label)] = (colours[part] * areas[part, None]).sum(axis=0) / areas[part].sum()
+    return means
+
+
 def _seam_vertex_count(mesh: TriangleMesh, seams: Seams) -> int:
     """How many mesh vertices lie on a seam."""
     half = seams.pairs[:, 0]

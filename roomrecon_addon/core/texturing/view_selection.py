@@ -9,6 +9,7 @@ import numpy as np
 
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh, face_adjacency
+from .exposure import ExposureGains, ExposureSettings, compensated_candidates, estimate_gains
 from .mrf import NONE, LabelProblem, energy, select_views
 from .views import (Candidates, RayBlocked, ViewSettings, remove_photometric_outliers,
                     view_candidates)
@@ -21,6 +22,8 @@ class SelectionSettings:
     smoothness: float = 0.3
     outlier_removal: bool = False
     iterations: int = 40
+    #: Exposure compensation across views, unless None.
+    exposure: ExposureSettings | None = ExposureSettings()
 
 
 @dataclass
@@ -31,6 +34,8 @@ class ViewSelection:
     candidates: Candidates
     problem: LabelProblem
     energy: float
+    #: Each view's exposure gains, when they were compensated.
+    gains: ExposureGains | None = None
 
     @property
     def textured_share(self) -> float:
@@ -48,11 +53,16 @@ def select_face_views(mesh: TriangleMesh, frames: list[Frame], blocked: RayBlock
                       settings: SelectionSettings = SelectionSettings(),
                       progress: Callable[[float, str], None] = lambda f, t: None,
                       images: list[np.ndarray] | None = None) -> ViewSelection:
-    """Candidates per face, optional photometric outlier removal, then LBP + ICM."""
+    """Candidates per face, exposure compensation and optional photometric outlier removal,
+    then LBP + ICM."""
     candidates = view_candidates(mesh, frames, blocked, view_settings, progress, images)
+    gains = None
+    if settings.exposure is not None:
+        gains = estimate_gains(candidates, len(frames), settings.exposure)
+        candidates = compensated_candidates(candidates, gains)
     if settings.outlier_removal:
         candidates = remove_photometric_outliers(candidates)
     progress(0.9, "Selecting views")
     problem = label_problem(mesh, candidates, settings.smoothness)
     labels = select_views(problem, settings.iterations)
-    return ViewSelection(labels, candidates, problem, energy(problem, labels))
+    return ViewSelection(labels, candidates, problem, energy(problem, labels), gains)
