@@ -202,7 +202,8 @@ def simulated_tables(rooms: list[str], methods: list[str], scans: dict[str, Path
             photos = method_photos(settings, scan.frames, sampled, recaptured)
             start = time.perf_counter()
             result = texture_mesh(combined, photos, settings, scan.layout,
-                                  open3d_ray_blocker(combined), references)
+                                  open3d_ray_blocker(combined), references,
+                                  scan_frames=scan.frames)
             table[method]["times"].append(time.perf_counter() - start)
             with tempfile.TemporaryDirectory() as folder:
                 walls = textured_planes(scan, result, Path(folder))

@@ -35,6 +35,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                           help="keyframe files (default png; jpg as a phone writes them)")
     generate.add_argument("--pixels-per-metre", type=float, default=500.0,
                           help="ground-truth plane image resolution")
+    generate.add_argument("--phone-exposure", action="store_true",
+                          help="a phone's auto-exposure and white balance: each keyframe's "
+                               "gain drifts within 30 %% and each channel's within 4 %% "
+                               "(recorded in gt/frames.json); its recaptures get their own")
     generate.add_argument("--overwrite", action="store_true", help="replace an existing scan")
     recapture = commands.add_parser("recapture", help="render photos at a capture plan")
     recapture.add_argument("--scan", required=True, type=Path, help="a simulated scan folder")
@@ -66,7 +70,7 @@ def main(argv: list[str]) -> int:
 
     from roomrecon_addon.blender.simulated_scan import generate_scan, recapture
     from roomrecon_addon.core.errors import RoomReconError
-    from roomrecon_addon.core.simulation.capture import CaptureSettings
+    from roomrecon_addon.core.simulation.capture import PHONE_EXPOSURE, CaptureSettings
 
     empty_scene(bpy)
     try:
@@ -76,6 +80,8 @@ def main(argv: list[str]) -> int:
                                                       ("height", args.height),
                                                       ("image_format", args.image_format))
                          if value}
+            if args.phone_exposure:
+                overrides.update(PHONE_EXPOSURE)
             out = generate_scan(args.room, args.out, args.seed, CaptureSettings(**overrides),
                                 args.pixels_per_metre, args.overwrite, progress_printer())
         else:

@@ -85,7 +85,8 @@ def _texture_room(room: str, methods: list[str], runs: int) -> None:
         for _ in range(runs + 1):
             start = time.perf_counter()
             result = texture_mesh(combined, photos, settings, scan.layout,
-                                  open3d_ray_blocker(combined), references)
+                                  open3d_ray_blocker(combined), references,
+                                  scan_frames=scan.frames)
             durations.append(time.perf_counter() - start)
         # The first run is a warm-up: on these VMs memory a process touches for the first
         # time costs up to 10 us a page, which made first runs up to 3x slower.
@@ -158,7 +159,8 @@ def run_exposure(args: argparse.Namespace) -> int:
                                                  exposure_compensation=compensation)
                     photos = method_photos(settings, scan.frames, sampled, recaptured)
                     result = texture_mesh(combined, photos, settings, scan.layout,
-                                          open3d_ray_blocker(combined), references)
+                                          open3d_ray_blocker(combined), references,
+                                          scan_frames=scan.frames)
                     scores[exposed, method, compensation] = wall_psnr(scan, result)
         for method in args.methods.split(","):
             one = scores[False, method, True]

@@ -77,3 +77,26 @@ def test_the_report_names_each_photos_gains():
     report = gains.to_report(["a", "b", "c", "d"])
     assert report["gains"]["c"] == pytest.approx([1.25, 1.2, 1.3])
     assert report["max"] == pytest.approx(GAINS.max(axis=0).tolist())
+
+
+def test_photos_that_share_no_face_are_linked_through_the_scan_frames():
+    """Two photos of two halves of a wall (taken with gains 0.8 and 1.25) and two scan
+    frames that see both halves: the photos' gains come out relative to the frames' (their
+    mean exposure is the anchor)."""
+    rng = np.random.default_rng(1)
+    albedo = rng.uniform(0.2, 0.7, (100, 3))
+    faces = np.arange(100)
+
+    def seen(view: int, which: np.ndarray, gain: float) -> Candidates:
+        return Candidates(which, np.full(len(which), view), np.ones(len(which)),
+                          albedo[which] * gain)
+
+    photos = [seen(0, faces[:50], 0.8), seen(1, faces[50:], 1.25)]
+    candidates = Candidates(*(np.concatenate([getattr(c, n) for c in photos])
+                              for n in ("faces", "views", "quality", "colours")))
+    frames = [seen(0, faces, 1.0), seen(1, faces[20:90], 1.0)]
+    references = Candidates(*(np.concatenate([getattr(c, n) for c in frames])
+                              for n in ("faces", "views", "quality", "colours")))
+    np.testing.assert_allclose(estimate_gains(candidates, 2).gains, 1.0)
+    linked = estimate_gains(candidates, 2, references=references)
+    np.testing.assert_allclose(linked.gains, [[0.8] * 3, [1.25] * 3], rtol=0.01)

@@ -322,7 +322,7 @@ def test_auto_exposure_gives_each_keyframe_and_photo_its_own_recorded_gain(scan,
     plain = np.array([f["colour_gain_rgb"] for f in
                       json.loads((scan / "gt" / "frames.json").read_text())["frames"]])
     np.testing.assert_array_equal(plain, 1.0)
-    assert gains.min() >= 0.7 * 0.96 - 1e-9 and gains.max() <= 1.3 * 1.04 + 1e-9
+    assert gains.min() >= 1 / (1.3 * 1.04) - 1e-9 and gains.max() <= 1.3 * 1.04 + 1e-9
     assert np.ptp(gains[:, 1]) > 0.3, "the exposure moves over the walk"
     for a, b, gain in zip(load_scan(scan).frames, load_scan(exposed).frames, gains):
         np.testing.assert_array_equal(a.camera_to_world, b.camera_to_world)
@@ -350,6 +350,7 @@ def test_the_auto_exposure_drifts_slowly_over_a_walk_of_120_keyframes():
     gains = auto_exposure(np.linspace(0, 60, 120), 60.0, 0.3, 0.04, np.random.default_rng(0))
     assert gains.shape == (120, 3)
     assert np.abs(np.diff(gains, axis=0)).max() < 0.06
-    assert 0.3 < np.ptp(gains[:, 0]) <= 0.6 * 1.04 + 1e-9
+    assert 0.3 < np.ptp(gains[:, 0]) and np.abs(np.log(gains)).max() <= np.log(1.3 * 1.04)
+    assert abs(np.log(gains).mean()) < 0.02, "about the right exposure"
     np.testing.assert_array_equal(auto_exposure(np.linspace(0, 60, 5), 60.0, 0.0, 0.0,
                                                 np.random.default_rng(0)), 1.0)

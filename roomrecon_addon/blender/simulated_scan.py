@@ -28,7 +28,8 @@ from ..core.scan import DepthSource, Frame, Intrinsics
 from ..core.simulation.appearance import PlaneAppearance, plane_appearance
 from ..core.simulation.capture import (JPEG_QUALITY, CaptureSettings, RecaptureSettings,
                                        apply_gain, auto_exposure, base_intrinsics, lidar_depth,
-                                       motion_blur, perturb_pose, sample_frames, soften)
+                                       motion_blur, perturb_pose, photo_gain, sample_frames,
+                                       soften)
 from ..core.simulation.geometry import RoomGeometry, room_geometry
 from ..core.simulation.room import Room, load_room, room_from_document
 from ..core.simulation.trajectory import EYE_HEIGHT, handheld_walk, looking_at
@@ -274,7 +275,7 @@ def recapture(scan: Path, plan: Path, out: Path | None = None, seed: int = 0,
                 reported = _jittered(true_pose, rng, settings.pose_error_m, settings.pose_error_deg)
                 rendered = staging / "images" / f"photo_{number:03d}.png"
                 simulation.render_view(scene, k, true_pose, rendered)
-                gain = _photo_gain(exposure, gain_rng)
+                gain = photo_gain(*exposure, gain_rng)
                 gains.append(gain.tolist())
                 path = _stored(rendered, image_format, None if np.all(gain == 1.0) else
                                apply_gain(cv2.imread(str(rendered)), gain))
@@ -300,14 +301,6 @@ def _photo_exposure(settings: RecaptureSettings, capture: dict) -> tuple[float, 
 
     return (chosen(settings.exposure_variation, "exposure_variation"),
             chosen(settings.white_balance_variation, "white_balance_variation"))
-
-
-def _photo_gain(exposure: tuple[float, float], rng: np.random.Generator) -> np.ndarray:
-    """One photo's RGB gain: its own exposure and white balance within the ranges."""
-    variation, balance = exposure
-    if variation == 0.0 and balance == 0.0:
-        return np.ones(3)
-    return rng.uniform(1 - variation, 1 + variation) * rng.uniform(1 - balance, 1 + balance, 3)
 
 
 def _portrait_intrinsics(settings: RecaptureSettings, landscape_fov_deg: float) -> Intrinsics:

@@ -158,7 +158,7 @@ def texturing_work(layout: Layout, combined: TriangleMesh, frames: list[Frame],
     def work(progress: Callable[[float, str], None]) -> TexturingResult:
         with clock.step("texturing"):
             return texture_mesh(combined, photos, settings, layout, blocked, references,
-                                progress)
+                                progress, frames)
 
     return work
 

@@ -66,18 +66,30 @@ PHONE_EXPOSURE = {"exposure_variation": 0.3, "white_balance_variation": 0.04}
 def auto_exposure(times: np.ndarray, duration: float, exposure_variation: float,
                   white_balance_variation: float, rng: np.random.Generator) -> np.ndarray:
     """Per keyframe time, the RGB gain (N, 3) of a slowly drifting auto-exposure and white
-    balance: smooth curves of one to three cycles over the walk, scaled to their ranges."""
+    balance: smooth curves of one to three cycles over the walk that swing, in logarithm,
+    evenly about the right exposure (a phone meters towards it), up to 1 + the variation."""
     phase = 2 * np.pi * np.asarray(times, float) / max(duration, 1e-9)
 
     def drift(cycles: tuple[float, ...]) -> np.ndarray:
         curve = sum(rng.uniform(0.5, 1.0) * np.sin(c * phase + rng.uniform(0, 2 * np.pi))
                     for c in cycles)
+        curve = curve - curve.mean()
         return curve / max(np.abs(curve).max(), 1e-12)
 
-    exposure = 1.0 + exposure_variation * drift((1.0, 2.0, 3.0))
-    balance = np.column_stack([1.0 + white_balance_variation * drift((1.0, 1.5))
+    exposure = (1.0 + exposure_variation) ** drift((1.0, 2.0, 3.0))
+    balance = np.column_stack([(1.0 + white_balance_variation) ** drift((1.0, 1.5))
                                for _ in range(3)])
     return exposure[:, None] * balance
+
+
+def photo_gain(exposure_variation: float, white_balance_variation: float,
+               rng: np.random.Generator) -> np.ndarray:
+    """One photo's RGB gain, its own exposure and white balance: log-uniform within
+    1 + the variations either way."""
+    if exposure_variation == 0.0 and white_balance_variation == 0.0:
+        return np.ones(3)
+    return ((1.0 + exposure_variation) ** rng.uniform(-1, 1)
+            * (1.0 + white_balance_variation) ** rng.uniform(-1, 1, 3))
 
 
 def apply_gain(image: np.ndarray, gain_rgb: np.ndarray) -> np.ndarray:

@@ -4,8 +4,8 @@ A phone scan is auto-exposed: each frame has its own exposure and white balance,
 wall reads brighter in one view than in the next, and a texture stitched from several views
 shows patches of different brightness that seam leveling can only partly hide. Each view v
 gets a gain per channel, g_v, with the colour it sees of face f modelled as g_v * a_f (a_f
-the face's own colour). In logarithms that is a sum, fitted by alternating weighted least
-squares over every face that several views see, with a Cauchy weight that discounts what one
+the face's own colour). In logarithms that is a sum, fitted by weighted least squares over
+every face that several views see, with a Cauchy weight that discounts what one
 view sees differently (an occluder the mesh lacks, a highlight, a misregistration). The
 gains are anchored to a weighted geometric mean of 1, so the room's overall colour stays that
 of the photos, as panorama stitching's gain compensation does.
@@ -17,28 +17,50 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..camera import NEAR_M, project_points
 from ..pipeline.lazy_import import lazy_module
-from .views import Candidates
+from ..pipeline.parallel import parallel_map
+from ..scan import Frame
+from ..triangle_mesh import TriangleMesh
+from .image_sampling import sample_bilinear
+from .views import Candidates, ViewSettings, _depth_consistent
 
 cv2 = lazy_module("cv2", "opencv-python-headless")
+sparse = lazy_module("scipy.sparse", "scipy")
 
 #: Colours darker or brighter than this (0..1) are clipped or noise-bound in some channel
 #: and tell nothing about the gain.
 DARKEST, BRIGHTEST = 0.03, 0.97
+#: An 8-bit level this high may be clipped: a reduced image's colour is not used where any
+#: of its pixels reached it (a bright view's clipped highlights would pull its gain down).
+SATURATED_LEVEL = 250
 
 
 @dataclass(frozen=True)
 class ExposureSettings:
     """How the gains are fitted and how far they may go."""
 
-    iterations: int = 30
-    #: The Cauchy scale of a log-colour residual: 0.1 is a 10 % disagreement.
-    robust_scale: float = 0.1
-    #: Weight of the prior that pulls a view's log gain to 0, against one face's evidence;
-    #: it only matters for a view that shares almost nothing with the others.
-    prior_weight: float = 1.0
+    #: Rounds of robust reweighting.
+    iterations: int = 8
+    #: The Cauchy scale of a log-colour residual: 0.03 is a 3 % disagreement.
+    robust_scale: float = 0.03
+    #: Weight of the prior that pulls a view's log gain to 0, against one point's evidence:
+    #: only enough to fix the gains of views that share nothing. (Any more shrinks the slow
+    #: drift of an auto-exposure along a walk, the weakest mode of a chain of views: a
+    #: weight of 1 took 10 % off the simulated drift.)
+    prior_weight: float = 1e-6
     #: Gains stay within this factor of 1 either way.
     max_gain: float = 2.0
+    #: Points spread over the mesh surface (by area) whose colours the views compare.
+    samples: int = 30000
+    #: A view sees a point within this angle of its surface normal (colours of a matte
+    #: surface hardly depend on the angle; views of texturing keep to 45 degrees).
+    max_angle_deg: float = 60.0
+    #: Images are compared reduced to this focal length (px): every view then averages
+    #: about the same patch of surface into a colour (a sharp photo and a video frame would
+    #: average textured surface differently), and a few pixels of misregistration change
+    #: a colour little.
+    focal_px: float = 80.0
 
 
 @dataclass(frozen=True)
@@ -57,10 +79,104 @@ class ExposureGains:
                 "max": [round(float(g), 4) for g in self.gains.max(axis=0)]}
 
 
+def view_gains(mesh: TriangleMesh, frames: list[Frame], images: list[np.ndarray],
+               settings: ExposureSettings = ExposureSettings(),
+               references: list[Frame] = (), reference_images: list[np.ndarray] = ()
+               ) -> ExposureGains:
+    """Each frame's RGB gain from what it and the other frames (and the `references`, say
+    the scan's frames for a handful of photos) see of points spread over the mesh."""
+    points, normals = surface_points(mesh, settings.samples)
+    seen = surface_colours(points, normals, list(frames), list(images), settings)
+    linked = surface_colours(points, normals, list(references), list(reference_images),
+                             settings) if len(references) else None
+    return estimate_gains(seen, len(frames), settings, linked)
+
+
+def surface_points(mesh: TriangleMesh, count: int, seed: int = 0
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """`count` points spread uniformly over the mesh surface (by area; the same every run)
+    and their faces' unit normals."""
+    areas = mesh.face_areas()
+    if mesh.face_count == 0 or areas.sum() <= 0:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    rng = np.random.default_rng(seed)
+    faces = rng.choice(mesh.face_count, size=count, p=areas / areas.sum())
+    u, v = rng.random(count), rng.random(count)
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    corners = mesh.vertices[mesh.faces[faces]]
+    points = corners[:, 0] + u[:, None] * (corners[:, 1] - corners[:, 0]) \
+        + v[:, None] * (corners[:, 2] - corners[:, 0])
+    return points, mesh.face_normals()[faces]
+
+
+def surface_colours(points: np.ndarray, normals: np.ndarray, frames: list[Frame],
+                    images: list[np.ndarray], settings: ExposureSettings) -> Candidates:
+    """(point, view) pairs where a view sees a point (in the image, facing it, and where the
+    frame's depth agrees), with the colour there in the view's reduced image (0..1 RGB)."""
+    def seen_by(index: int) -> tuple[np.ndarray, ...]:
+        frame, image = frames[index], images[index]
+        k = frame.intrinsics
+        pixels, depths = project_points(frame, points)
+        to_camera = frame.camera_center - points
+        facing = np.einsum("ij,ij->i", normals, to_camera) >= (
+            np.cos(np.radians(settings.max_angle_deg)) * np.linalg.norm(to_camera, axis=1))
+        inside = ((depths > NEAR_M) & facing & (pixels[:, 0] >= 0) & (pixels[:, 1] >= 0)
+                  & (pixels[:, 0] <= k.width - 1) & (pixels[:, 1] <= k.height - 1))
+        chosen = np.nonzero(inside)[0]
+        if len(chosen) and frame.depth is not None:
+            chosen = chosen[_depth_consistent(frame, points[chosen], ViewSettings())]
+        scale = min(1.0, settings.focal_px / k.fx)
+        small = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        clipped = cv2.resize((image >= SATURATED_LEVEL).any(axis=2).astype(np.float32), None,
+                             fx=scale, fy=scale, interpolation=cv2.INTER_AREA)[..., None]
+        x, y = (pixels[chosen, 0] + 0.5) * scale - 0.5, (pixels[chosen, 1] + 0.5) * scale - 0.5
+        unclipped = sample_bilinear(clipped, x, y)[:, 0] == 0
+        colours = sample_bilinear(small, x[unclipped], y[unclipped])[:, :3] / 255.0
+        chosen = chosen[unclipped]
+        return chosen, np.full(len(chosen), index), colours
+
+    parts = parallel_map(seen_by, range(len(frames)))
+    if not parts:
+        return Candidates(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0),
+                          np.zeros((0, 3)))
+    chosen, views, colours = (np.concatenate([part[i] for part in parts]) for i in range(3))
+    return Candidates(chosen, views, np.ones(len(chosen)), colours)
+
+
 def estimate_gains(candidates: Candidates, view_count: int,
-                   settings: ExposureSettings = ExposureSettings()) -> ExposureGains:
-    """Each view's RGB gain from the colours the candidate (face, view) pairs see, over the
-    faces that at least two views see (unsaturated)."""
+                   settings: ExposureSettings = ExposureSettings(),
+                   references: Candidates | None = None) -> ExposureGains:
+    """Each view's RGB gain from the colours the (point, view) pairs see, over the points
+    that at least two views see unclipped, anchored to a geometric mean of 1 over the views.
+    `references` are what other views (the scan's frames) see of the same points: they link
+    photos that share nothing with each other and are the anchor instead (the scan's
+    average exposure); only the `view_count` views' gains are returned. A view that shares
+    nothing keeps a gain of 1."""
+    joint, total, anchor = candidates, view_count, np.arange(view_count)
+    if references is not None and len(references.faces):
+        total = view_count + int(references.views.max()) + 1
+        joint = Candidates(*(np.concatenate([getattr(candidates, name), getattr(shifted, name)])
+                             for name in ("faces", "views", "quality", "colours")
+                             for shifted in [Candidates(references.faces,
+                                                        references.views + view_count,
+                                                        references.quality,
+                                                        references.colours)]))
+        anchor = np.arange(view_count, total)
+    log_gains, shared_faces = _log_gains(joint, total, settings)
+    linked = shared_faces > 0
+    if linked[anchor].any():
+        log_gains -= log_gains[anchor[linked[anchor]]].mean(axis=0)
+    log_gains[~linked] = 0.0
+    limit = np.log(settings.max_gain)
+    return ExposureGains(np.exp(np.clip(log_gains[:view_count], -limit, limit)),
+                         shared_faces[:view_count])
+
+
+def _log_gains(candidates: Candidates, view_count: int, settings: ExposureSettings
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """The views' log gains (V, 3), up to a common constant, and how many shared points
+    each view has."""
     usable = np.all((candidates.colours > DARKEST) & (candidates.colours < BRIGHTEST), axis=1)
     faces, views = candidates.faces[usable], candidates.views[usable]
     counts = np.bincount(faces, minlength=faces.max(initial=-1) + 1)
@@ -69,34 +185,35 @@ def estimate_gains(candidates: Candidates, view_count: int,
     logs = np.log(candidates.colours[usable][shared])
     shared_faces = np.bincount(views, minlength=view_count)
     if not len(faces):
-        return ExposureGains(np.ones((view_count, 3)), shared_faces)
+        return np.zeros((view_count, 3)), shared_faces
     _, face_index = np.unique(faces, return_inverse=True)
-    log_gains = np.column_stack([_fit_channel(logs[:, c], face_index, views, view_count,
-                                              settings) for c in range(3)])
-    limit = np.log(settings.max_gain)
-    return ExposureGains(np.exp(np.clip(log_gains, -limit, limit)), shared_faces)
+    return np.column_stack([_fit_channel(logs[:, c], face_index, views, view_count, settings)
+                            for c in range(3)]), shared_faces
 
 
 def _fit_channel(logs: np.ndarray, faces: np.ndarray, views: np.ndarray, view_count: int,
                  settings: ExposureSettings) -> np.ndarray:
-    """Log gains of one channel: alternate the faces' log colours and the views' log gains,
-    reweighting by a Cauchy function of the residuals, then anchor their weighted mean."""
+    """Log gains of one channel: log colour = log gain of the view + log colour of the face,
+    solved exactly by weighted least squares (the faces eliminated, leaving a small system
+    over the views), reweighted by a Cauchy function of the residuals. (Alternating between faces and views converges far too slowly
+    where views overlap only their neighbours along a walk.)"""
     face_count = faces.max() + 1
-    log_gain = np.zeros(view_count)
     weights = np.ones(len(logs))
+    log_gain = np.zeros(view_count)
     for _ in range(settings.iterations):
-        albedo = (np.bincount(faces, weights=weights * (logs - log_gain[views]),
-                              minlength=face_count)
-                  / np.maximum(np.bincount(faces, weights=weights, minlength=face_count),
-                               1e-12))
-        residual_sum = np.bincount(views, weights=weights * (logs - albedo[faces]),
-                                   minlength=view_count)
-        log_gain = residual_sum / (np.bincount(views, weights=weights, minlength=view_count)
-                                   + settings.prior_weight)
+        per_face = np.bincount(faces, weights=weights, minlength=face_count)
+        links = sparse.csr_matrix((weights, (views, faces)), shape=(view_count, face_count))
+        scaled = links.multiply(1.0 / per_face[None, :])
+        system = (np.diag(np.bincount(views, weights=weights, minlength=view_count)
+                          + settings.prior_weight) - (scaled @ links.T).toarray())
+        face_sums = np.bincount(faces, weights=weights * logs, minlength=face_count)
+        right = (np.bincount(views, weights=weights * logs, minlength=view_count)
+                 - scaled @ face_sums)
+        log_gain = np.linalg.solve(system, right)
+        albedo = (face_sums - links.T @ log_gain) / per_face
         residual = logs - albedo[faces] - log_gain[views]
         weights = 1.0 / (1.0 + (residual / settings.robust_scale) ** 2)
-    usage = np.bincount(views, minlength=view_count).astype(float)
-    return log_gain - (usage * log_gain).sum() / max(usage.sum(), 1.0)
+    return log_gain
 
 
 def compensated_candidates(candidates: Candidates, gains: ExposureGains) -> Candidates:

@@ -21,7 +21,7 @@ from ..scan import Frame
 from ..settings import TexturingSettings
 from ..triangle_mesh import TriangleMesh
 from .atlas import TextureAtlas, build_atlas
-from .exposure import ExposureSettings, compensated_images
+from .exposure import ExposureGains, ExposureSettings, compensated_images, view_gains
 from .view_selection import SelectionSettings, ViewSelection, select_face_views
 from .views import RayBlocked, ViewSettings, read_rgb8_images
 
@@ -58,7 +58,7 @@ class TexturingResult:
                 "energy": self.selection.energy if self.selection else None,
                 "pose_changes": self.pose_changes, "seam_leveling": self.seam_leveling,
                 "exposure": self.selection.gains.to_report([f.name for f in self.frames])
-                if self.selection and self.selection.gains else None,
+                if self.selection and self.selection.gains is not None else None,
                 "timings_ms": {k: round(v, 3) for k, v in self.timings_ms.items()}}
 
 
@@ -75,9 +75,10 @@ def method_photos(settings: TexturingSettings, frames: list[Frame], sampled: lis
 
 def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSettings,
                  layout: Layout | None, blocked: RayBlocked | None,
-                 references: list[Frame] = (), progress: Progress = lambda f, t: None
-                 ) -> TexturingResult:
-    """Texture M_combined from the photos with the chosen method."""
+                 references: list[Frame] = (), progress: Progress = lambda f, t: None,
+                 scan_frames: list[Frame] = ()) -> TexturingResult:
+    """Texture M_combined from the photos with the chosen method. `references` (C_sampled)
+    anchor the photos' poses; `scan_frames`, all the scan's, their exposure."""
     clock = StepClock()
     pose_changes: list[dict] = []
     images = None
@@ -114,14 +115,17 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
         return TexturingResult(settings.method, textured, atlas, optimised, None,
                                pose_changes + _pose_changes(photos, optimised),
                                clock.timings_ms)
+    gains = None
+    if settings.exposure_compensation:
+        with clock.step("exposure"):
+            progress(0.1, "Comparing the photos' exposures")
+            gains = _exposure_gains(mesh, photos, images, list(scan_frames))
     with clock.step("view_selection"):
         selection = select_face_views(
             mesh, photos, blocked,
             ViewSettings(max_angle_deg=settings.max_angle_deg, data_term=settings.data_term),
-            SelectionSettings(settings.smoothness, settings.outlier_removal,
-                              exposure=ExposureSettings() if settings.exposure_compensation
-                              else None),
-            lambda f, t: progress(0.1 + 0.6 * f, t), images)
+            SelectionSettings(settings.smoothness, settings.outlier_removal),
+            lambda f, t: progress(0.1 + 0.6 * f, t), images, gains)
         if selection.gains is not None:
             images = compensated_images(images, selection.gains)
     progress(0.7, "Building the atlas")
@@ -150,6 +154,21 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
                                                              layout))
     return TexturingResult(settings.method, mesh, atlas, photos, selection, pose_changes,
                            clock.timings_ms, leveling)
+
+
+#: At most this many scan frames, evenly along the scan, link the photos' exposures.
+EXPOSURE_REFERENCES = 20
+
+
+def _exposure_gains(mesh: TriangleMesh, photos: list[Frame], images: list[np.ndarray],
+                    scan_frames: list[Frame]) -> ExposureGains:
+    """The photos' exposure gains, linked and anchored by some of the scan's frames, evenly
+    along it: photos along a capture plan each cover their own sub-plane and share little
+    with one another, but much with the frames; and the sharpest frames (C_sampled) are
+    not the scan's average exposure (they are the ones taken while standing still)."""
+    chosen = scan_frames[::max(1, -(-len(scan_frames) // EXPOSURE_REFERENCES))]
+    return view_gains(mesh, photos, images, ExposureSettings(), chosen,
+                      read_rgb8_images(chosen) if chosen else [])
 
 
 def _mean_colour_report(before: dict, after: dict, layout: Layout | None) -> dict:

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh, face_adjacency
-from .exposure import ExposureGains, ExposureSettings, compensated_candidates, estimate_gains
+from .exposure import ExposureGains, compensated_candidates
 from .mrf import NONE, LabelProblem, energy, select_views
 from .views import (Candidates, RayBlocked, ViewSettings, remove_photometric_outliers,
                     view_candidates)
@@ -22,8 +22,6 @@ class SelectionSettings:
     smoothness: float = 0.3
     outlier_removal: bool = False
     iterations: int = 40
-    #: Exposure compensation across views, unless None.
-    exposure: ExposureSettings | None = ExposureSettings()
 
 
 @dataclass
@@ -52,13 +50,12 @@ def select_face_views(mesh: TriangleMesh, frames: list[Frame], blocked: RayBlock
                       view_settings: ViewSettings = ViewSettings(),
                       settings: SelectionSettings = SelectionSettings(),
                       progress: Callable[[float, str], None] = lambda f, t: None,
-                      images: list[np.ndarray] | None = None) -> ViewSelection:
-    """Candidates per face, exposure compensation and optional photometric outlier removal,
-    then LBP + ICM."""
+                      images: list[np.ndarray] | None = None,
+                      gains: ExposureGains | None = None) -> ViewSelection:
+    """Candidates per face, compensated for the views' exposure `gains` when given, and
+    optional photometric outlier removal, then LBP + ICM."""
     candidates = view_candidates(mesh, frames, blocked, view_settings, progress, images)
-    gains = None
-    if settings.exposure is not None:
-        gains = estimate_gains(candidates, len(frames), settings.exposure)
+    if gains is not None:
         candidates = compensated_candidates(candidates, gains)
     if settings.outlier_removal:
         candidates = remove_photometric_outliers(candidates)

@@ -94,6 +94,19 @@ def _apply_homography(homography: np.ndarray, pixels: np.ndarray) -> np.ndarray:
     return mapped[:, :2] / mapped[:, 2:]
 
 
+def _brightness_matched(warped: np.ndarray, crop: np.ndarray) -> np.ndarray:
+    """The warped reference scaled to the photo crop's mean brightness where it has image:
+    Lucas-Kanade assumes equal brightness, and a phone exposes each photo and frame on its
+    own (30 % apart on a simulated phone walk cost the tracking 3 dB of wall PSNR)."""
+    covered = warped > 0
+    if not covered.any():
+        return warped
+    gain = float(crop[covered].mean()) / max(float(warped[covered].mean()), 1e-6)
+    if abs(gain - 1.0) < 0.01:
+        return warped
+    return np.clip(np.round(warped.astype(np.float32) * gain), 0, 255).astype(warped.dtype)
+
+
 def corner_planes(photo: Frame, pose: np.ndarray, image: PhotoImage, planes: LayoutPlanes
                   ) -> np.ndarray:
     """The plane each corner of the photo shows (-1 where it sees none)."""
@@ -139,6 +152,7 @@ def tracked_matches(photo: Frame, pose: np.ndarray, image: PhotoImage, labels: n
                                      (right - left, bottom - top),
                                      flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
         crop = image.grey[top:bottom, left:right]
+        warped = _brightness_matched(warped, crop)
         start = (corners - [left, top]).astype(np.float32)
         tracked, ok, _ = cv2.calcOpticalFlowPyrLK(crop, warped, start, None,
                                                   winSize=(window, window),
