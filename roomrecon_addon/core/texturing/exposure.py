@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..camera import NEAR_M, project_points
+from ..errors import ScanFormatError
 from ..pipeline.lazy_import import lazy_module
 from ..pipeline.parallel import parallel_map
 from ..scan import Frame
@@ -41,7 +42,7 @@ class ExposureSettings:
     """How the gains are fitted and how far they may go."""
 
     #: Rounds of robust reweighting.
-    iterations: int = 8
+    iterations: int = 6
     #: The Cauchy scale of a log-colour residual: 0.03 is a 3 % disagreement.
     robust_scale: float = 0.03
     #: Weight of the prior that pulls a view's log gain to 0, against one point's evidence:
@@ -52,7 +53,7 @@ class ExposureSettings:
     #: Gains stay within this factor of 1 either way.
     max_gain: float = 2.0
     #: Points spread over the mesh surface (by area) whose colours the views compare.
-    samples: int = 30000
+    samples: int = 20000
     #: A view sees a point within this angle of its surface normal (colours of a matte
     #: surface hardly depend on the angle; views of texturing keep to 45 degrees).
     max_angle_deg: float = 60.0
@@ -92,6 +93,18 @@ def view_gains(mesh: TriangleMesh, frames: list[Frame], images: list[np.ndarray]
     return estimate_gains(seen, len(frames), settings, linked)
 
 
+def reduced_rgb(frame: Frame, focal_px: float) -> np.ndarray:
+    """A frame's image as 8-bit RGB, decoded at the largest reduction (1/2, 1/4, 1/8) that
+    keeps its focal length at least twice `focal_px` (a JPEG decodes that much faster)."""
+    reduction = max(r for r in (1, 2, 4, 8) if frame.intrinsics.fx / r >= 2 * focal_px
+                    or r == 1)
+    flag = cv2.IMREAD_COLOR if reduction == 1 else getattr(cv2, f"IMREAD_REDUCED_COLOR_{reduction}")
+    image = cv2.imread(str(frame.image_path), flag)
+    if image is None:
+        raise ScanFormatError(frame.image_path, "image is missing or unreadable")
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
 def surface_points(mesh: TriangleMesh, count: int, seed: int = 0
                    ) -> tuple[np.ndarray, np.ndarray]:
     """`count` points spread uniformly over the mesh surface (by area; the same every run)
@@ -126,12 +139,14 @@ def surface_colours(points: np.ndarray, normals: np.ndarray, frames: list[Frame]
         chosen = np.nonzero(inside)[0]
         if len(chosen) and frame.depth is not None:
             chosen = chosen[_depth_consistent(frame, points[chosen], ViewSettings())]
-        scale = min(1.0, settings.focal_px / k.fx)
+        reduction = k.width / image.shape[1]  # the image may be decoded reduced
+        scale = min(1.0, settings.focal_px * reduction / k.fx)
         small = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-        clipped = cv2.resize((image >= SATURATED_LEVEL).any(axis=2).astype(np.float32), None,
-                             fx=scale, fy=scale, interpolation=cv2.INTER_AREA)[..., None]
-        x, y = (pixels[chosen, 0] + 0.5) * scale - 0.5, (pixels[chosen, 1] + 0.5) * scale - 0.5
-        unclipped = sample_bilinear(clipped, x, y)[:, 0] == 0
+        below = cv2.inRange(image, (0, 0, 0), (SATURATED_LEVEL - 1,) * 3)
+        whole = cv2.resize(below, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        x = (pixels[chosen, 0] + 0.5) / reduction * scale - 0.5
+        y = (pixels[chosen, 1] + 0.5) / reduction * scale - 0.5
+        unclipped = sample_bilinear(whole[..., None].astype(np.float32), x, y)[:, 0] >= 254.5
         colours = sample_bilinear(small, x[unclipped], y[unclipped])[:, :3] / 255.0
         chosen = chosen[unclipped]
         return chosen, np.full(len(chosen), index), colours
@@ -187,31 +202,37 @@ def _log_gains(candidates: Candidates, view_count: int, settings: ExposureSettin
     if not len(faces):
         return np.zeros((view_count, 3)), shared_faces
     _, face_index = np.unique(faces, return_inverse=True)
-    return np.column_stack([_fit_channel(logs[:, c], face_index, views, view_count, settings)
-                            for c in range(3)]), shared_faces
+    return _fit_log_gains(logs, face_index, views, view_count, settings), shared_faces
 
 
-def _fit_channel(logs: np.ndarray, faces: np.ndarray, views: np.ndarray, view_count: int,
-                 settings: ExposureSettings) -> np.ndarray:
-    """Log gains of one channel: log colour = log gain of the view + log colour of the face,
-    solved exactly by weighted least squares (the faces eliminated, leaving a small system
-    over the views), reweighted by a Cauchy function of the residuals. (Alternating between faces and views converges far too slowly
+def _fit_log_gains(logs: np.ndarray, faces: np.ndarray, views: np.ndarray, view_count: int,
+                   settings: ExposureSettings) -> np.ndarray:
+    """Log gains (V, 3): log colour = log gain of the view + log colour of the point, solved
+    exactly by weighted least squares (the points eliminated, leaving a small system over
+    the views, one right-hand side per channel), reweighted by a Cauchy function of each
+    sample's residual. (Alternating between points and views converges far too slowly
     where views overlap only their neighbours along a walk.)"""
     face_count = faces.max() + 1
+    pattern = sparse.csr_matrix((np.arange(1, len(logs) + 1, dtype=float), (views, faces)),
+                                shape=(view_count, face_count))
+    order = pattern.data.astype(np.int64) - 1
     weights = np.ones(len(logs))
-    log_gain = np.zeros(view_count)
+    log_gain = np.zeros((view_count, 3))
     for _ in range(settings.iterations):
         per_face = np.bincount(faces, weights=weights, minlength=face_count)
-        links = sparse.csr_matrix((weights, (views, faces)), shape=(view_count, face_count))
-        scaled = links.multiply(1.0 / per_face[None, :])
+        links, scaled = pattern.copy(), pattern.copy()
+        links.data = weights[order]
+        scaled.data = links.data / per_face[pattern.indices]
         system = (np.diag(np.bincount(views, weights=weights, minlength=view_count)
                           + settings.prior_weight) - (scaled @ links.T).toarray())
-        face_sums = np.bincount(faces, weights=weights * logs, minlength=face_count)
-        right = (np.bincount(views, weights=weights * logs, minlength=view_count)
-                 - scaled @ face_sums)
+        face_sums = np.column_stack([np.bincount(faces, weights=weights * logs[:, c],
+                                                 minlength=face_count) for c in range(3)])
+        right = np.column_stack([np.bincount(views, weights=weights * logs[:, c],
+                                             minlength=view_count) for c in range(3)]) \
+            - scaled @ face_sums
         log_gain = np.linalg.solve(system, right)
-        albedo = (face_sums - links.T @ log_gain) / per_face
-        residual = logs - albedo[faces] - log_gain[views]
+        albedo = (face_sums - links.T @ log_gain) / per_face[:, None]
+        residual = np.linalg.norm(logs - albedo[faces] - log_gain[views], axis=1) / np.sqrt(3)
         weights = 1.0 / (1.0 + (residual / settings.robust_scale) ** 2)
     return log_gain
 

@@ -21,7 +21,8 @@ from ..scan import Frame
 from ..settings import TexturingSettings
 from ..triangle_mesh import TriangleMesh
 from .atlas import TextureAtlas, build_atlas
-from .exposure import ExposureGains, ExposureSettings, compensated_images, view_gains
+from .exposure import (ExposureGains, ExposureSettings, compensated_images, reduced_rgb,
+                       view_gains)
 from .view_selection import SelectionSettings, ViewSelection, select_face_views
 from .views import RayBlocked, ViewSettings, read_rgb8_images
 
@@ -167,8 +168,9 @@ def _exposure_gains(mesh: TriangleMesh, photos: list[Frame], images: list[np.nda
     with one another, but much with the frames; and the sharpest frames (C_sampled) are
     not the scan's average exposure (they are the ones taken while standing still)."""
     chosen = scan_frames[::max(1, -(-len(scan_frames) // EXPOSURE_REFERENCES))]
-    return view_gains(mesh, photos, images, ExposureSettings(), chosen,
-                      read_rgb8_images(chosen) if chosen else [])
+    settings = ExposureSettings()
+    return view_gains(mesh, photos, images, settings, chosen,
+                      [reduced_rgb(frame, settings.focal_px) for frame in chosen])
 
 
 def _mean_colour_report(before: dict, after: dict, layout: Layout | None) -> dict:
