@@ -166,10 +166,11 @@ def run_exposure(args: argparse.Namespace) -> int:
             one = scores[False, method, True]
             compensated, raw = scores[True, method, True], scores[True, method, False]
             loss = one - compensated
+            verdict = "meets" if loss <= EXPOSURE_LOSS_TARGET_DB else "MISSES"
             print(f"{room} {method}: walls {one:5.2f} dB with one exposure "
                   f"({scores[False, method, False]:5.2f} without compensation); phone "
                   f"exposure {compensated:5.2f} dB compensated, {raw:5.2f} dB without: loss "
                   f"{loss:+.2f} dB (without compensation {one - raw:+.2f} dB); target <= "
-                  f"{EXPOSURE_LOSS_TARGET_DB} dB ({'meets' if loss <= EXPOSURE_LOSS_TARGET_DB else 'MISSES'})",
+                  f"{EXPOSURE_LOSS_TARGET_DB} dB ({verdict})",
                   flush=True)
     return 0

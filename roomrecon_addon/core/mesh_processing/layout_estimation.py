@@ -27,6 +27,8 @@ from .surface_fit import BIN_M, INLIER_BAND_M, MeshFaces, weighted_line
 optimize = lazy_module("scipy.optimize", "scipy")
 
 ESTIMATED_SOURCE = "estimated from the scan"
+#: What a user can do when no layout can be estimated.
+GIVE_A_LAYOUT = "give a layout file: batch/run.py --layout FILE, or the Layout file in Import"
 #: A face this close to vertical (or horizontal) counts as a wall (or floor, ceiling) face.
 VERTICAL_NZ = 0.3
 HORIZONTAL_NZ = np.cos(np.radians(20.0))
@@ -106,13 +108,13 @@ def estimate_layout(mesh: TriangleMesh, camera_positions: np.ndarray,
     cameras = np.asarray(camera_positions, dtype=float).reshape(-1, 3)
     floor, ceiling = estimate_heights(faces, cameras, source)
     candidates = wall_candidates(faces, floor, ceiling, settings)
-    if len(candidates) < 2:
+    if len(candidates) < 3:
         raise RoomReconError(f"{source}: found {len(candidates)} wall(s) in the scan; a "
-                             "layout needs at least 3 (give one with --layout)")
+                             f"layout needs at least 3 ({GIVE_A_LAYOUT})")
     corners, closed = room_outline(candidates, cameras[:, :2], settings)
     if len(corners) < (3 if closed else 4):
         raise RoomReconError(f"{source}: the walls found in the scan do not bound a room "
-                             "(give a layout with --layout)")
+                             f"({GIVE_A_LAYOUT})")
     walls = [Wall(corners[i].copy(), corners[(i + 1) % len(corners)].copy(), floor, ceiling)
              for i in range(len(corners) if closed else len(corners) - 1)]
     layout = Layout(walls, floor, ceiling, source=ESTIMATED_SOURCE)

@@ -27,8 +27,8 @@ class Step:
 PIPELINE = (
     Step("import", "Import", "import", ("import",), (), ("scan",), ("import_scan",)),
     Step("mesh", "Mesh Processing", "mesh",
-         ("fusion", "layout_estimation", "layout_fitting", "layout_parsing", "loop_check", "form_floor_ceiling",
-          "mesh_processing"),
+         ("fusion", "layout_estimation", "layout_fitting", "layout_parsing", "loop_check",
+          "form_floor_ceiling", "mesh_processing"),
          ("scan",), ("mesh", "layout", "combined", "obstacles"), ("process_mesh",)),
     Step("capture", "Capture Plan", "capture", ("blur", "capture_plan"),
          ("scan", "layout", "obstacles"), ("acquisition",), ("plan_capture",)),

@@ -24,7 +24,7 @@ from ..pipeline.parallel import parallel_map
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh
 from .image_sampling import sample_bilinear
-from .views import Candidates, ViewSettings, _depth_consistent
+from .views import Candidates, ViewSettings, depth_consistent
 
 cv2 = lazy_module("cv2", "opencv-python-headless")
 sparse = lazy_module("scipy.sparse", "scipy")
@@ -138,7 +138,7 @@ def surface_colours(points: np.ndarray, normals: np.ndarray, frames: list[Frame]
                   & (pixels[:, 0] <= k.width - 1) & (pixels[:, 1] <= k.height - 1))
         chosen = np.nonzero(inside)[0]
         if len(chosen) and frame.depth is not None:
-            chosen = chosen[_depth_consistent(frame, points[chosen], ViewSettings())]
+            chosen = chosen[depth_consistent(frame, points[chosen], ViewSettings())]
         reduction = k.width / image.shape[1]  # the image may be decoded reduced
         scale = min(1.0, settings.focal_px * reduction / k.fx)
         small = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
@@ -171,12 +171,10 @@ def estimate_gains(candidates: Candidates, view_count: int,
     joint, total, anchor = candidates, view_count, np.arange(view_count)
     if references is not None and len(references.faces):
         total = view_count + int(references.views.max()) + 1
-        joint = Candidates(*(np.concatenate([getattr(candidates, name), getattr(shifted, name)])
-                             for name in ("faces", "views", "quality", "colours")
-                             for shifted in [Candidates(references.faces,
-                                                        references.views + view_count,
-                                                        references.quality,
-                                                        references.colours)]))
+        joint = Candidates(np.concatenate([candidates.faces, references.faces]),
+                           np.concatenate([candidates.views, references.views + view_count]),
+                           np.concatenate([candidates.quality, references.quality]),
+                           np.concatenate([candidates.colours, references.colours]))
         anchor = np.arange(view_count, total)
     log_gains, shared_faces = _log_gains(joint, total, settings)
     linked = shared_faces > 0

@@ -175,7 +175,7 @@ def _frame_candidates(mesh, corners, centroids, normals, frame: Frame, index: in
     if len(faces) and blocked is not None:
         faces = faces[_unoccluded(mesh, faces, frame, blocked, settings)]
     if len(faces) and frame.depth is not None:
-        faces = faces[_depth_consistent(frame, centroids[faces], settings)]
+        faces = faces[depth_consistent(frame, centroids[faces], settings)]
     samples = np.einsum("sk,fkd->fsd", _SAMPLES, pixels[faces])
     colours = _sample(image, samples).mean(axis=1) * _unit_scale(image)
     area = 0.5 * np.abs(np.cross(pixels[faces, 1] - pixels[faces, 0],
@@ -211,7 +211,7 @@ def _unoccluded(mesh: TriangleMesh, faces: np.ndarray, frame: Frame, blocked: Ra
                                                                 offset)
 
 
-def _depth_consistent(frame: Frame, centroids: np.ndarray, settings: ViewSettings) -> np.ndarray:
+def depth_consistent(frame: Frame, centroids: np.ndarray, settings: ViewSettings) -> np.ndarray:
     """Faces the depth map agrees with (or where it has no depth): nothing stands in front of
     them, which catches what the mesh lacks (a thin table top between the camera and a
     wall), and the depth does not lie well beyond them, so the room seen through a doorway,
