@@ -20,7 +20,7 @@ from roomrecon_addon.core.mesh_processing.process import (MeshProcessingSettings
 from roomrecon_addon.core.simulation.room import load_room
 from roomrecon_addon.core.pipeline.timing import StepClock
 from roomrecon_addon.core.triangle_mesh import (TriangleMesh, boundary_edge_count,
-                                                euler_characteristic)
+                                                canonical_order, euler_characteristic)
 
 bpy = pytest.importorskip("bpy")
 from roomrecon_addon.blender.mesh_processing import mathutils_cdt  # noqa: E402
@@ -180,6 +180,30 @@ def test_filtering_the_fused_sample_room_removes_planes_and_keeps_furniture(smal
     keep = filter_mesh(original, scan.layout, check_loop(scan.layout)).keep
     assert (~keep[on_planes]).mean() >= 0.99
     assert keep[furniture].mean() >= 0.95
+
+
+def test_canonical_order_lists_a_reordered_mesh_the_same_way(small_sample_fused):
+    _, original = small_sample_fused
+    rng = np.random.default_rng(3)
+    renumber = rng.permutation(len(original.vertices))
+    faces = np.argsort(renumber)[original.faces][rng.permutation(original.face_count)]
+    turns = rng.integers(0, 3, len(faces))
+    faces = faces[np.arange(len(faces))[:, None], (turns[:, None] + np.arange(3)) % 3]
+    shuffled = canonical_order(TriangleMesh(original.vertices[renumber], faces))
+    canonical = canonical_order(original)
+    assert np.array_equal(shuffled.vertices, canonical.vertices)
+    assert np.array_equal(shuffled.faces, canonical.faces)
+    normals = canonical.face_normals()
+    assert np.allclose(np.sort(normals, axis=0), np.sort(original.face_normals(), axis=0))
+
+
+def test_fusing_the_same_scan_twice_gives_the_same_mesh(small_sample_fused):
+    from roomrecon_addon.core.mesh_processing.fusion import fused_mesh
+
+    scan, original = small_sample_fused
+    again = fused_mesh(scan.frames)
+    assert np.array_equal(again.vertices, original.vertices)
+    assert np.array_equal(again.faces, original.faces)
 
 
 def test_fused_sample_room_agrees_with_its_layout(small_sample_fused):

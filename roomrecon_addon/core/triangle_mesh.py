@@ -55,6 +55,25 @@ def concatenate(meshes: list[TriangleMesh]) -> TriangleMesh:
     return TriangleMesh(vertices, faces, labels)
 
 
+def canonical_order(mesh: TriangleMesh) -> TriangleMesh:
+    """The same surface with its vertices sorted by position and its faces sorted, each
+    starting at its smallest vertex (winding kept); exact duplicate vertices are merged.
+
+    Multithreaded builders (Open3D's voxel hash map) list one surface in a different order on
+    each run, and order-dependent steps after them (quadric decimation) then give different
+    meshes; in canonical order they give the same one every time."""
+    vertices, inverse = np.unique(mesh.vertices, axis=0, return_inverse=True)
+    faces = inverse.reshape(-1)[mesh.faces]
+    keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & \
+        (faces[:, 2] != faces[:, 0])
+    faces = faces[keep]
+    first = np.argmin(faces, axis=1)
+    faces = faces[np.arange(len(faces))[:, None], (first[:, None] + np.arange(3)) % 3]
+    order = np.lexsort(faces.T[::-1])
+    labels = None if mesh.labels is None else mesh.labels[keep][order]
+    return TriangleMesh(vertices, faces[order], labels)
+
+
 def weld(mesh: TriangleMesh, tolerance: float = 1e-6) -> TriangleMesh:
     """Merge vertices closer than `tolerance` into one (the first of each group)."""
     from scipy.sparse import coo_matrix

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import MissingDependencyError, RoomReconError
 from ..scan import Frame
-from ..triangle_mesh import TriangleMesh
+from ..triangle_mesh import TriangleMesh, canonical_order
 
 
 @dataclass(frozen=True)
@@ -39,7 +39,8 @@ def _open3d():
 
 def fuse_depth(frames: list[Frame], settings: FusionSettings = FusionSettings(),
                progress: Callable[[float, str], None] = lambda f, t: None) -> TriangleMesh:
-    """Integrate every frame's depth at its pose and extract the zero-level surface."""
+    """Integrate every frame's depth at its pose and extract the zero-level surface, in
+    canonical order (the voxel hash map's order differs from run to run)."""
     o3d = _open3d()
     with_depth = [f for f in frames if f.depth is not None]
     if not with_depth:
@@ -61,8 +62,8 @@ def fuse_depth(frames: list[Frame], settings: FusionSettings = FusionSettings(),
         grid.integrate(blocks, depth, intrinsic, extrinsic, 1.0, settings.depth_max,
                        settings.truncation_voxels)
     mesh = grid.extract_triangle_mesh().to_legacy()
-    return TriangleMesh(np.asarray(mesh.vertices, dtype=np.float64),
-                        np.asarray(mesh.triangles, dtype=np.int64))
+    return canonical_order(TriangleMesh(np.asarray(mesh.vertices, dtype=np.float64),
+                                        np.asarray(mesh.triangles, dtype=np.int64)))
 
 
 def simplify(mesh: TriangleMesh, ratio: float) -> TriangleMesh:
