@@ -148,3 +148,35 @@ def test_a_textured_wall_rendered_from_its_photo_pose_gives_the_photo_back(tmp_p
     assert psnr(view.image, photo, seen) > 35.0
     np.testing.assert_allclose(view.depth[seen], 1.6, atol=1e-4)
     assert np.all(view.faces[~seen] == -1)
+
+
+@pytest.mark.parametrize("rectified", [True, False])
+def test_an_oblique_photo_textures_large_flat_faces_without_perspective_error(tmp_path,
+                                                                            rectified):
+    """A photo 50 degrees off a wall made of two 2 m triangles: texture coordinates run
+    linearly across a face, so a crop of the perspective photo puts its middle centimetres
+    off; the rectified patch (texels on the plane) reproduces the wall. seamlesstex's shifts
+    keep the crop, which shows what rectification is for."""
+    from roomrecon_addon.core.evaluation.metrics import psnr
+    from roomrecon_addon.core.texturing.atlas import build_atlas
+    from roomrecon_addon.core.texturing.plane_lookup import plane_image
+
+    mesh = wall(cells=1)
+    target = np.array([0.0, 1.0, 1.0])
+    turn = np.radians(50)
+    pose = looking_at(target + 2.0 * np.array([np.cos(turn), np.sin(turn), 0.0]), target)
+    photograph(tmp_path / "photo.png", pose)
+    camera = Frame("photo", tmp_path / "photo.png", K, pose, 0.0)
+    shifts = None if rectified else np.zeros((mesh.face_count, 2))
+    atlas = build_atlas(mesh, np.ones(mesh.face_count, int), [camera], [read_rgb8(camera)],
+                        shifts)
+    assert (atlas.patches[0].warp is not None) == rectified
+    image, seen = plane_image(PLANE, mesh, atlas, np.arange(mesh.face_count), 100)
+    truth = pattern(PLANE.pixel_grid(100))
+    in_view = seen & (project_points(camera, PLANE.pixel_grid(100))[1] > 0)
+    pixels = project_points(camera, PLANE.pixel_grid(100))[0]
+    in_view &= (pixels[..., 0] > 2) & (pixels[..., 0] < K.width - 3) & \
+        (pixels[..., 1] > 2) & (pixels[..., 1] < K.height - 3)
+    assert in_view.mean() > 0.3
+    score = psnr(image, truth, in_view)
+    assert score > 30.0 if rectified else score < 25.0, score

@@ -1,6 +1,13 @@
 """Texture patches and atlases: each connected group of faces that chose the same view
-becomes one patch cut from that view's image, packed with padding into power-of-two atlases.
+becomes one patch taken from that view's image, packed with padding into power-of-two atlases.
 Faces no view sees stay untextured (marked for inpainting later).
+
+A flat patch (a piece of a wall, the floor or the ceiling) is rectified: its texels lie on a
+regular grid on its plane, filled through the homography the plane induces in the view.
+Texture coordinates are interpolated linearly across a face, which is exact on such a grid;
+a crop of the photo itself is a perspective image, and a face seen obliquely would be
+textured up to a few pixels off inside (on a 20 cm face 40 degrees off its photo's axis, as
+much as a seam's worth of detail). Curved patches (furniture) are cropped from the view.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ from ..triangle_mesh import TriangleMesh, face_adjacency
 from .mrf import NONE
 from .views import unit_float
 
+cv2 = lazy_module("cv2", "opencv-python-headless")
 sparse = lazy_module("scipy.sparse", "scipy")
 csgraph = lazy_module("scipy.sparse.csgraph", "scipy")
 
@@ -27,17 +35,26 @@ MAX_ATLAS = 8192
 #: into further atlases. 4096 is what phones and VR headsets take comfortably, and an 8192
 #: float atlas (800 MB) made seam leveling ten times slower.
 PREFERRED_ATLAS = 4096
+#: A patch is flat (and rectified) when its face normals lie within this angle of their mean
+#: and its corners within this distance of their plane.
+FLAT_ANGLE_DEG = 0.5
+FLAT_DISTANCE_M = 0.001
+#: A rectified patch's long side may be at most this many times its crop's in the view: a
+#: face seen very obliquely would otherwise ask for texels its view does not have.
+RECTIFIED_GROWTH = 3.0
 
 
 @dataclass
 class Patch:
-    """Faces textured from one view, and the image window they use."""
+    """Faces textured from one view, and the image window they use (for a rectified patch,
+    its texel grid, with the homography from texels to the view's pixels)."""
 
     label: int
     faces: np.ndarray
     window: tuple[int, int, int, int]
     atlas: int = 0
     offset: tuple[int, int] = (0, 0)
+    warp: np.ndarray | None = None
 
     @property
     def size(self) -> tuple[int, int]:
@@ -83,6 +100,57 @@ def _window(pixels: np.ndarray, frame: Frame) -> tuple[int, int, int, int]:
     return x0, y0, x1, y1
 
 
+def _rectified(mesh: TriangleMesh, faces: np.ndarray, frame: Frame, pixels: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, tuple[int, int, int, int]] | None:
+    """A flat patch's texel grid: its corners' texel coordinates (n, 3, 2), the homography
+    from texels to the view's pixels and the grid's window; None when the patch is not flat.
+    The grid's spacing is the view's resolution at the patch's median depth (capped by
+    RECTIFIED_GROWTH); rows run down the plane's up axis, as an image's do."""
+    normals = mesh.face_normals()[faces]
+    normal = normals.sum(axis=0)
+    normal /= max(np.linalg.norm(normal), 1e-12)
+    points = mesh.vertices[mesh.faces[faces]].reshape(-1, 3)
+    origin = points.mean(axis=0)
+    if np.any(normals @ normal < np.cos(np.radians(FLAT_ANGLE_DEG))) or \
+            np.abs((points - origin) @ normal).max() > FLAT_DISTANCE_M:
+        return None
+    right = np.cross([0.0, 0.0, 1.0], normal)
+    if np.linalg.norm(right) < 1e-6:
+        right = np.array([1.0, 0.0, 0.0]) - normal * normal[0]
+    right /= np.linalg.norm(right)
+    up = np.cross(normal, right)
+    s, t = (points - origin) @ right, (points - origin) @ up
+    depth = project_points(frame, points)[1]
+    density = float(np.median(frame.intrinsics.fx / np.maximum(depth, 1e-3)))
+    crop = max(np.ptp(pixels[..., 0]), np.ptp(pixels[..., 1]), 1.0)
+    density = min(density, RECTIFIED_GROWTH * crop / max(np.ptp(s), np.ptp(t), 1e-6))
+    u = (s - s.min()) * density + PADDING_PX
+    v = (t.max() - t) * density + PADDING_PX
+    window = (0, 0, int(np.ceil(u.max())) + 1 + PADDING_PX,
+              int(np.ceil(v.max())) + 1 + PADDING_PX)
+    # Texel (u, v, 1) -> world point -> view pixel (homogeneous).
+    texel_to_world = np.column_stack([right / density, -up / density,
+                                      origin + right * (s.min() - PADDING_PX / density)
+                                      + up * (t.max() + PADDING_PX / density)])
+    turn, centre = frame.camera_to_world[:3, :3], frame.camera_to_world[:3, 3]
+    k = frame.intrinsics
+    camera_matrix = np.array([[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]])
+    warp = camera_matrix @ np.column_stack([turn.T @ texel_to_world[:, :2],
+                                            turn.T @ (texel_to_world[:, 2] - centre)])
+    return np.stack([u, v], axis=-1).reshape(-1, 3, 2), warp, window
+
+
+def _patch_image(patch: Patch, image: np.ndarray) -> np.ndarray:
+    """A patch's texels as 0..1 floats: its crop of the view's image, or for a rectified
+    patch the image warped onto its texel grid (bilinear)."""
+    x0, y0, x1, y1 = patch.window
+    if patch.warp is None:
+        return unit_float(image[y0:y1, x0:x1])
+    return unit_float(cv2.warpPerspective(image, patch.warp, (x1 - x0, y1 - y0),
+                                           flags=cv2.INTER_CUBIC | cv2.WARP_INVERSE_MAP,
+                                           borderMode=cv2.BORDER_REPLICATE))
+
+
 def pack(patches: list[Patch], max_size: int = MAX_ATLAS) -> list[int]:
     """Shelf-pack the patches (tallest first) into one or more square atlases of one size;
     returns the size of each atlas needed."""
@@ -117,7 +185,7 @@ def build_atlas(mesh: TriangleMesh, labels: np.ndarray, frames: list[Frame],
 
     `images[i]` is frame i's RGB image, 8-bit or 0..1 float (None for frames no face chose);
     `shifts` (F, 2) moves each face's projection in its view by that many pixels (seamlesstex's
-    chart alignment).
+    chart alignment); with shifts, patches are cropped, not rectified.
     """
     pixels = np.zeros((mesh.face_count, 3, 2))
     textured = np.nonzero(labels != NONE)[0]
@@ -131,8 +199,15 @@ def build_atlas(mesh: TriangleMesh, labels: np.ndarray, frames: list[Frame],
             faces = textured[labels[textured] == label]
             k = frames[label - 1].intrinsics
             pixels[faces] = np.clip(pixels[faces], 0.0, [k.width - 1.0, k.height - 1.0])
-    patches = [Patch(label, faces, _window(pixels[faces], frames[label - 1]))
-               for label, faces in texture_patches(mesh, labels)]
+    patches = []
+    for label, faces in texture_patches(mesh, labels):
+        frame = frames[label - 1]
+        grid = None if shifts is not None else _rectified(mesh, faces, frame, pixels[faces])
+        if grid is None:
+            patches.append(Patch(label, faces, _window(pixels[faces], frame)))
+        else:
+            pixels[faces] = grid[0]
+            patches.append(Patch(label, faces, grid[2], warp=grid[1]))
     sizes = pack(patches) if patches else []
     atlases = [np.zeros((size, size, 3), np.float32) for size in sizes]
     face_atlas = np.full(mesh.face_count, -1)
@@ -141,8 +216,8 @@ def build_atlas(mesh: TriangleMesh, labels: np.ndarray, frames: list[Frame],
         x0, y0, x1, y1 = patch.window
         ox, oy = patch.offset
         side = sizes[patch.atlas]
-        atlases[patch.atlas][oy:oy + y1 - y0, ox:ox + x1 - x0] = unit_float(
-            images[patch.label - 1][y0:y1, x0:x1])
+        atlases[patch.atlas][oy:oy + y1 - y0, ox:ox + x1 - x0] = _patch_image(
+            patch, images[patch.label - 1])
         uvs[patch.faces, :, 0] = (pixels[patch.faces, :, 0] - x0 + ox + 0.5) / side
         uvs[patch.faces, :, 1] = 1.0 - (pixels[patch.faces, :, 1] - y0 + oy + 0.5) / side
         face_atlas[patch.faces] = patch.atlas

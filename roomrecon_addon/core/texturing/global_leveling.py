@@ -18,6 +18,9 @@ sparse_linalg = lazy_module("scipy.sparse.linalg", "scipy")
 SMOOTHNESS = 0.1
 #: Tikhonov weight that fixes the free constant of each group of patches (tiny next to the rest).
 _REGULARISER = 1e-8
+#: Colour difference (0..1) beyond which a seam sample is more likely a registration error
+#: than an exposure difference (see _agreement).
+SEAM_OUTLIER_SCALE = 0.05
 #: Most seam samples per edge for the global colours.
 _MAX_EDGE_SAMPLES = 32
 #: The global correction of a large patch is evaluated on a grid this many texels apart.
@@ -82,6 +85,7 @@ def _seam_constraints(seams: Seams, unknown: np.ndarray, images: list[np.ndarray
         b.append(unknown[seams.face[other[edges]], corner[other[edges]]])
         weight.append(closeness)
     a, b, weight = np.concatenate(a), np.concatenate(b), np.concatenate(weight)
+    weight = weight * np.tile(_agreement(difference), 2)
     difference = np.concatenate([difference, difference]) * np.where(a < b, 1.0, -1.0)[:, None]
     span = int(unknown.max()) + 1
     keys, group = np.unique(np.minimum(a, b) * span + np.maximum(a, b), return_inverse=True)
@@ -89,6 +93,14 @@ def _seam_constraints(seams: Seams, unknown: np.ndarray, images: list[np.ndarray
     jump = np.column_stack([np.bincount(group, weights=weight * difference[:, c],
                                         minlength=len(keys)) for c in range(3)])
     return keys // span, keys % span, jump / total[:, None]
+
+
+def _agreement(difference: np.ndarray) -> np.ndarray:
+    """Cauchy weights (N,) of seam samples by their colour difference (N, 3): where the two
+    sides show different things (a few millimetres of registration error at a picture's
+    edge), the sample says nothing about exposure and would smear a blob of correction
+    over the patch. A seam whose samples all differ alike keeps its mean jump."""
+    return 1.0 / (1.0 + (np.abs(difference).max(axis=1) / SEAM_OUTLIER_SCALE) ** 2)
 
 
 def _patch_edges(corner_unknowns: np.ndarray) -> np.ndarray:
