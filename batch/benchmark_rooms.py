@@ -44,10 +44,11 @@ def cached_room_scan(room: str, phone_exposure: bool = False) -> Path:
     return folder
 
 
-def texturing_inputs(scan_dir: Path):
-    """M_combined, C_sampled and C_recaptured (default placement and pose noise, cached in
-    .cache/) of a simulated scan: the pipeline's import, mesh and capture steps, then the
-    photos a user takes along the plan."""
+def texturing_inputs(scan_dir: Path, recapture_settings=None, photos_suffix: str = ""):
+    """M_combined, C_sampled and C_recaptured (default placement and pose noise, or
+    `recapture_settings`; cached in .cache/ beside the scan, the folder name ending in
+    `photos_suffix`) of a simulated scan: the pipeline's import, mesh and capture steps,
+    then the photos a user takes along the plan."""
     import bpy
 
     from roomrecon_addon.blender.pipeline import PipelineState, RunOptions, run_steps
@@ -60,26 +61,28 @@ def texturing_inputs(scan_dir: Path):
     empty_scene(bpy)
     state = run_steps(["import", "mesh", "capture"], bpy.context.scene, PipelineState(),
                       Settings(), StepClock(), RunOptions(scan_dir))
-    photos = recaptured_folder(scan_dir)
-    if not _current_recapture(photos):
+    from roomrecon_addon.core.simulation.capture import RecaptureSettings
+
+    settings = recapture_settings or RecaptureSettings()
+    photos = recaptured_folder(scan_dir, photos_suffix)
+    if not _current_recapture(photos, settings):
         with tempfile.TemporaryDirectory() as folder:
             write_plan(state.acquisition.plan, Path(folder) / "capture_plan.json")
-            recapture(scan_dir, Path(folder) / "capture_plan.json", photos, overwrite=True)
+            recapture(scan_dir, Path(folder) / "capture_plan.json", photos, settings=settings,
+                      overwrite=True)
     return state.scan, state.combined, state.acquisition.sampled, load_scan(photos).frames
 
 
-def _current_recapture(photos: Path) -> bool:
-    """Whether a cached C_recaptured exists and was taken with today's default settings
-    (a cache from older settings, say PNG photos, is taken again)."""
+def _current_recapture(photos: Path, settings) -> bool:
+    """Whether a cached C_recaptured exists and was taken with these settings (a cache from
+    older settings, say PNG photos, is taken again)."""
     from dataclasses import asdict
-
-    from roomrecon_addon.core.simulation.capture import RecaptureSettings
 
     truth = photos / "gt" / "recaptured.json"
     return (photos / "scan.json").is_file() and truth.is_file() and \
-        json.loads(truth.read_text()).get("settings") == asdict(RecaptureSettings())
+        json.loads(truth.read_text()).get("settings") == asdict(settings)
 
 
-def recaptured_folder(scan_dir: Path) -> Path:
+def recaptured_folder(scan_dir: Path, suffix: str = "") -> Path:
     """Where texturing_inputs caches a simulated scan's C_recaptured photos."""
-    return scan_dir.parent / f"{scan_dir.name}-recaptured"
+    return scan_dir.parent / f"{scan_dir.name}-recaptured{suffix}"

@@ -5,7 +5,8 @@
     python batch/run.py --scans DIR DIR ... --out DIR [--jobs N] [same options]
     blender -b -P batch/run.py -- --scan DIR --out DIR
 
-Writes OUT/report.json. The scan folder is only read. Exit code 0 on success, 2 on bad
+Writes OUT/report.json (and refined_transforms.json: the texture photos' refined poses, in
+nerfstudio's format). The scan folder is only read. Exit code 0 on success, 2 on bad
 input (a one-line error naming the file), 1 on an unexpected failure.
 """
 
@@ -109,7 +110,9 @@ def run(args: argparse.Namespace) -> dict:
     from roomrecon_addon.blender.pipeline import PipelineState, RunOptions, run_steps
     from roomrecon_addon.core.capture_plan.plan import write_plan
     from roomrecon_addon.core.formats.layout_file import write_layout_file
+    from roomrecon_addon.core.capture_plan.photo_assignment import uncovered_lines
     from roomrecon_addon.core.settings import load_settings
+    from roomrecon_addon.core.texturing.texture_sources import source_lines
     from roomrecon_addon.core.pipeline.timing import StepClock
 
     if args.out.resolve() == args.scan.resolve() or args.scan.resolve() in args.out.resolve().parents:
@@ -140,6 +143,15 @@ def run(args: argparse.Namespace) -> dict:
     for warning in state.exported.warnings if state.exported else []:
         print(f"warning: {warning}", flush=True)
     report = state.report
+    if state.acquisition is not None and args.recaptured:
+        for line in uncovered_lines(state.acquisition.coverage):
+            print(f"capture plan: {line}", flush=True)
+    if state.textured is not None:
+        for line in source_lines(state.textured.sources):
+            print(f"texture sources: {line}", flush=True)
+        write_json_atomically(args.out / "refined_transforms.json",
+                              state.textured.registration())
+        outputs["refined_transforms"] = str(args.out / "refined_transforms.json")
     if state.exported and (state.scan.root / "gt" / "planes").is_dir():
         report["metrics"] = ground_truth_metrics(state.scan.root, args.out)
     report["counts"] = {"frames": len(state.scan.frames),

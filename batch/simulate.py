@@ -2,6 +2,7 @@
 
     python batch/simulate.py generate --room sample --out DIR [--seed N] [--frames N]
     python batch/simulate.py recapture --scan DIR --plan capture_plan.json [--out DIR]
+        [--off-plan METRES DEGREES]
     blender -b -P batch/simulate.py -- generate --room lshape --out DIR
 
 --room takes a built-in room (sample, lshape, open) or a room JSON file (see
@@ -45,6 +46,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     recapture.add_argument("--plan", required=True, type=Path, help="capture_plan.json")
     recapture.add_argument("--out", type=Path, help="default: SCAN_recaptured beside the scan")
     recapture.add_argument("--seed", type=int, default=0)
+    recapture.add_argument("--off-plan", nargs=2, type=float, metavar=("METRES", "DEGREES"),
+                           help="take each photo this far sideways from its planned spot, "
+                                "turned this much back towards it (as a user on another "
+                                "app's plan)")
     recapture.add_argument("--overwrite", action="store_true")
     return parser.parse_args(argv)
 
@@ -70,7 +75,8 @@ def main(argv: list[str]) -> int:
 
     from roomrecon_addon.blender.simulated_scan import generate_scan, recapture
     from roomrecon_addon.core.errors import RoomReconError
-    from roomrecon_addon.core.simulation.capture import PHONE_EXPOSURE, CaptureSettings
+    from roomrecon_addon.core.simulation.capture import (PHONE_EXPOSURE, CaptureSettings,
+                                                         RecaptureSettings)
 
     empty_scene(bpy)
     try:
@@ -85,8 +91,11 @@ def main(argv: list[str]) -> int:
             out = generate_scan(args.room, args.out, args.seed, CaptureSettings(**overrides),
                                 args.pixels_per_metre, args.overwrite, progress_printer())
         else:
-            out = recapture(args.scan, args.plan, args.out, args.seed, overwrite=args.overwrite,
-                            progress=progress_printer())
+            settings = RecaptureSettings(off_plan_m=args.off_plan[0],
+                                         off_plan_deg=args.off_plan[1]) \
+                if args.off_plan else None
+            out = recapture(args.scan, args.plan, args.out, args.seed, settings,
+                            overwrite=args.overwrite, progress=progress_printer())
     except (RoomReconError, OSError) as error:
         print(f"error: {error}", file=sys.stderr, flush=True)
         return 2

@@ -20,8 +20,11 @@ SPEEDUP_TARGET = 2.5
 POSE_TARGET_MM, POSE_TARGET_DEG = 3.0, 0.05
 
 
-def wall_psnr(scan, result) -> float:
-    """Mean PSNR of the textured walls against gt/planes (atlas lookup, hidden parts masked)."""
+def wall_psnr(scan, result, photos_only: bool = False, pooled: bool = False) -> float:
+    """Mean PSNR of the textured walls against gt/planes (atlas lookup, hidden parts masked);
+    with `photos_only`, of the faces textured from the photos alone (not the scan frames
+    that fill their gaps); `pooled`, the PSNR of all walls' pixels together (a plain wall
+    reproduced at 55 dB does not then outweigh a patterned one at 30 dB)."""
     import cv2
     import numpy as np
 
@@ -31,12 +34,23 @@ def wall_psnr(scan, result) -> float:
 
     scores = []
     for index, frame in enumerate(layout_plane_frames(scan.layout)[:len(scan.layout.walls)]):
-        faces = np.nonzero(result.mesh.labels == index)[0]
+        on_wall = result.mesh.labels == index
+        if photos_only and result.photo_count is not None:
+            on_wall &= (result.selection.labels > 0) & \
+                (result.selection.labels <= result.photo_count)
+        faces = np.nonzero(on_wall)[0]
         image, seen = plane_image(frame, result.mesh, result.atlas, faces)
         planes = scan.root / "gt" / "planes"
         truth = cv2.cvtColor(cv2.imread(str(planes / f"{frame.name}.png")), cv2.COLOR_BGR2RGB)
         hidden = cv2.imread(str(planes / f"{frame.name}_mask.png"), cv2.IMREAD_GRAYSCALE) > 0
-        scores.append(psnr(image, truth / 255.0, seen & ~hidden))
+        compared = seen & ~hidden
+        if pooled:
+            scores.append((np.sum((image[compared] - truth[compared] / 255.0) ** 2),
+                           3 * np.count_nonzero(compared)))
+        else:
+            scores.append(psnr(image, truth / 255.0, compared))
+    if pooled:
+        return float(10 * np.log10(sum(c for _, c in scores) / sum(e for e, _ in scores)))
     return statistics.mean(scores)
 
 
@@ -130,6 +144,53 @@ def print_pose_errors(scan_dir: Path, refined: list) -> None:
             print(f"    pose error of the {len(errors)} {name} photos: at most "
                   f"{metres * 1000:.2f} mm, {degrees:.3f} deg; target <= {POSE_TARGET_MM} "
                   f"mm, {POSE_TARGET_DEG} deg ({'meets' if met else 'MISSES'})", flush=True)
+
+
+#: Photos off the plan (issue 5/9): each this far sideways from its planned spot and turned
+#: this much back towards it; their walls may lose at most OFF_PLAN_LOSS_TARGET_DB.
+OFF_PLAN_M, OFF_PLAN_DEG, OFF_PLAN_LOSS_TARGET_DB = 1.5, 40.0, 1.0
+
+
+def run_off_plan(args: argparse.Namespace) -> int:
+    """ours-mvstex's walls from photos taken along the plan and from photos taken 1.5 m and
+    40 degrees off it (every photo a candidate, scan frames filling what they miss), with
+    how many photos textured and the share of the walls textured from photos."""
+    from benchmark_rooms import cached_room_scan
+
+    from roomrecon_addon.core.settings import TexturingSettings
+    from roomrecon_addon.core.simulation.capture import RecaptureSettings
+    from roomrecon_addon.core.texturing.pipeline import texture_mesh
+    from roomrecon_addon.core.texturing.views import open3d_ray_blocker
+
+    off_plan = RecaptureSettings(off_plan_m=OFF_PLAN_M, off_plan_deg=OFF_PLAN_DEG)
+    settings = TexturingSettings(method="ours-mvstex")
+    for room in args.rooms.split(","):
+        scores = {}
+        for name, recapture, suffix in (("on the plan", None, ""),
+                                        ("off the plan", off_plan, "-offplan")):
+            scan, combined, sampled, photos = texturing_inputs(cached_room_scan(room),
+                                                               recapture, suffix)
+            result = texture_mesh(combined, photos, settings, scan.layout,
+                                  open3d_ray_blocker(combined),
+                                  [scan.frames[i] for i in sampled], scan_frames=scan.frames)
+            summary = result.summary()
+            walls = [shares for plane, shares in summary["sources"].items()
+                     if plane.startswith("wall_")]
+            scores[name] = wall_psnr(scan, result, photos_only=True)
+            used = sum(entry["used"] for entry in summary["photo_usage"])
+            print(f"{room} {name}: walls {scores[name]:5.2f} dB where the photos texture "
+                  f"them (mean of walls; all walls' pixels pooled "
+                  f"{wall_psnr(scan, result, photos_only=True, pooled=True):5.2f} dB), "
+                  f"{wall_psnr(scan, result, pooled=True):5.2f} dB on all textured pixels; "
+                  f"{used} of {len(photos)} "
+                  f"photos used, walls {100 * statistics.mean(w['photo'] for w in walls):.1f}"
+                  f" % from photos, {100 * statistics.mean(w['scan'] for w in walls):.1f} % "
+                  f"from {len(summary['fill_frames'])} scan frames", flush=True)
+        loss = scores["on the plan"] - scores["off the plan"]
+        print(f"{room}: off-plan loss {loss:+.2f} dB where the photos texture; target <= "
+              f"{OFF_PLAN_LOSS_TARGET_DB} dB "
+              f"({'meets' if loss <= OFF_PLAN_LOSS_TARGET_DB else 'MISSES'})", flush=True)
+    return 0
 
 
 #: ours-mvstex's walls on a room scanned with a phone's auto-exposure may lose at most this

@@ -123,6 +123,12 @@ class RoomReconSceneProperties(ImportSettingsProperties, bpy.types.PropertyGroup
     mesh_status: bpy.props.StringProperty(name="Mesh Status")
     capture: bpy.props.PointerProperty(type=RoomReconCaptureSettings)
     capture_status: bpy.props.StringProperty(name="Capture Status")
+    capture_todo: bpy.props.StringProperty(
+        name="Still to Take", description="Per plane, the sub-planes no photo covers yet "
+                                          "(one line each)")
+    texture_sources: bpy.props.StringProperty(
+        name="Texture Sources", description="Per plane, the shares textured from photos, from "
+                                            "scan frames and left empty (one line each)")
     recaptured_path: bpy.props.StringProperty(name="Photos", subtype="DIR_PATH",
                                               description="Folder of photos taken along the plan")
     texturing: bpy.props.PointerProperty(type=RoomReconTexturingSettings)

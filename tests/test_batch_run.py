@@ -59,6 +59,14 @@ def test_real_scan_runs_end_to_end_and_writes_the_room_and_the_report(tmp_path):
     texturing = report["texturing"]
     assert texturing["method"] == "ours-mvstex" and texturing["views_used"] > 0
     assert 0.2 < texturing["textured_share"] <= 1.0
+    for name, shares in texturing["sources"].items():
+        assert shares["photo"] + shares["scan"] + shares["untextured"] == \
+            pytest.approx(1.0, abs=1e-3), name
+    assert texturing["sources"]["floor"]["scan"] > 0.3, "scan frames fill what photos miss"
+    assert len(texturing["photo_usage"]) == texturing["photos"]
+    registration = json.loads((out / "refined_transforms.json").read_text())
+    assert len(registration["frames"]) == texturing["photos"] + len(texturing["fill_frames"])
+    assert all(Path(entry["file_path"]).is_file() for entry in registration["frames"])
     room = summarize(out / "room.glb")
     assert room.mesh_count == 8 and len(room.images) == 8
     planes = {Path(path).stem for path in report["outputs"]["planes"].values()}

@@ -276,3 +276,42 @@ def test_bvh_line_of_sight_counts_obstacles_away_from_the_plane():
     camera, targets = np.array([3.0, 0, 1]), np.array([[0.0, y, 1] for y in (-1, 0, 1)])
     assert bvh_line_of_sight(wall_of_boxes(1.5))(camera, targets) == 1.0
     assert bvh_line_of_sight(wall_of_boxes(0.3))(camera, targets) == 0.0
+
+
+def test_photos_taken_off_the_plan_all_cover_their_sub_planes_and_gaps_are_listed(
+        small_sample_scan, tmp_path):
+    """Photos 1.5 m and 40 degrees off their planned spots (as a user on another app's plan
+    takes them) still cover the plan's sub-planes; the photos of one wall left out, its
+    sub-planes are the ones reported still to take."""
+    from roomrecon_addon.blender.simulated_scan import recapture
+    from roomrecon_addon.core.capture_plan.frame_sampling import frame_blurriness
+    from roomrecon_addon.core.capture_plan.photo_assignment import (assign_photos,
+                                                                    coverage_report,
+                                                                    uncovered_lines)
+    from roomrecon_addon.core.formats import load_scan
+    from roomrecon_addon.core.simulation.capture import RecaptureSettings
+
+    scan = load_scan(small_sample_scan)
+    plan = plan_capture(scan.layout, scan.k_average())
+    write_plan(plan, tmp_path / "capture_plan.json")
+    photos = load_scan(recapture(small_sample_scan, tmp_path / "capture_plan.json",
+                                 tmp_path / "photos",
+                                 settings=RecaptureSettings(width=240, height=320,
+                                                            off_plan_m=1.5, off_plan_deg=40),
+                                 pixels_per_metre=50)).frames
+    walls = [s for s in plan.subplanes if s.plane.startswith("wall_")]
+    for photo, subplane in zip(photos, plan.subplanes):
+        if subplane.plane.startswith("wall_"):
+            assert np.linalg.norm(photo.camera_center - subplane.position) > 0.7
+    blur = [frame_blurriness(f) for f in photos]
+    assignments = assign_photos(plan, photos, blur)
+    wall_rows = [a for a in assignments if plan.subplanes[a.subplane].plane.startswith("wall_")]
+    assert len(wall_rows) == len(walls) and all(a.covering for a in wall_rows)
+    kept = [i for i, s in enumerate(plan.subplanes) if s.plane != "wall_01"]
+    partial = assign_photos(plan, [photos[i] for i in kept], [blur[i] for i in kept])
+    report = coverage_report(plan, partial, [photos[i] for i in kept])
+    missing = [i for i, s in enumerate(plan.subplanes) if s.plane == "wall_01"]
+    assert set(report["wall_01"]["uncovered"]) <= set(missing)
+    assert report["wall_01"]["uncovered"], "wall_01 has no photo of its own"
+    lines = uncovered_lines(report)
+    assert all(line.startswith("wall_01:") for line in lines), lines

@@ -401,3 +401,18 @@ def test_fuzzed_transforms_raise_only_scan_format_errors(fuzz_folder, document):
                 frame.load_depth()
     except ScanFormatError:
         pass
+
+
+def test_a_registration_document_reads_back_as_the_same_cameras(tmp_path):
+    from roomrecon_addon.core.formats.nerfstudio import registration_document
+
+    scan = make_scene(tmp_path / "source", shared_camera=False)
+    folder = tmp_path / "registration"
+    folder.mkdir()
+    write_transforms(folder, registration_document(scan.frames, ["photo"] * len(scan.frames)))
+    again = load_scan(folder)
+    assert [f.image_path.resolve() for f in again.frames] == \
+        [f.image_path.resolve() for f in scan.frames]
+    for before, after in zip(scan.frames, again.frames):
+        assert np.allclose(before.camera_to_world, after.camera_to_world)
+        assert before.intrinsics == after.intrinsics

@@ -10,7 +10,7 @@ import pytest
 from roomrecon_addon.core.formats import load_scan
 from roomrecon_addon.core.texturing.mrf import NONE, energy, solve_lbp, refine_icm
 from roomrecon_addon.core.texturing.view_selection import select_face_views
-from roomrecon_addon.core.texturing.views import open3d_ray_blocker
+from roomrecon_addon.core.texturing.views import ViewSettings, open3d_ray_blocker, view_candidates
 
 bpy = pytest.importorskip("bpy")
 pytest.importorskip("open3d")
@@ -137,3 +137,53 @@ def test_mvstex_from_the_scan_frames_keeps_each_planes_colour_and_invents_no_exp
         assert np.abs(np.subtract(colour["after"], colour["before"])).max() <= 3.0, name
     gains = np.array(list(summary["exposure"]["gains"].values()))
     assert np.abs(gains - 1.0).max() < 0.03, gains.round(3)
+
+
+def test_scan_frames_texture_what_the_photos_miss_and_photos_win_where_they_see(
+        small_sample_scan, processed, exact_photos):
+    """Photos of one wall only (a user who took few): the other walls, the floor and the
+    ceiling are textured from the scan frames wherever any frame sees them (report.json's
+    sources), every face a photo sees keeps a photo, and a wall textured from the scan
+    still resembles its truth."""
+    import cv2
+
+    from roomrecon_addon.core.evaluation.metrics import psnr
+    from roomrecon_addon.core.plane_frames import layout_plane_frames
+    from roomrecon_addon.core.settings import TexturingSettings
+    from roomrecon_addon.core.texturing.pipeline import texture_mesh
+    from roomrecon_addon.core.texturing.plane_lookup import plane_image
+
+    scan, result = processed
+    combined = result.combined
+    frames = layout_plane_frames(scan.layout)
+    looks_at_wall_0 = [p for p in exact_photos
+                       if np.dot(p.view_direction, -frames[0].normal) > 0.9]
+    assert looks_at_wall_0
+    blocked = open3d_ray_blocker(combined)
+    textured = texture_mesh(combined, looks_at_wall_0, TexturingSettings(pose_refinement="off"),
+                            scan.layout, blocked, scan.frames[::3], scan_frames=scan.frames)
+    summary = textured.summary()
+    sources = summary["sources"]
+    assert summary["photos"] == len(looks_at_wall_0) and summary["fill_frames"]
+    assert sources["wall_00"]["photo"] > 0.8, sources["wall_00"]
+    anywhere = view_candidates(combined, scan.frames, blocked, ViewSettings(max_angle_deg=75))
+    seen_by_scan = np.zeros(combined.face_count, bool)
+    seen_by_scan[anywhere.faces] = True
+    areas = combined.face_areas()
+    for label, name in enumerate(("wall_01", "wall_02", "wall_03", "floor", "ceiling"), 1):
+        part = combined.labels == label
+        seen_share = areas[part & seen_by_scan].sum() / areas[part].sum()
+        assert sources[name]["photo"] < 0.1, (name, sources[name])
+        assert sources[name]["scan"] >= seen_share - 0.03, (name, sources[name], seen_share)
+    assert all(entry["used"] for entry in summary["photo_usage"])
+    selection = textured.selection
+    photo_faces = np.unique(selection.candidates.faces[selection.candidates.views
+                                                       < len(looks_at_wall_0)])
+    assert np.all(selection.labels[photo_faces] - 1 < len(looks_at_wall_0))
+    planes = small_sample_scan / "gt" / "planes"
+    image, seen = plane_image(frames[2], combined, textured.atlas,
+                              np.nonzero(combined.labels == 2)[0], 100)
+    truth = cv2.cvtColor(cv2.imread(str(planes / f"{frames[2].name}.png")), cv2.COLOR_BGR2RGB)
+    hidden = cv2.imread(str(planes / f"{frames[2].name}_mask.png"), cv2.IMREAD_GRAYSCALE) > 0
+    assert (seen & ~hidden).mean() > 0.6
+    assert psnr(image, truth / 255.0, seen & ~hidden) >= 20.0

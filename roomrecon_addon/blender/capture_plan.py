@@ -180,9 +180,10 @@ def acquire_images(scan: Scan, settings: AcquisitionSettings, clock: StepClock,
                    obstacles: TriangleMesh | None = None, photos: Path | None = None,
                    progress: Callable[[float, str], None] = lambda f, t: None
                    ) -> AcquisitionResult:
-    """Blurriness and C_sampled, the capture plan, and C_recaptured: the user's photos
-    assigned to sub-planes, or else the nearest sharp scan frames. No bpy calls: the Texture
-    operator runs it in its worker, leaving the scene's guides alone."""
+    """Blurriness and C_sampled, the capture plan, and C_recaptured: every one of the user's
+    photos (the plan reports which sub-planes they cover), or else the sharp scan frame
+    nearest each sub-plane's planned camera. No bpy calls: the Texture operator runs it in
+    its worker, leaving the scene's guides alone."""
     with clock.step("blur"):
         blurriness = []
         for number, frame in enumerate(scan.frames):
@@ -196,12 +197,12 @@ def acquire_images(scan: Scan, settings: AcquisitionSettings, clock: StepClock,
         candidates = read_scan(photos, ImportSettings()).frames
         candidate_blur = [frame_blurriness(f) for f in candidates]
         assignments = assign_photos(plan, candidates, candidate_blur, settings.assignment())
-        source = str(photos)
+        chosen, source = list(range(len(candidates))), str(photos)
     else:
         candidates, candidate_blur = scan.frames, blurriness
         assignments = nearest_frames(plan, candidates, candidate_blur, settings.assignment())
+        chosen = sorted({a.frame for a in assignments if a.frame is not None})
         source = "scan frames"
-    chosen = sorted({a.frame for a in assignments if a.frame is not None})
     return AcquisitionResult(plan, blurriness, sampled, [candidates[i] for i in chosen],
                              [candidate_blur[i] for i in chosen], assignments,
                              coverage_report(plan, assignments, candidates), source)

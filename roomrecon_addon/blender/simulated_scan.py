@@ -21,6 +21,7 @@ from ..core.errors import RoomReconError, ScanFormatError
 from ..core.formats.depth import write_uint16_png
 from ..core.formats.jsondoc import load_json, malformed_as_format_error, require
 from ..core.formats.roomrecon_scan import write_document
+from ..core.layout_geometry import floor_outline
 from ..core.pipeline.lazy_import import lazy_module
 from ..core.pipeline.progress import Progress, no_progress
 from ..core.plane_frames import PIXELS_PER_METRE, layout_plane_frames
@@ -28,8 +29,8 @@ from ..core.scan import DepthSource, Frame, Intrinsics
 from ..core.simulation.appearance import PlaneAppearance, plane_appearance
 from ..core.simulation.capture import (JPEG_QUALITY, CaptureSettings, RecaptureSettings,
                                        apply_gain, auto_exposure, base_intrinsics, lidar_depth,
-                                       motion_blur, perturb_pose, photo_gain, sample_frames,
-                                       soften)
+                                       motion_blur, off_plan_pose, perturb_pose, photo_gain,
+                                       sample_frames, soften)
 from ..core.simulation.geometry import RoomGeometry, room_geometry
 from ..core.simulation.room import Room, load_room, room_from_document
 from ..core.simulation.trajectory import EYE_HEIGHT, handheld_walk, looking_at
@@ -262,6 +263,7 @@ def recapture(scan: Path, plan: Path, out: Path | None = None, seed: int = 0,
     gain_rng = np.random.default_rng([seed, 3])
     k = _portrait_intrinsics(settings, capture["horizontal_fov_deg"])
     geometry = room_geometry(room)
+    outline = floor_outline(room.layout())
     with written_whole(out, overwrite) as staging, tempfile.TemporaryDirectory() as texture_dir:
         appearances = [plane_appearance(geometry, frame, pixels_per_metre)
                        for frame in layout_plane_frames(room.layout())]
@@ -271,6 +273,9 @@ def recapture(scan: Path, plan: Path, out: Path | None = None, seed: int = 0,
             for number, camera in enumerate(cameras):
                 progress(number / len(cameras), f"Recapturing sub-plane {number}")
                 planned = plan_pose(camera["position"], camera["view_direction"], camera["up"])
+                if settings.off_plan_m or settings.off_plan_deg:
+                    planned = off_plan_pose(planned, outline, 1 - 2 * (number % 2),
+                                            settings.off_plan_m, settings.off_plan_deg)
                 true_pose = _jittered(planned, rng, settings.placement_m, settings.placement_deg)
                 reported = _jittered(true_pose, rng, settings.pose_error_m, settings.pose_error_deg)
                 rendered = staging / "images" / f"photo_{number:03d}.png"

@@ -96,9 +96,10 @@ class AcquisitionSettings:
                                               "sample photo each")
     max_blocked: float = setting(0.1, "Share of blocked sight lines that makes a position "
                                       "infeasible")
-    max_offset_m: float = setting(1.0, "A photo belongs to a sub-plane within this distance "
-                                       "of its planned position (m)")
-    max_angle_deg: float = setting(30.0, "...and this angle of its planned view (degrees)")
+    cover_share: float = setting(0.5, "A photo covers a sub-plane when it sees this share of "
+                                      "it (coverage report only: every photo textures)")
+    cover_angle_deg: float = setting(60.0, "...looking within this angle of the planned view "
+                                           "(degrees)")
 
     def plan(self):
         """The core PlanSettings."""
@@ -116,10 +117,10 @@ class AcquisitionSettings:
                                 self.sample_min_rotation_deg)
 
     def assignment(self):
-        """The core AssignmentSettings for C_recaptured."""
+        """The core AssignmentSettings for the coverage report and the nearest frames."""
         from .capture_plan.photo_assignment import AssignmentSettings
 
-        return AssignmentSettings(self.max_offset_m, self.max_angle_deg)
+        return AssignmentSettings(self.cover_share, self.cover_angle_deg)
 
 
 @dataclass
@@ -136,6 +137,8 @@ class TexturingSettings:
     smoothness: float = setting(0.3, "Potts weight on a change of view between neighbours")
     outlier_removal: bool = setting(False, "Drop views whose colour of a face disagrees "
                                            "with the others")
+    fill_from_scan: bool = setting(True, "ours-*: faces no photo sees are textured from the "
+                                         "sharp scan frames that see them")
     exposure_compensation: bool = setting(True, "Even out the photos' exposure and white "
                                                 "balance (a gain per photo and channel, from "
                                                 "where they overlap) before choosing views")
@@ -163,6 +166,11 @@ class TexturingSettings:
     def uses_recaptured(self) -> bool:
         """Whether the method textures from C_recaptured rather than C_sampled."""
         return self.method.startswith("ours-")
+
+    @property
+    def fills_from_scan(self) -> bool:
+        """Whether scan frames (C_sampled) texture what the photos miss."""
+        return self.fill_from_scan and self.uses_recaptured
 
     @property
     def refines_poses(self) -> bool:

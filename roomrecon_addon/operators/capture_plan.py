@@ -5,6 +5,7 @@ import bpy
 
 from ..blender.capture_plan import guides_collection, mark_captured, set_guides_visible
 from ..blender.pipeline import prepare_scene_step
+from ..core.capture_plan.photo_assignment import uncovered_lines
 from ..core.pipeline.timing import StepClock
 from .progress import NeedsScan, run_step
 
@@ -25,6 +26,8 @@ def _acquire(operator, context) -> set:
         return {"CANCELLED"}
     covered = sum(a.frame is not None for a in result.assignments)
     flagged = sum(bool(s.flags) and s.flags != ["sample"] for s in result.plan.subplanes)
+    props.capture_todo = "\n".join(uncovered_lines(result.coverage)) \
+        if result.source != "scan frames" else ""
     props.capture_status = (f"{len(result.plan.subplanes)} sub-planes, {covered} with a photo "
                             f"({result.source}), {flagged} flagged; walk "
                             f"{result.plan.walk_length_m:.1f} m")

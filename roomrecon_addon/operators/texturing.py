@@ -4,6 +4,7 @@ UI the texturing runs in a worker thread (see modal_step)."""
 import bpy
 
 from ..blender.texturing import show_textures
+from ..core.texturing.texture_sources import source_lines
 from .modal_step import ModalStep
 from .progress import NeedsScan
 
@@ -21,10 +22,15 @@ class ROOMRECON_OT_texture(NeedsScan, ModalStep, bpy.types.Operator):
         result = result[1]
         props = context.scene.roomrecon
         show_textures(context.screen)
-        props.texturing_status = (f"{result.method}: {result.views_used} of "
-                                  f"{len(result.frames)} photos used, "
+        photos = len(result.frames) if result.photo_count is None else result.photo_count
+        filled = len(result.frames) - photos
+        props.texturing_status = (f"{result.method}: {result.views_used} views of "
+                                  f"{photos} photos" + (f" and {filled} scan frames" if filled
+                                                        else "") + ", "
+                                  f"{100 * result.textured_share:.0f}% of faces textured "
                                   f"{100 * result.textured_share:.0f}% of faces textured "
                                   f"({self._clock.timings_ms['texturing']:.0f} ms)")
+        props.texture_sources = "\n".join(source_lines(result.sources))
         self.report({"INFO"}, props.texturing_status)
 
 

@@ -31,6 +31,16 @@ def draw_step_status(layout, context, step: str, figures: str = "") -> None:
         layout.label(text=figures)
 
 
+def draw_lines(layout, text: str, heading: str, icon: str) -> None:
+    """A box with a heading and one label per line of `text` (nothing when it is empty)."""
+    if not text:
+        return
+    box = layout.box()
+    box.label(text=heading, icon=icon)
+    for line in text.splitlines():
+        box.label(text=line)
+
+
 class RoomReconSidebar:
     """Where every RoomRecon panel lives: the 3D Viewport's sidebar, tab RoomRecon."""
 
@@ -130,6 +140,7 @@ class ROOMRECON_PT_capture_plan(StepPanel, bpy.types.Panel):
         row.operator("roomrecon.mark_captured", icon="CHECKMARK")
         layout.operator("roomrecon.assign_photos", icon="IMAGE_DATA")
         draw_step_status(layout, context, "capture", props.capture_status)
+        draw_lines(layout, props.capture_todo, "Still to take", "ERROR")
 
 
 class ROOMRECON_PT_texturing(StepPanel, bpy.types.Panel):
@@ -143,7 +154,8 @@ class ROOMRECON_PT_texturing(StepPanel, bpy.types.Panel):
         settings = props.texturing
         layout.prop(settings, "method")
         draw_settings(layout, settings, ("data_term", "max_angle_deg", "smoothness",
-                                         "outlier_removal"), "View selection")
+                                         "outlier_removal", "fill_from_scan",
+                                         "exposure_compensation"), "View selection")
         draw_settings(layout, settings, ("global_leveling", "local_leveling", "seam_strip_px",
                                          "seam_smoothness", "pose_refinement",
                                          "chart_search_px"), "Seams and poses")
@@ -153,6 +165,7 @@ class ROOMRECON_PT_texturing(StepPanel, bpy.types.Panel):
             draw_settings(layout, settings, ("planeopt_texel_m", "planeopt_iterations"))
         layout.operator("roomrecon.texture", icon="TEXTURE")
         draw_step_status(layout, context, "texturing", props.texturing_status)
+        draw_lines(layout, props.texture_sources, "Texture sources", "IMAGE_DATA")
 
 
 classes = (ROOMRECON_PT_main, ROOMRECON_PT_import, ROOMRECON_PT_mesh_processing,

@@ -1,9 +1,12 @@
-"""C_recaptured: one photo per sub-plane of the capture plan, from the user's photos or, when
-there are none, from the scan's own frames; and the coverage report per plane."""
+"""Which photos cover which sub-plane of the capture plan, and the coverage report per plane.
+
+The user's photos are all texturing candidates, wherever they were taken: the plan only
+reports which of its sub-planes they cover and which are still to be taken. Without photos,
+C_recaptured is the sharp scan frame nearest each sub-plane's planned camera."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -14,10 +17,12 @@ from .plan import CapturePlan, SubPlane, grid_points
 
 @dataclass(frozen=True)
 class AssignmentSettings:
-    """How close a photo's pose must be to a sub-plane's camera to count as its photo."""
+    """When a photo covers a sub-plane, and how the nearest-frame fallback scores frames."""
 
-    max_offset_m: float = 1.0
-    max_angle_deg: float = 30.0
+    #: A photo covers a sub-plane when it sees this share of it...
+    cover_share: float = 0.5
+    #: ...looking at it within this angle of the planned view direction.
+    cover_angle_deg: float = 60.0
     #: The nearest-frame fallback weighs one degree of view-direction difference like this
     #: many metres of position difference.
     metres_per_degree: float = 0.02
@@ -26,13 +31,15 @@ class AssignmentSettings:
 
 @dataclass
 class Assignment:
-    """The photo chosen for one sub-plane, or None, with how it relates to the target."""
+    """One sub-plane's photo (the sharpest that covers it, or None), how it relates to the
+    planned camera, and every photo that covers the sub-plane (sharpest first)."""
 
     subplane: int
     frame: int | None
     offset_m: float | None = None
     angle_deg: float | None = None
     blur: float | None = None
+    covering: list[int] = field(default_factory=list)
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -56,21 +63,29 @@ def sees_centre(frame: Frame, subplane: SubPlane) -> bool:
 
 def assign_photos(plan: CapturePlan, frames: list[Frame], blurriness: list[float],
                   settings: AssignmentSettings = AssignmentSettings()) -> list[Assignment]:
-    """Give each sub-plane the sharpest photo taken close to its planned camera."""
+    """Per sub-plane, the photos that cover it (they see `cover_share` of it, looking at it
+    within `cover_angle_deg` of the planned view; for a floor or ceiling sample, anywhere on
+    the plane will do), sharpest first. It decides nothing about texturing: every photo is
+    a candidate for every face it sees."""
     assignments = []
     for number, subplane in enumerate(plan.subplanes):
-        matches = []
+        sample = subplane.region is not None
+        points = grid_points(subplane.region, 10) if sample else grid_points(subplane.corners)
+        needed = 1.0 / len(points) if sample else settings.cover_share
+        covering = []
         for index, frame in enumerate(frames):
-            offset = float(np.linalg.norm(frame.camera_center - subplane.position))
             angle = _angle_deg(frame.view_direction, subplane.view_direction)
-            if offset <= settings.max_offset_m and angle <= settings.max_angle_deg \
-                    and sees_centre(frame, subplane):
-                matches.append((blurriness[index], offset, angle, index))
-        if matches:
-            blur, offset, angle, index = min(matches)
-            assignments.append(Assignment(number, index, offset, angle, blur))
-        else:
+            if angle <= settings.cover_angle_deg and visible_share(frame, points) >= needed:
+                covering.append(index)
+        covering.sort(key=lambda index: blurriness[index])
+        if not covering:
             assignments.append(Assignment(number, None))
+            continue
+        best = frames[covering[0]]
+        assignments.append(Assignment(
+            number, covering[0], float(np.linalg.norm(best.camera_center - subplane.position)),
+            _angle_deg(best.view_direction, subplane.view_direction), blurriness[covering[0]],
+            covering))
     return assignments
 
 
@@ -100,19 +115,24 @@ def nearest_frames(plan: CapturePlan, frames: list[Frame], blurriness: list[floa
             continue
         nearest = sorted(scored)[:settings.candidates]
         _, offset, angle, index = min(nearest, key=lambda s: blurriness[s[3]])
-        assignments.append(Assignment(number, index, offset, angle, blurriness[index]))
+        assignments.append(Assignment(number, index, offset, angle, blurriness[index], [index]))
     return assignments
 
 
 def coverage_report(plan: CapturePlan, assignments: list[Assignment], frames: list[Frame]) -> dict:
-    """Per plane: its sub-planes, which have a photo, at what distance, angle and blur."""
+    """Per plane: its sub-planes, the photos that cover each (the sharpest with its distance,
+    angle and blur), and the sub-planes no photo covers, still to be taken."""
     report: dict[str, dict] = {}
     for assignment in assignments:
         subplane = plan.subplanes[assignment.subplane]
-        entry = report.setdefault(subplane.plane, {"subplanes": [], "covered": 0, "total": 0})
+        entry = report.setdefault(subplane.plane, {"subplanes": [], "covered": 0, "total": 0,
+                                                   "uncovered": []})
         entry["total"] += 1
-        row = {"index": assignment.subplane, "flags": list(subplane.flags), "photo": None}
-        if assignment.frame is not None:
+        row = {"index": assignment.subplane, "flags": list(subplane.flags), "photo": None,
+               "photos": [frames[i].name for i in assignment.covering]}
+        if assignment.frame is None:
+            entry["uncovered"].append(assignment.subplane)
+        else:
             frame = frames[assignment.frame]
             entry["covered"] += 1
             row.update(photo=frame.name,
@@ -121,3 +141,10 @@ def coverage_report(plan: CapturePlan, assignments: list[Assignment], frames: li
                        blur=assignment.blur)
         entry["subplanes"].append(row)
     return report
+
+
+def uncovered_lines(coverage: dict) -> list[str]:
+    """One line per plane with sub-planes no photo covers, for the UI: still to be taken."""
+    return [f"{plane}: sub-plane{'s' if len(entry['uncovered']) > 1 else ''} "
+            f"{', '.join(str(i) for i in entry['uncovered'])} still to take"
+            for plane, entry in coverage.items() if entry.get("uncovered")]

@@ -259,6 +259,20 @@ def write(scan: Scan, folder: Path) -> Path:
     return path
 
 
+def registration_document(frames: list[Frame], sources: list[str]) -> dict:
+    """A transforms.json document of frames where they lie (absolute image paths, nothing
+    copied): the texture photos' refined poses and intrinsics, for other tools to reuse the
+    registration. `sources` says per frame what it is ("photo" or "scan frame")."""
+    entries = []
+    for frame, source in zip(frames, sources):
+        entry = {"file_path": str(Path(frame.image_path).resolve()),
+                 "transform_matrix": opencv_to_opengl_camera(frame.camera_to_world).tolist(),
+                 "timestamp": float(frame.timestamp), "name": frame.name, "source": source}
+        entry.update(_camera_document(frame.intrinsics))
+        entries.append(entry)
+    return {"camera_model": "OPENCV", "frames": entries}
+
+
 def _camera_document(k: Intrinsics) -> dict:
     """The transforms.json camera keys of a pinhole camera."""
     return {"fl_x": k.fx, "fl_y": k.fy, "cx": k.cx, "cy": k.cy, "w": k.width, "h": k.height}

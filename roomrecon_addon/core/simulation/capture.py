@@ -124,6 +124,12 @@ class RecaptureSettings:
     #: auto-exposure and white balance); None: the scan's own ranges.
     exposure_variation: float | None = None
     white_balance_variation: float | None = None
+    #: Photos taken off the plan, as a user following another app's plan (or none) does:
+    #: each camera stands this far from its planned position, sideways along what it looks
+    #: at (alternating sides, staying inside the room), and is turned this much back
+    #: towards it (about the vertical).
+    off_plan_m: float = 0.0
+    off_plan_deg: float = 0.0
     depth_width: int = 192
     depth_height: int = 256
     #: Photo files: "png", or "jpg" as a phone's camera writes them (at JPEG_QUALITY); None:
@@ -169,6 +175,29 @@ def perturb_pose(pose: np.ndarray, translation: np.ndarray, rotation_vector: np.
         turned[:3, :3] = rotation_about(rotation_vector, angle) @ pose[:3, :3]
     turned[:3, 3] = pose[:3, 3] + translation
     return turned
+
+
+def off_plan_pose(pose: np.ndarray, outline: np.ndarray, side: int, metres: float,
+                  degrees: float, clearance_m: float = 0.3) -> np.ndarray:
+    """A planned camera (camera-to-world, OpenCV axes) moved `metres` sideways (along its
+    horizontal image axis, towards `side` +-1 first) and turned `degrees` back towards where it
+    looked, about the vertical; the side that keeps the camera inside the room `outline`
+    ((N, 2), by `clearance_m`) is taken, and the move is shortened when neither does."""
+    from ..layout_geometry import distance_to_outline, point_in_polygon
+
+    right = pose[:3, 0] * np.array([1.0, 1.0, 0.0])
+    right = right / np.linalg.norm(right) if np.linalg.norm(right) > 1e-6 else \
+        np.array([1.0, 0.0, 0.0])
+    for length in metres * 0.5 ** np.arange(6):
+        for sign in (side, -side):
+            centre = pose[:3, 3] + sign * length * right
+            spot = centre[None, :2]
+            if point_in_polygon(spot, outline)[0] and \
+                    distance_to_outline(spot, outline)[0] >= clearance_m:
+                # Moved to the right (+x of the image), the camera turns left to look back.
+                return perturb_pose(pose, centre - pose[:3, 3],
+                                    np.array([0.0, 0.0, sign * np.radians(degrees)]))
+    return pose.copy()
 
 
 def accumulated_drift(count: int, rng: np.random.Generator, translation_m: float,

@@ -7,7 +7,7 @@ planeopt, texels on the layout planes optimised jointly with the camera poses.
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -23,8 +23,10 @@ from ..triangle_mesh import TriangleMesh
 from .atlas import TextureAtlas, build_atlas
 from .exposure import (ExposureGains, ExposureSettings, compensated_images, reduced_rgb,
                        view_gains)
-from .view_selection import SelectionSettings, ViewSelection, select_face_views
-from .views import RayBlocked, ViewSettings, read_rgb8_images
+from .gap_filling import GapFillSettings, gap_frames, uncovered_faces, with_gap_candidates
+from .texture_sources import photo_usage, plane_sources
+from .view_selection import SelectionSettings, ViewSelection, select_among
+from .views import Candidates, RayBlocked, ViewSettings, read_rgb8_images, view_candidates
 
 
 
@@ -40,6 +42,23 @@ class TexturingResult:
     pose_changes: list[dict] = field(default_factory=list)
     timings_ms: dict = field(default_factory=dict)
     seam_leveling: dict = field(default_factory=dict)
+    #: frames[:photo_count] are the method's photos; those after them, scan frames that
+    #: texture what the photos miss (None: all are photos).
+    photo_count: int | None = None
+    #: Per part (wall_00.., floor, ceiling, objects): the area shares textured from photos,
+    #: from scan frames and left untextured (texture_sources.plane_sources).
+    sources: dict = field(default_factory=dict)
+    #: Per photo: the faces it textures, or why none (texture_sources.photo_usage).
+    photo_usage: list = field(default_factory=list)
+
+    def registration(self) -> dict:
+        """The frames that textured M_textured with their refined poses and intrinsics, as
+        a nerfstudio transforms.json document (refined_transforms.json)."""
+        from ..formats.nerfstudio import registration_document
+
+        photos = len(self.frames) if self.photo_count is None else self.photo_count
+        return registration_document(self.frames, ["photo"] * photos + ["scan frame"] * (
+            len(self.frames) - photos))
 
     @property
     def textured_share(self) -> float:
@@ -53,11 +72,15 @@ class TexturingResult:
 
     def summary(self) -> dict:
         """The report's "texturing" section."""
-        return {"method": self.method, "photos": len(self.frames),
+        photos = len(self.frames) if self.photo_count is None else self.photo_count
+        return {"method": self.method, "photos": photos,
                 "views_used": self.views_used, "textured_share": self.textured_share,
                 "faces": self.mesh.face_count, "atlases": [a.shape[0] for a in self.atlas.images],
                 "energy": self.selection.energy if self.selection else None,
                 "pose_changes": self.pose_changes, "seam_leveling": self.seam_leveling,
+                "sources": self.sources, "photo_usage": self.photo_usage,
+                "fill_frames": [f.name for f in self.frames[self.photo_count:]]
+                if self.photo_count is not None else [],
                 "exposure": self.selection.gains.to_report([f.name for f in self.frames])
                 if self.selection and self.selection.gains is not None else None,
                 "timings_ms": {k: round(v, 3) for k, v in self.timings_ms.items()}}
@@ -116,17 +139,28 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
         return TexturingResult(settings.method, textured, atlas, optimised, None,
                                pose_changes + _pose_changes(photos, optimised),
                                clock.timings_ms)
+    view_settings = ViewSettings(max_angle_deg=settings.max_angle_deg,
+                                 data_term=settings.data_term)
+    with clock.step("view_selection"):
+        candidates = view_candidates(mesh, photos, blocked, view_settings,
+                                     lambda f, t: progress(0.1 + 0.4 * f, t), images)
+    photo_count = len(photos)
+    if settings.fills_from_scan and references:
+        with clock.step("gap_filling"):
+            progress(0.5, "Scan frames for what the photos miss")
+            fill = _gap_fill(mesh, photos, candidates, list(references), list(scan_frames),
+                             layout, blocked, view_settings, settings)
+        photos, images = photos + fill.frames, images + fill.images
+        candidates, pose_changes = fill.candidates, pose_changes + fill.pose_changes
     gains = None
     if settings.exposure_compensation:
         with clock.step("exposure"):
-            progress(0.1, "Comparing the photos' exposures")
+            progress(0.6, "Comparing the photos' exposures")
             gains = _exposure_gains(mesh, photos, images, list(scan_frames))
     with clock.step("view_selection"):
-        selection = select_face_views(
-            mesh, photos, blocked,
-            ViewSettings(max_angle_deg=settings.max_angle_deg, data_term=settings.data_term),
-            SelectionSettings(settings.smoothness, settings.outlier_removal),
-            lambda f, t: progress(0.1 + 0.6 * f, t), images, gains)
+        selection = select_among(mesh, candidates,
+                                 SelectionSettings(settings.smoothness, settings.outlier_removal),
+                                 lambda f, t: progress(0.65, t), gains)
         if selection.gains is not None:
             images = compensated_images(images, selection.gains)
     progress(0.7, "Building the atlas")
@@ -153,8 +187,75 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
                             mean_colours=_mean_colour_report(before,
                                                              part_mean_colours(mesh, atlas),
                                                              layout))
-    return TexturingResult(settings.method, mesh, atlas, photos, selection, pose_changes,
-                           clock.timings_ms, leveling)
+    return TexturingResult(
+        settings.method, mesh, atlas, photos, selection, pose_changes, clock.timings_ms,
+        leveling, photo_count,
+        plane_sources(mesh, selection.labels, photo_count, _part_namer(layout)),
+        photo_usage(photos[:photo_count], selection.candidates, selection.labels,
+                    pose_changes))
+
+
+def _gap_frames(mesh: TriangleMesh, taken: set[str], uncovered: np.ndarray, total_area: float,
+                sampled: list[Frame], scan_frames: list[Frame]) -> list[Frame]:
+    """The frames that see the `uncovered` faces: from C_sampled first, then from the rest
+    of the scan, leaving out the images already `taken`."""
+    chosen = []
+    for pool in (sampled, scan_frames):
+        names = taken | {str(frame.image_path) for frame in chosen}
+        available = [frame for frame in pool if str(frame.image_path) not in names]
+        picked, uncovered = gap_frames(mesh, uncovered, available, GapFillSettings(),
+                                       total_area)
+        chosen += [available[i] for i in picked]
+    return chosen
+
+
+@dataclass
+class GapFill:
+    """The scan frames that texture what the photos miss (pose-refined), their images, the
+    candidates of photos and frames together, and the frames' pose changes."""
+
+    frames: list[Frame]
+    images: list[np.ndarray]
+    candidates: Candidates
+    pose_changes: list[dict]
+
+
+def _gap_fill(mesh: TriangleMesh, photos: list[Frame], photo_candidates: Candidates,
+              sampled: list[Frame], scan_frames: list[Frame], layout: Layout | None,
+              blocked: RayBlocked | None, view_settings: ViewSettings,
+              settings: TexturingSettings) -> GapFill:
+    """The scan frames that see the faces no photo sees, refined like the photos, and their
+    candidates on those faces only (seen within the wider gap-filling angle). The frames are
+    chosen by a quick projection test; what occlusion then leaves uncovered is looked for
+    again (GAP_FILL_ROUNDS in all)."""
+    wide = replace(view_settings, max_angle_deg=GapFillSettings().max_angle_deg)
+    uncovered = uncovered_faces(mesh.face_count, photo_candidates)
+    total = float(mesh.face_areas()[uncovered].sum())
+    frames, images, parts, changes = [], [], [], []
+    for _ in range(GAP_FILL_ROUNDS):
+        taken = {str(frame.image_path) for frame in photos + frames}
+        new = _gap_frames(mesh, taken, uncovered, total, sampled, scan_frames)
+        if not new:
+            break
+        if settings.refines_poses and layout is not None:
+            new, registered = _registered(new, layout)
+            changes += registered
+        new_images = read_rgb8_images(new)
+        found = view_candidates(mesh, new, blocked, wide, images=new_images)
+        parts.append(Candidates(found.faces, found.views + len(frames), found.quality,
+                                found.colours))
+        uncovered &= uncovered_faces(mesh.face_count, found)
+        frames, images = frames + new, images + new_images
+    if not frames:
+        return GapFill([], [], photo_candidates, [])
+    frame_candidates = Candidates(*(np.concatenate([getattr(p, name) for p in parts])
+                                    for name in ("faces", "views", "quality", "colours")))
+    return GapFill(frames, images, with_gap_candidates(photo_candidates, frame_candidates,
+                                                       len(photos)), changes)
+
+
+#: How often gap filling looks again for frames that see what is still uncovered.
+GAP_FILL_ROUNDS = 3
 
 
 #: At most this many scan frames, evenly along the scan, link the photos' exposures.
@@ -173,9 +274,8 @@ def _exposure_gains(mesh: TriangleMesh, photos: list[Frame], images: list[np.nda
                       [reduced_rgb(frame, settings.focal_px) for frame in chosen])
 
 
-def _mean_colour_report(before: dict, after: dict, layout: Layout | None) -> dict:
-    """Per part (wall_00.., floor, ceiling, objects), its mean RGB (0..255) before and after
-    seam leveling."""
+def _part_namer(layout: Layout | None) -> Callable[[int], str]:
+    """The name of a semantic label of M_combined: wall_00.., floor, ceiling or objects."""
     walls = len(layout.walls) if layout is not None else 0
 
     def name(label: int) -> str:
@@ -184,6 +284,14 @@ def _mean_colour_report(before: dict, after: dict, layout: Layout | None) -> dic
         if label < walls:
             return wall_plane_name(label)
         return {walls: "floor", walls + 1: "ceiling"}.get(label, f"part_{label}")
+
+    return name
+
+
+def _mean_colour_report(before: dict, after: dict, layout: Layout | None) -> dict:
+    """Per part (wall_00.., floor, ceiling, objects), its mean RGB (0..255) before and after
+    seam leveling."""
+    name = _part_namer(layout)
 
     def levels(colour) -> list[float]:
         return [round(255 * float(c), 2) for c in colour]
@@ -201,10 +309,23 @@ def _refined(photos: list[Frame], layout: Layout, references: list[Frame],
 
     refinements = refine_poses(photos, layout, references, PoseRefinementSettings(), progress,
                                images)
-    changes = [{"photo": r.frame.name, "translation_m": r.translation_m,
-                "rotation_deg": r.rotation_deg, "status": r.status, "inliers": r.inliers,
-                "reason": r.reason} for r in refinements]
-    return [r.frame for r in refinements], changes
+    return [r.frame for r in refinements], [_change_entry(r) for r in refinements]
+
+
+def _registered(frames: list[Frame], layout: Layout) -> tuple[list[Frame], list[dict]]:
+    """Scan frames registered to the layout planes by their depth, and the change made to
+    each."""
+    from .pose_refinement import register_frames
+
+    registrations = register_frames(frames, layout)
+    return [r.frame for r in registrations], [_change_entry(r) for r in registrations]
+
+
+def _change_entry(refinement) -> dict:
+    """The report's pose change of one refined frame."""
+    return {"photo": refinement.frame.name, "translation_m": refinement.translation_m,
+            "rotation_deg": refinement.rotation_deg, "status": refinement.status,
+            "inliers": refinement.inliers, "reason": refinement.reason}
 
 
 def _pose_changes(before: list[Frame], after: list[Frame]) -> list[dict]:

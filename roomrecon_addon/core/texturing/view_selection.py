@@ -55,6 +55,15 @@ def select_face_views(mesh: TriangleMesh, frames: list[Frame], blocked: RayBlock
     """Candidates per face, compensated for the views' exposure `gains` when given, and
     optional photometric outlier removal, then LBP + ICM."""
     candidates = view_candidates(mesh, frames, blocked, view_settings, progress, images)
+    return select_among(mesh, candidates, settings, progress, gains)
+
+
+def select_among(mesh: TriangleMesh, candidates: Candidates,
+                 settings: SelectionSettings = SelectionSettings(),
+                 progress: Callable[[float, str], None] = lambda f, t: None,
+                 gains: ExposureGains | None = None) -> ViewSelection:
+    """The views chosen among given candidates (compensated for `gains` when given, outliers
+    removed when asked), by LBP + ICM."""
     if gains is not None:
         candidates = compensated_candidates(candidates, gains)
     if settings.outlier_removal:

@@ -11,6 +11,7 @@ import numpy as np
 
 from ...camera import depth_map_points, stepped_pose, to_world
 from ...layout import Layout
+from ...pipeline.parallel import parallel_map, single_threaded_blas
 from ...scan import Frame
 from .planes import LayoutPlanes
 from .result import REFINED, PoseRefinement, kept, refinement
@@ -31,6 +32,23 @@ def register_to_planes(frame: Frame, layout: Layout,
     """
     result, anchored, _ = register(frame, frame.load_depth(), LayoutPlanes.of(layout), settings)
     return result, anchored
+
+
+def register_frames(frames: list[Frame], layout: Layout,
+                    settings: PoseRefinementSettings = PoseRefinementSettings()
+                    ) -> list[PoseRefinement]:
+    """Each frame (with depth) registered to the layout planes alone, in parallel threads:
+    the refinement of scan frames that fill the photos' gaps, whose low resolution gains
+    little from tracking. A frame without depth keeps its pose."""
+    planes = LayoutPlanes.of(layout)
+
+    def registered(frame: Frame) -> PoseRefinement:
+        if frame.depth is None:
+            return kept(frame, "no depth map to register to the planes")
+        return register(frame, frame.load_depth(), planes, settings)[0]
+
+    with single_threaded_blas():
+        return parallel_map(registered, frames)
 
 
 def register(frame: Frame, depth: np.ndarray, planes: LayoutPlanes,

@@ -1,0 +1,93 @@
+"""Scan frames where the photos miss (ours-*): faces that no photo sees are textured from the
+sharp scan frames (C_sampled) that see them, and a photo wins wherever it sees a face.
+
+The frames are chosen greedily by the uncovered area they add, by a quick projection test
+(the real candidate test, with occlusion and depth, runs on the chosen ones only), so that
+pose refinement and visibility run on a handful of frames rather than on all of C_sampled.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..camera import NEAR_M, project_points
+from ..scan import Frame
+from ..triangle_mesh import TriangleMesh
+from .views import Candidates
+
+
+@dataclass(frozen=True)
+class GapFillSettings:
+    """Which scan frames fill the photos' gaps, and how obliquely they may see a face."""
+
+    #: Scan frames may texture a gap seen this obliquely (MVS-Texturing's 75 degrees): an
+    #: oblique texture is better than none, and post-texturing may replace it.
+    max_angle_deg: float = 75.0
+    #: A frame is taken while it adds at least this share of the uncovered area...
+    min_added_share: float = 0.005
+    #: ...and at most this many frames are taken.
+    max_frames: int = 40
+
+
+def uncovered_faces(face_count: int, candidates: Candidates) -> np.ndarray:
+    """(F,) True for faces that no candidate view sees."""
+    covered = np.zeros(face_count, bool)
+    covered[candidates.faces] = True
+    return ~covered
+
+
+def gap_frames(mesh: TriangleMesh, uncovered: np.ndarray, frames: list[Frame],
+               settings: GapFillSettings = GapFillSettings(), total_area: float | None = None
+               ) -> tuple[list[int], np.ndarray]:
+    """Indices of the frames that see most of the `uncovered` faces' area, chosen greedily
+    (each adds the most not yet seen, down to `min_added_share` of `total_area`, by default
+    the uncovered area), and the faces still uncovered after them."""
+    faces = np.nonzero(uncovered)[0]
+    if not len(faces) or not frames:
+        return [], uncovered.copy()
+    areas = mesh.face_areas()[faces]
+    seen = np.stack([_roughly_sees(mesh, faces, frame, settings.max_angle_deg)
+                     for frame in frames])
+    remaining, chosen = np.ones(len(faces), bool), []
+    total = areas.sum() if total_area is None else total_area
+    while len(chosen) < settings.max_frames:
+        added = (seen & remaining) @ areas
+        best = int(np.argmax(added))
+        if added[best] < settings.min_added_share * total:
+            break
+        chosen.append(best)
+        remaining &= ~seen[best]
+    left = np.zeros_like(uncovered)
+    left[faces[remaining]] = True
+    return chosen, left
+
+
+def _roughly_sees(mesh: TriangleMesh, faces: np.ndarray, frame: Frame,
+                  max_angle_deg: float) -> np.ndarray:
+    """Which faces project inside the frame, in front of it and facing it within the angle
+    (no occlusion test)."""
+    centroids = mesh.face_centroids()[faces]
+    to_camera = frame.camera_center - centroids
+    distance = np.maximum(np.linalg.norm(to_camera, axis=1), 1e-12)
+    facing = np.einsum("ij,ij->i", mesh.face_normals()[faces], to_camera) / distance
+    pixels, depth = project_points(frame, centroids)
+    k = frame.intrinsics
+    return ((depth > NEAR_M) & (facing >= np.cos(np.radians(max_angle_deg)))
+            & (pixels[:, 0] >= 0) & (pixels[:, 0] <= k.width - 1)
+            & (pixels[:, 1] >= 0) & (pixels[:, 1] <= k.height - 1))
+
+
+def with_gap_candidates(photo_candidates: Candidates, frame_candidates: Candidates,
+                        photo_count: int) -> Candidates:
+    """The photos' candidates and, for the faces no photo sees, the scan frames' (their
+    views numbered after the photos'): a photo wins wherever it sees a face."""
+    covered = ~uncovered_faces(max(photo_candidates.faces.max(initial=-1),
+                                   frame_candidates.faces.max(initial=-1)) + 1,
+                               photo_candidates)
+    gaps = frame_candidates.subset(~covered[frame_candidates.faces])
+    return Candidates(np.concatenate([photo_candidates.faces, gaps.faces]),
+                      np.concatenate([photo_candidates.views, gaps.views + photo_count]),
+                      np.concatenate([photo_candidates.quality, gaps.quality]),
+                      np.concatenate([photo_candidates.colours, gaps.colours]))
