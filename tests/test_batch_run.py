@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from conftest import REPO, realdata_path
@@ -63,6 +64,9 @@ def test_real_scan_runs_end_to_end_and_writes_the_room_and_the_report(tmp_path):
         assert shares["photo"] + shares["scan"] + shares["untextured"] == \
             pytest.approx(1.0, abs=1e-3), name
     assert texturing["sources"]["floor"]["scan"] > 0.3, "scan frames fill what photos miss"
+    for name, colour in texturing["seam_leveling"]["mean_colours"].items():
+        shift = np.abs(np.subtract(colour["after"], colour["before"])).max()
+        assert shift <= 3.0, f"leveling moved {name}'s mean colour {shift:.1f} levels"
     assert len(texturing["photo_usage"]) == texturing["photos"]
     registration = json.loads((out / "refined_transforms.json").read_text())
     assert len(registration["frames"]) == texturing["photos"] + len(texturing["fill_frames"])

@@ -196,13 +196,16 @@ def test_plane_images_from_the_atlas_reproduce_what_the_camera_saw(tmp_path):
 
 
 def test_an_atlas_holds_one_patch_per_view_region_and_maps_faces_back(tmp_path):
-    """Two views split a wall; each face's UVs in the atlas sample what its view saw."""
+    """Two views split a wall; at points inside its faces the atlas, through the faces' UVs
+    (interpolated linearly, as a renderer does), gives what the face's view saw there."""
+    from roomrecon_addon.core.camera import project_points
     from roomrecon_addon.core.texturing.image_sampling import sample_bilinear
     from roomrecon_addon.core.texturing.atlas import build_atlas, texture_patches
     from roomrecon_addon.core.texturing.views import load_rgb
 
     mesh = wall()
-    frames = [frame(tmp_path, "left", (3.0, 0.5, 1)), frame(tmp_path, "right", (3.0, 1.5, 1))]
+    frames = [frame(tmp_path, "left", (3.0, 0.5, 1), blur=3.0),
+              frame(tmp_path, "right", (3.0, 1.5, 1), blur=3.0)]
     images = [load_rgb(f) for f in frames]
     left = mesh.face_centroids()[:, 1] < 1.0
     labels = np.where(left, 1, 2)
@@ -213,22 +216,21 @@ def test_an_atlas_holds_one_patch_per_view_region_and_maps_faces_back(tmp_path):
     assert len(atlas.images) == 1 and atlas.images[0].shape[0] in (256, 512, 1024)
     assert atlas.untextured.tolist() == [True] + [False] * (mesh.face_count - 1)
     side = atlas.images[0].shape[0]
+    weights = np.array([0.2, 0.3, 0.5])
     for face in (5, 100):
-        corner_uv = atlas.uvs[face, 1]  # corners map exactly (interiors up to perspective)
-        from_atlas = sample_bilinear(atlas.images[0], np.array([corner_uv[0] * side - 0.5]),
-                                     np.array([(1 - corner_uv[1]) * side - 0.5]))
+        uv = weights @ atlas.uvs[face]
+        from_atlas = sample_bilinear(atlas.images[0], np.array([uv[0] * side - 0.5]),
+                                     np.array([(1 - uv[1]) * side - 0.5]))
         view = labels[face] - 1
-        local = (mesh.vertices[mesh.faces[face, 1]] - frames[view].camera_center) @ \
-            frames[view].camera_to_world[:3, :3]
-        k = frames[view].intrinsics
-        u, v = k.fx * local[0] / local[2] + k.cx, k.fy * local[1] / local[2] + k.cy
-        from_view = sample_bilinear(images[view], np.array([u]), np.array([v]))
-        np.testing.assert_allclose(from_atlas, from_view, atol=1e-5)
+        pixel = project_points(frames[view], weights @ mesh.vertices[mesh.faces[face]])[0]
+        from_view = sample_bilinear(images[view], pixel[None, 0], pixel[None, 1])
+        np.testing.assert_allclose(from_atlas, from_view, atol=0.01)
 
 
 def test_8_bit_photos_give_what_float_photos_give(tmp_path):
     """Texturing holds its photos as 8-bit RGB (read_rgb8, a quarter of float32's memory):
-    the candidates, their colours and data terms, and the atlas are those of 0..1 floats."""
+    the candidates, their colours and data terms, and the atlas (to 8-bit rounding) are those
+    of 0..1 floats."""
     from roomrecon_addon.core.texturing.atlas import build_atlas
     from roomrecon_addon.core.texturing.views import load_rgb, read_rgb8, view_candidates
 
@@ -247,7 +249,8 @@ def test_8_bit_photos_give_what_float_photos_give(tmp_path):
     atlas_8_bit = build_atlas(mesh, labels, frames, eight_bit)
     atlas_float = build_atlas(mesh, labels, frames, floats)
     assert atlas_8_bit.images[0].dtype == np.float32
-    np.testing.assert_array_equal(atlas_8_bit.images[0], atlas_float.images[0])
+    # Rectified patches are resampled: an 8-bit photo gives texels within one 8-bit level.
+    np.testing.assert_allclose(atlas_8_bit.images[0], atlas_float.images[0], atol=1 / 255)
 
 
 def test_a_long_thin_patch_gets_an_atlas_it_fits_in():

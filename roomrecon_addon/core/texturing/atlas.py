@@ -142,13 +142,15 @@ def _rectified(mesh: TriangleMesh, faces: np.ndarray, frame: Frame, pixels: np.n
 
 def _patch_image(patch: Patch, image: np.ndarray) -> np.ndarray:
     """A patch's texels as 0..1 floats: its crop of the view's image, or for a rectified
-    patch the image warped onto its texel grid (bilinear)."""
+    patch the image warped onto its texel grid (bicubic, its overshoot clipped to 0..1 as
+    an 8-bit image's is)."""
     x0, y0, x1, y1 = patch.window
     if patch.warp is None:
         return unit_float(image[y0:y1, x0:x1])
-    return unit_float(cv2.warpPerspective(image, patch.warp, (x1 - x0, y1 - y0),
-                                           flags=cv2.INTER_CUBIC | cv2.WARP_INVERSE_MAP,
-                                           borderMode=cv2.BORDER_REPLICATE))
+    warped = unit_float(cv2.warpPerspective(image, patch.warp, (x1 - x0, y1 - y0),
+                                             flags=cv2.INTER_CUBIC | cv2.WARP_INVERSE_MAP,
+                                             borderMode=cv2.BORDER_REPLICATE))
+    return warped if image.dtype == np.uint8 else np.clip(warped, 0.0, 1.0, out=warped)
 
 
 def pack(patches: list[Patch], max_size: int = MAX_ATLAS) -> list[int]:
