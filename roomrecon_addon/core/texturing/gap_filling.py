@@ -26,7 +26,7 @@ class GapFillSettings:
     #: oblique texture is better than none, and post-texturing may replace it.
     max_angle_deg: float = 75.0
     #: A frame is taken while it adds at least this share of the uncovered area...
-    min_added_share: float = 0.005
+    min_added_share: float = 0.002
     #: ...and at most this many frames are taken.
     max_frames: int = 40
 
@@ -48,7 +48,8 @@ def gap_frames(mesh: TriangleMesh, uncovered: np.ndarray, frames: list[Frame],
     if not len(faces) or not frames:
         return [], uncovered.copy()
     areas = mesh.face_areas()[faces]
-    seen = np.stack([_roughly_sees(mesh, faces, frame, settings.max_angle_deg)
+    centroids, normals = mesh.face_centroids()[faces], mesh.face_normals()[faces]
+    seen = np.stack([_roughly_sees(centroids, normals, frame, settings.max_angle_deg)
                      for frame in frames])
     remaining, chosen = np.ones(len(faces), bool), []
     total = areas.sum() if total_area is None else total_area
@@ -64,14 +65,13 @@ def gap_frames(mesh: TriangleMesh, uncovered: np.ndarray, frames: list[Frame],
     return chosen, left
 
 
-def _roughly_sees(mesh: TriangleMesh, faces: np.ndarray, frame: Frame,
+def _roughly_sees(centroids: np.ndarray, normals: np.ndarray, frame: Frame,
                   max_angle_deg: float) -> np.ndarray:
-    """Which faces project inside the frame, in front of it and facing it within the angle
-    (no occlusion test)."""
-    centroids = mesh.face_centroids()[faces]
+    """Which faces (their centroids and normals, (N, 3)) project inside the frame, in front
+    of it and facing it within the angle (no occlusion test)."""
     to_camera = frame.camera_center - centroids
     distance = np.maximum(np.linalg.norm(to_camera, axis=1), 1e-12)
-    facing = np.einsum("ij,ij->i", mesh.face_normals()[faces], to_camera) / distance
+    facing = np.einsum("ij,ij->i", normals, to_camera) / distance
     pixels, depth = project_points(frame, centroids)
     k = frame.intrinsics
     return ((depth > NEAR_M) & (facing >= np.cos(np.radians(max_angle_deg)))
