@@ -8,14 +8,21 @@ pose refinement and visibility run on a handful of frames rather than on all of 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Callable
 
 import numpy as np
 
 from ..camera import NEAR_M, project_points
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh
-from .views import Candidates
+from .views import Candidates, RayBlocked, ViewSettings, read_rgb8_images, view_candidates
+
+#: How often gap filling looks again for frames that see what is still uncovered.
+GAP_FILL_ROUNDS = 3
+
+#: Frames -> (the frames with refined poses, the report's pose change of each).
+Register = Callable[[list[Frame]], tuple[list[Frame], list[dict]]]
 
 
 @dataclass(frozen=True)
@@ -91,3 +98,63 @@ def with_gap_candidates(photo_candidates: Candidates, frame_candidates: Candidat
                       np.concatenate([photo_candidates.views, gaps.views + photo_count]),
                       np.concatenate([photo_candidates.quality, gaps.quality]),
                       np.concatenate([photo_candidates.colours, gaps.colours]))
+
+
+@dataclass
+class GapFill:
+    """The scan frames that texture what the photos miss (pose-refined), their images, the
+    candidates of photos and frames together, and the frames' pose changes."""
+
+    frames: list[Frame]
+    images: list[np.ndarray]
+    candidates: Candidates
+    pose_changes: list[dict]
+
+
+def fill_gaps(mesh: TriangleMesh, photos: list[Frame], photo_candidates: Candidates,
+              sampled: list[Frame], scan_frames: list[Frame], blocked: RayBlocked | None,
+              view_settings: ViewSettings, register: Register | None = None) -> GapFill:
+    """The scan frames that see the faces no photo sees (C_sampled first, then the rest of
+    the scan), refined by `register` when given, and their candidates on those faces only
+    (seen within the wider gap-filling angle). The frames are chosen by a quick projection
+    test; what occlusion then leaves uncovered is looked for again (GAP_FILL_ROUNDS in all)."""
+    settings = GapFillSettings()
+    wide = replace(view_settings, max_angle_deg=settings.max_angle_deg)
+    uncovered = uncovered_faces(mesh.face_count, photo_candidates)
+    total = float(mesh.face_areas()[uncovered].sum())
+    frames, images, parts, changes = [], [], [], []
+    for _ in range(GAP_FILL_ROUNDS):
+        taken = {str(frame.image_path) for frame in photos + frames}
+        new = _pooled_gap_frames(mesh, taken, uncovered, total, (sampled, scan_frames),
+                                 settings)
+        if not new:
+            break
+        if register is not None:
+            new, registered = register(new)
+            changes += registered
+        new_images = read_rgb8_images(new)
+        found = view_candidates(mesh, new, blocked, wide, images=new_images)
+        parts.append(Candidates(found.faces, found.views + len(frames), found.quality,
+                                found.colours))
+        uncovered &= uncovered_faces(mesh.face_count, found)
+        frames, images = frames + new, images + new_images
+    if not frames:
+        return GapFill([], [], photo_candidates, [])
+    frame_candidates = Candidates(*(np.concatenate([getattr(p, name) for p in parts])
+                                    for name in ("faces", "views", "quality", "colours")))
+    return GapFill(frames, images, with_gap_candidates(photo_candidates, frame_candidates,
+                                                       len(photos)), changes)
+
+
+def _pooled_gap_frames(mesh: TriangleMesh, taken: set[str], uncovered: np.ndarray,
+                       total_area: float, pools: tuple[list[Frame], ...],
+                       settings: GapFillSettings) -> list[Frame]:
+    """The frames that see the `uncovered` faces, from each pool in turn, leaving out the
+    images already `taken`."""
+    chosen = []
+    for pool in pools:
+        names = taken | {str(frame.image_path) for frame in chosen}
+        available = [frame for frame in pool if str(frame.image_path) not in names]
+        picked, uncovered = gap_frames(mesh, uncovered, available, settings, total_area)
+        chosen += [available[i] for i in picked]
+    return chosen

@@ -7,7 +7,7 @@ planeopt, texels on the layout planes optimised jointly with the camera poses.
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -23,10 +23,10 @@ from ..triangle_mesh import TriangleMesh
 from .atlas import TextureAtlas, build_atlas
 from .exposure import (ExposureGains, ExposureSettings, compensated_images, reduced_rgb,
                        view_gains)
-from .gap_filling import GapFillSettings, gap_frames, uncovered_faces, with_gap_candidates
+from .gap_filling import fill_gaps
 from .texture_sources import photo_usage, plane_sources
 from .view_selection import SelectionSettings, ViewSelection, select_among
-from .views import Candidates, RayBlocked, ViewSettings, read_rgb8_images, view_candidates
+from .views import RayBlocked, ViewSettings, read_rgb8_images, view_candidates
 
 
 
@@ -148,8 +148,10 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
     if settings.fills_from_scan and references:
         with clock.step("gap_filling"):
             progress(0.5, "Scan frames for what the photos miss")
-            fill = _gap_fill(mesh, photos, candidates, list(references), list(scan_frames),
-                             layout, blocked, view_settings, settings)
+            register = (lambda frames: _registered(frames, layout)) \
+                if settings.refines_poses and layout is not None else None
+            fill = fill_gaps(mesh, photos, candidates, list(references), list(scan_frames),
+                             blocked, view_settings, register)
         photos, images = photos + fill.frames, images + fill.images
         candidates, pose_changes = fill.candidates, pose_changes + fill.pose_changes
     gains = None
@@ -193,69 +195,6 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
         plane_sources(mesh, selection.labels, photo_count, _part_namer(layout)),
         photo_usage(photos[:photo_count], selection.candidates, selection.labels,
                     pose_changes))
-
-
-def _gap_frames(mesh: TriangleMesh, taken: set[str], uncovered: np.ndarray, total_area: float,
-                sampled: list[Frame], scan_frames: list[Frame]) -> list[Frame]:
-    """The frames that see the `uncovered` faces: from C_sampled first, then from the rest
-    of the scan, leaving out the images already `taken`."""
-    chosen = []
-    for pool in (sampled, scan_frames):
-        names = taken | {str(frame.image_path) for frame in chosen}
-        available = [frame for frame in pool if str(frame.image_path) not in names]
-        picked, uncovered = gap_frames(mesh, uncovered, available, GapFillSettings(),
-                                       total_area)
-        chosen += [available[i] for i in picked]
-    return chosen
-
-
-@dataclass
-class GapFill:
-    """The scan frames that texture what the photos miss (pose-refined), their images, the
-    candidates of photos and frames together, and the frames' pose changes."""
-
-    frames: list[Frame]
-    images: list[np.ndarray]
-    candidates: Candidates
-    pose_changes: list[dict]
-
-
-def _gap_fill(mesh: TriangleMesh, photos: list[Frame], photo_candidates: Candidates,
-              sampled: list[Frame], scan_frames: list[Frame], layout: Layout | None,
-              blocked: RayBlocked | None, view_settings: ViewSettings,
-              settings: TexturingSettings) -> GapFill:
-    """The scan frames that see the faces no photo sees, refined like the photos, and their
-    candidates on those faces only (seen within the wider gap-filling angle). The frames are
-    chosen by a quick projection test; what occlusion then leaves uncovered is looked for
-    again (GAP_FILL_ROUNDS in all)."""
-    wide = replace(view_settings, max_angle_deg=GapFillSettings().max_angle_deg)
-    uncovered = uncovered_faces(mesh.face_count, photo_candidates)
-    total = float(mesh.face_areas()[uncovered].sum())
-    frames, images, parts, changes = [], [], [], []
-    for _ in range(GAP_FILL_ROUNDS):
-        taken = {str(frame.image_path) for frame in photos + frames}
-        new = _gap_frames(mesh, taken, uncovered, total, sampled, scan_frames)
-        if not new:
-            break
-        if settings.refines_poses and layout is not None:
-            new, registered = _registered(new, layout)
-            changes += registered
-        new_images = read_rgb8_images(new)
-        found = view_candidates(mesh, new, blocked, wide, images=new_images)
-        parts.append(Candidates(found.faces, found.views + len(frames), found.quality,
-                                found.colours))
-        uncovered &= uncovered_faces(mesh.face_count, found)
-        frames, images = frames + new, images + new_images
-    if not frames:
-        return GapFill([], [], photo_candidates, [])
-    frame_candidates = Candidates(*(np.concatenate([getattr(p, name) for p in parts])
-                                    for name in ("faces", "views", "quality", "colours")))
-    return GapFill(frames, images, with_gap_candidates(photo_candidates, frame_candidates,
-                                                       len(photos)), changes)
-
-
-#: How often gap filling looks again for frames that see what is still uncovered.
-GAP_FILL_ROUNDS = 3
 
 
 #: At most this many scan frames, evenly along the scan, link the photos' exposures.

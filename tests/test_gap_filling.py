@@ -1,0 +1,46 @@
+"""Gap filling's parts with exact answers: which faces the photos leave, which frames see
+them, and how their candidates join the photos'."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from roomrecon_addon.core.scan import Frame
+from roomrecon_addon.core.simulation.capture import base_intrinsics
+from roomrecon_addon.core.simulation.trajectory import looking_at
+from roomrecon_addon.core.texturing.gap_filling import (gap_frames, uncovered_faces,
+                                                        with_gap_candidates)
+from roomrecon_addon.core.texturing.views import Candidates
+from test_texturing_views import wall
+
+K = base_intrinsics(320, 240, 60.0)
+
+
+def candidates(faces, views) -> Candidates:
+    count = len(faces)
+    return Candidates(np.array(faces), np.array(views), np.ones(count), np.zeros((count, 3)))
+
+
+def test_a_photo_wins_every_face_it_sees_and_scan_frames_take_the_rest():
+    photos = candidates([0, 1, 1], [0, 0, 1])
+    frames = candidates([1, 2, 3, 3], [0, 0, 0, 1])
+    assert uncovered_faces(5, photos).tolist() == [False, False, True, True, True]
+    joined = with_gap_candidates(photos, frames, photo_count=2)
+    assert list(zip(joined.faces.tolist(), joined.views.tolist())) == \
+        [(0, 0), (1, 0), (1, 1), (2, 2), (3, 2), (3, 3)]
+
+
+def test_gap_frames_are_chosen_by_the_uncovered_area_they_add():
+    """A wall x = 0 (2 m); its left half is covered. A frame looking at the right half wins;
+    one looking at the covered half adds nothing; one facing away sees nothing."""
+    mesh = wall(cells=8)
+    uncovered = mesh.face_centroids()[:, 1] > 1.0
+    left = Frame("left", None, K, looking_at(np.array([1.5, 0.5, 1.0]),
+                                             np.array([0.0, 0.5, 1.0])), 0.0)
+    right = Frame("right", None, K, looking_at(np.array([1.5, 1.5, 1.0]),
+                                               np.array([0.0, 1.5, 1.0])), 0.0)
+    away = Frame("away", None, K, looking_at(np.array([1.5, 1.0, 1.0]),
+                                             np.array([3.0, 1.0, 1.0])), 0.0)
+    chosen, left_over = gap_frames(mesh, uncovered, [left, away, right])
+    assert chosen[0] == 2 and 1 not in chosen
+    assert left_over.sum() < uncovered.sum() and not (left_over & ~uncovered).any()
