@@ -44,3 +44,23 @@ def test_gap_frames_are_chosen_by_the_uncovered_area_they_add():
     chosen, left_over = gap_frames(mesh, uncovered, [left, away, right])
     assert chosen[0] == 2 and 1 not in chosen
     assert left_over.sum() < uncovered.sum() and not (left_over & ~uncovered).any()
+
+
+def test_a_large_frame_fills_gaps_decoded_reduced_with_its_camera_scaled(tmp_path):
+    import cv2
+
+    from roomrecon_addon.core.camera import project_points
+    from roomrecon_addon.core.texturing.gap_filling import reduced_frames
+
+    k = base_intrinsics(1920, 1440, 60.0)
+    image = np.zeros((1440, 1920, 3), np.uint8)
+    cv2.circle(image, (1500, 400), 40, (0, 0, 255), -1)
+    cv2.imwrite(str(tmp_path / "big.jpg"), image)
+    pose = looking_at(np.array([1.5, 1.0, 1.0]), np.array([0.0, 1.0, 1.0]))
+    big = Frame("big", tmp_path / "big.jpg", k, pose, 0.0)
+    (small,), (rgb,) = reduced_frames([big])
+    assert rgb.shape == (360, 480, 3) and small.intrinsics.width == 480
+    point = big.camera_center + 2.0 * (pose[:3, :3] @ np.array(
+        [(1500 - k.cx) / k.fx, (400 - k.cy) / k.fy, 1.0]))
+    pixel = np.round(project_points(small, point)[0]).astype(int)
+    assert rgb[pixel[1], pixel[0], 0] > 200  # the red disc, where the scaled camera sees it

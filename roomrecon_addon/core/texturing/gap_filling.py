@@ -14,12 +14,22 @@ from typing import Callable
 import numpy as np
 
 from ..camera import NEAR_M, project_points
+from ..errors import ScanFormatError
+from ..pipeline.lazy_import import lazy_module
+from ..pipeline.parallel import parallel_map
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh
-from .views import Candidates, RayBlocked, ViewSettings, read_rgb8_images, view_candidates
+from .views import Candidates, RayBlocked, ViewSettings, view_candidates
+
+cv2 = lazy_module("cv2", "opencv-python-headless")
 
 #: How often gap filling looks again for frames that see what is still uncovered.
 GAP_FILL_ROUNDS = 3
+
+#: Scan frames that fill gaps are decoded reduced (1/2, 1/4 or 1/8, as a JPEG decodes fast)
+#: to no less than this width: a phone's 1920 px keyframes would multiply the atlas and the
+#: seam leveling for texture that only fills what the photos miss.
+FILL_MIN_WIDTH_PX = 480
 
 #: Frames -> (the frames with refined poses, the report's pose change of each).
 Register = Callable[[list[Frame]], tuple[list[Frame], list[dict]]]
@@ -132,7 +142,7 @@ def fill_gaps(mesh: TriangleMesh, photos: list[Frame], photo_candidates: Candida
         if register is not None:
             new, registered = register(new)
             changes += registered
-        new_images = read_rgb8_images(new)
+        new, new_images = reduced_frames(new)
         found = view_candidates(mesh, new, blocked, wide, images=new_images)
         parts.append(Candidates(found.faces, found.views + len(frames), found.quality,
                                 found.colours))
@@ -158,3 +168,24 @@ def _pooled_gap_frames(mesh: TriangleMesh, taken: set[str], uncovered: np.ndarra
         picked, uncovered = gap_frames(mesh, uncovered, available, settings, total_area)
         chosen += [available[i] for i in picked]
     return chosen
+
+
+def reduced_frames(frames: list[Frame], min_width: int = FILL_MIN_WIDTH_PX
+                   ) -> tuple[list[Frame], list[np.ndarray]]:
+    """The frames with their images (8-bit RGB) decoded at the largest reduction that keeps
+    them `min_width` wide, and their intrinsics scaled to match."""
+    def reduced(frame: Frame) -> tuple[Frame, np.ndarray]:
+        reduction = max(r for r in (1, 2, 4, 8) if frame.intrinsics.width / r >= min_width
+                        or r == 1)
+        flag = cv2.IMREAD_COLOR if reduction == 1 else \
+            getattr(cv2, f"IMREAD_REDUCED_COLOR_{reduction}")
+        image = cv2.imread(str(frame.image_path), flag)
+        if image is None:
+            raise ScanFormatError(frame.image_path, "image is missing or unreadable")
+        height, width = image.shape[:2]
+        if reduction > 1:
+            frame = replace(frame, intrinsics=frame.intrinsics.scaled_to(width, height))
+        return frame, cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+    pairs = parallel_map(reduced, frames)
+    return [frame for frame, _ in pairs], [image for _, image in pairs]
