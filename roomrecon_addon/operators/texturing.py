@@ -22,7 +22,7 @@ class ROOMRECON_OT_texture(NeedsScan, ModalStep, bpy.types.Operator):
         result = result[1]
         props = context.scene.roomrecon
         show_textures(context.screen)
-        photos = len(result.frames) if result.photo_count is None else result.photo_count
+        photos = len(result.photos)
         filled = len(result.frames) - photos
         props.texturing_status = (f"{result.method}: {result.views_used} views of "
                                   f"{photos} photos" + (f" and {filled} scan frames" if filled

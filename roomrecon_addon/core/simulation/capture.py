@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..camera import camera_rays, project
+from ..layout_geometry import distance_to_outline, point_in_polygon
 from ..pipeline.lazy_import import lazy_module
 from ..scan import Intrinsics
 from .geometry import RoomGeometry
@@ -183,8 +184,6 @@ def off_plan_pose(pose: np.ndarray, outline: np.ndarray, side: int, metres: floa
     horizontal image axis, towards `side` +-1 first) and turned `degrees` back towards where it
     looked, about the vertical; the side that keeps the camera inside the room `outline`
     ((N, 2), by `clearance_m`) is taken, and the move is shortened when neither does."""
-    from ..layout_geometry import distance_to_outline, point_in_polygon
-
     right = pose[:3, 0] * np.array([1.0, 1.0, 0.0])
     right = right / np.linalg.norm(right) if np.linalg.norm(right) > 1e-6 else \
         np.array([1.0, 0.0, 0.0])

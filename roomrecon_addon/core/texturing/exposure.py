@@ -18,13 +18,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..camera import NEAR_M, project_points
-from ..errors import ScanFormatError
 from ..pipeline.lazy_import import lazy_module
 from ..pipeline.parallel import parallel_map
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh
 from .image_sampling import sample_bilinear
-from .views import Candidates, ViewSettings, depth_consistent
+from .views import Candidates, ViewSettings, depth_consistent, read_rgb8
 
 cv2 = lazy_module("cv2", "opencv-python-headless")
 sparse = lazy_module("scipy.sparse", "scipy")
@@ -98,11 +97,7 @@ def reduced_rgb(frame: Frame, focal_px: float) -> np.ndarray:
     keeps its focal length at least twice `focal_px` (a JPEG decodes that much faster)."""
     reduction = max(r for r in (1, 2, 4, 8) if frame.intrinsics.fx / r >= 2 * focal_px
                     or r == 1)
-    flag = cv2.IMREAD_COLOR if reduction == 1 else getattr(cv2, f"IMREAD_REDUCED_COLOR_{reduction}")
-    image = cv2.imread(str(frame.image_path), flag)
-    if image is None:
-        raise ScanFormatError(frame.image_path, "image is missing or unreadable")
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    return read_rgb8(frame, reduction)
 
 
 def surface_points(mesh: TriangleMesh, count: int, seed: int = 0

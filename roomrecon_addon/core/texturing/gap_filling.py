@@ -14,14 +14,10 @@ from typing import Callable
 import numpy as np
 
 from ..camera import NEAR_M, project_points
-from ..errors import ScanFormatError
-from ..pipeline.lazy_import import lazy_module
 from ..pipeline.parallel import parallel_map
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh
-from .views import Candidates, RayBlocked, ViewSettings, view_candidates
-
-cv2 = lazy_module("cv2", "opencv-python-headless")
+from .views import Candidates, RayBlocked, ViewSettings, read_rgb8, view_candidates
 
 #: How often gap filling looks again for frames that see what is still uncovered.
 GAP_FILL_ROUNDS = 3
@@ -177,15 +173,11 @@ def reduced_frames(frames: list[Frame], min_width: int = FILL_MIN_WIDTH_PX
     def reduced(frame: Frame) -> tuple[Frame, np.ndarray]:
         reduction = max(r for r in (1, 2, 4, 8) if frame.intrinsics.width / r >= min_width
                         or r == 1)
-        flag = cv2.IMREAD_COLOR if reduction == 1 else \
-            getattr(cv2, f"IMREAD_REDUCED_COLOR_{reduction}")
-        image = cv2.imread(str(frame.image_path), flag)
-        if image is None:
-            raise ScanFormatError(frame.image_path, "image is missing or unreadable")
+        image = read_rgb8(frame, reduction)
         height, width = image.shape[:2]
         if reduction > 1:
             frame = replace(frame, intrinsics=frame.intrinsics.scaled_to(width, height))
-        return frame, cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+        return frame, image
 
     pairs = parallel_map(reduced, frames)
     return [frame for frame, _ in pairs], [image for _, image in pairs]

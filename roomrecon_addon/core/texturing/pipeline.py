@@ -51,12 +51,17 @@ class TexturingResult:
     #: Per photo: the faces it textures, or why none (texture_sources.photo_usage).
     photo_usage: list = field(default_factory=list)
 
+    @property
+    def photos(self) -> list[Frame]:
+        """The method's own photos (without the scan frames that filled their gaps)."""
+        return self.frames if self.photo_count is None else self.frames[:self.photo_count]
+
     def registration(self) -> dict:
         """The frames that textured M_textured with their refined poses and intrinsics, as
         a nerfstudio transforms.json document (refined_transforms.json)."""
         from ..formats.nerfstudio import registration_document
 
-        photos = len(self.frames) if self.photo_count is None else self.photo_count
+        photos = len(self.photos)
         return registration_document(self.frames, ["photo"] * photos + ["scan frame"] * (
             len(self.frames) - photos))
 
@@ -72,15 +77,14 @@ class TexturingResult:
 
     def summary(self) -> dict:
         """The report's "texturing" section."""
-        photos = len(self.frames) if self.photo_count is None else self.photo_count
+        photos = len(self.photos)
         return {"method": self.method, "photos": photos,
                 "views_used": self.views_used, "textured_share": self.textured_share,
                 "faces": self.mesh.face_count, "atlases": [a.shape[0] for a in self.atlas.images],
                 "energy": self.selection.energy if self.selection else None,
                 "pose_changes": self.pose_changes, "seam_leveling": self.seam_leveling,
                 "sources": self.sources, "photo_usage": self.photo_usage,
-                "fill_frames": [f.name for f in self.frames[self.photo_count:]]
-                if self.photo_count is not None else [],
+                "fill_frames": [f.name for f in self.frames[photos:]],
                 "exposure": self.selection.gains.to_report([f.name for f in self.frames])
                 if self.selection and self.selection.gains is not None else None,
                 "timings_ms": {k: round(v, 3) for k, v in self.timings_ms.items()}}

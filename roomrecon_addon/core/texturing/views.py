@@ -111,10 +111,16 @@ def _sample(image: np.ndarray, pixels: np.ndarray) -> np.ndarray:
     return sample_bilinear(values, pixels[..., 0], pixels[..., 1])
 
 
-def read_rgb8(frame: Frame) -> np.ndarray:
+#: OpenCV's decoding flags by reduction: a JPEG decodes at 1/2, 1/4 or 1/8 much faster.
+_REDUCED_COLOUR = {1: "IMREAD_COLOR", 2: "IMREAD_REDUCED_COLOR_2", 4: "IMREAD_REDUCED_COLOR_4",
+                   8: "IMREAD_REDUCED_COLOR_8"}
+
+
+def read_rgb8(frame: Frame, reduction: int = 1) -> np.ndarray:
     """A frame's image as 8-bit RGB (H, W, 3 uint8), as texturing holds its photos: a
-    quarter of the memory of float32, which a phone scan's dozens of 1920x1440 frames need."""
-    image = cv2.imread(str(frame.image_path), cv2.IMREAD_COLOR)
+    quarter of the memory of float32, which a phone scan's dozens of 1920x1440 frames need.
+    `reduction` (1, 2, 4 or 8) decodes it that many times smaller."""
+    image = cv2.imread(str(frame.image_path), getattr(cv2, _REDUCED_COLOUR[reduction]))
     if image is None:
         raise ScanFormatError(frame.image_path, "image is missing or unreadable")
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
