@@ -43,7 +43,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--out", required=True, type=Path, help="output folder")
     parser.add_argument("--config", type=Path, help="settings.json (any subset of the settings)")
     parser.add_argument("--recaptured", type=Path,
-                        help="photos taken along the capture plan (a scan folder of any format)")
+                        help="sharp photos of the room: a scan folder of any format, or a "
+                             "folder of plain images without poses (localised against the scan)")
     parser.add_argument("--layout", type=Path,
                         help="take the layout from this file (RoomPlan JSON/USDZ, layout.json)")
     parser.add_argument("--method", choices=TEXTURING_METHODS,
@@ -111,6 +112,7 @@ def run(args: argparse.Namespace) -> dict:
     from roomrecon_addon.core.capture_plan.plan import write_plan
     from roomrecon_addon.core.formats.layout_file import write_layout_file
     from roomrecon_addon.core.capture_plan.photo_assignment import uncovered_lines
+    from roomrecon_addon.core.capture_plan.photo_localisation import localisation_lines
     from roomrecon_addon.core.settings import load_settings
     from roomrecon_addon.core.texturing.texture_sources import source_lines
     from roomrecon_addon.core.pipeline.timing import StepClock
@@ -144,6 +146,8 @@ def run(args: argparse.Namespace) -> dict:
         print(f"warning: {warning}", flush=True)
     report = state.report
     if state.acquisition is not None and args.recaptured:
+        for line in localisation_lines(state.acquisition.localisations):
+            print(f"photos: {line}", flush=True)
         for line in uncovered_lines(state.acquisition.coverage):
             print(f"capture plan: {line}", flush=True)
     if state.textured is not None:

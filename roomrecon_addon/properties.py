@@ -129,8 +129,9 @@ class RoomReconSceneProperties(ImportSettingsProperties, bpy.types.PropertyGroup
     texture_sources: bpy.props.StringProperty(
         name="Texture Sources", description="Per plane, the shares textured from photos, from "
                                             "scan frames and left empty (one line each)")
-    recaptured_path: bpy.props.StringProperty(name="Photos", subtype="DIR_PATH",
-                                              description="Folder of photos taken along the plan")
+    recaptured_path: bpy.props.StringProperty(
+        name="Photos", subtype="DIR_PATH",
+        description="Folder of photos of the room: a scan folder, or plain images without poses")
     texturing: bpy.props.PointerProperty(type=RoomReconTexturingSettings)
     plane2image: bpy.props.PointerProperty(type=RoomReconPlane2ImageSettings)
     plane2image_status: bpy.props.StringProperty(name="Plane2Image Status")

@@ -33,12 +33,13 @@ def test_real_scan_runs_end_to_end_and_writes_the_room_and_the_report(tmp_path):
     assert result.returncode == 0, result.stderr
     assert list(TIMINGS) == ["import", "fusion", "layout_estimation", "layout_fitting",
                              "layout_parsing", "loop_check", "form_floor_ceiling",
-                             "mesh_processing", "blur", "capture_plan", "texturing",
-                             "plane2image", "post_texturing", "export"]
-    steps = [step for step in TIMINGS if step != "layout_estimation"]  # it has a layout
+                             "mesh_processing", "blur", "localisation", "capture_plan",
+                             "texturing", "plane2image", "post_texturing", "export"]
+    # It has a layout, and no photos without poses to localise.
+    steps = [step for step in TIMINGS if step not in ("layout_estimation", "localisation")]
     for step in steps:
         assert f"[{TIMINGS.index(step) + 1}/{len(TIMINGS)}] {step} done in" in result.stdout
-    assert "layout_estimation" not in result.stdout
+    assert "layout_estimation" not in result.stdout and "localisation" not in result.stdout
     report = json.loads((out / "report.json").read_text())
     scan = report["scan"]
     assert (scan["format"], scan["frames"], scan["walls"], scan["closed"]) == \

@@ -7,7 +7,7 @@ then shows the plan with `show_guides`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -20,6 +20,9 @@ from ..core.capture_plan.frame_sampling import frame_blurriness, sample_sharp_fr
 from ..core.capture_plan.plan import CapturePlan, LineOfSight, PlanSettings, plan_capture
 from ..core.capture_plan.photo_assignment import (Assignment, assign_photos, coverage_report,
                                                   nearest_frames)
+from ..core.capture_plan.photo_localisation import Localisation, localise_photos
+from ..core.errors import ScanFormatError
+from ..core.formats.plain_photos import is_plain_photo_folder, read_plain_photos
 from ..core.pipeline.timing import StepClock
 from ..core.scan import Frame, Scan
 from ..core.settings import AcquisitionSettings, ImportSettings
@@ -174,6 +177,12 @@ class AcquisitionResult:
     assignments: list[Assignment]
     coverage: dict
     source: str
+    #: Plain photos (no poses) localised against the scan; empty for posed photos.
+    localisations: list[Localisation] = field(default_factory=list)
+
+    def localisation_summary(self) -> list[dict]:
+        """The report's entry per plain photo: localised or not, and why."""
+        return [localisation.summary() for localisation in self.localisations]
 
 
 def acquire_images(scan: Scan, settings: AcquisitionSettings, clock: StepClock,
@@ -182,8 +191,10 @@ def acquire_images(scan: Scan, settings: AcquisitionSettings, clock: StepClock,
                    ) -> AcquisitionResult:
     """Blurriness and C_sampled, the capture plan, and C_recaptured: every one of the user's
     photos (the plan reports which sub-planes they cover), or else the sharp scan frame
-    nearest each sub-plane's planned camera. No bpy calls: the Texture operator runs it in
-    its worker, leaving the scene's guides alone."""
+    nearest each sub-plane's planned camera. A folder of plain images (no poses) is localised
+    against C_sampled first; the photos that cannot be placed are reported and left out.
+    No bpy calls: the Texture operator runs it in its worker, leaving the scene's guides
+    alone."""
     with clock.step("blur"):
         blurriness = []
         for number, frame in enumerate(scan.frames):
@@ -192,9 +203,14 @@ def acquire_images(scan: Scan, settings: AcquisitionSettings, clock: StepClock,
         sampled = sample_sharp_frames(scan.frames, blurriness, settings.sampling())
     with clock.step("capture_plan"):
         plan = scan_capture_plan(scan, settings.plan(), obstacles)
+    localisations = []
+    if photos is not None and is_plain_photo_folder(photos):
+        with clock.step("localisation"):
+            localisations = _localised(photos, [scan.frames[i] for i in sampled], progress)
     progress(0.6, "Assigning photos")
     if photos is not None:
-        candidates = read_scan(photos, ImportSettings()).frames
+        candidates = ([entry.frame for entry in localisations if entry.frame is not None]
+                      if localisations else read_scan(photos, ImportSettings()).frames)
         candidate_blur = [frame_blurriness(f) for f in candidates]
         assignments = assign_photos(plan, candidates, candidate_blur, settings.assignment())
         chosen, source = list(range(len(candidates))), str(photos)
@@ -205,4 +221,19 @@ def acquire_images(scan: Scan, settings: AcquisitionSettings, clock: StepClock,
         source = "scan frames"
     return AcquisitionResult(plan, blurriness, sampled, [candidates[i] for i in chosen],
                              [candidate_blur[i] for i in chosen], assignments,
-                             coverage_report(plan, assignments, candidates), source)
+                             coverage_report(plan, assignments, candidates), source,
+                             localisations)
+
+
+def _localised(folder: Path, references: list[Frame],
+               progress: Callable[[float, str], None]) -> list[Localisation]:
+    """The folder's plain photos localised against the scan's sharp frames; an error naming
+    the folder when none could be."""
+    photos = read_plain_photos(folder)
+    localisations = localise_photos(
+        photos, references, progress=lambda f, text: progress(0.5 + 0.1 * f, text))
+    if not any(entry.frame is not None for entry in localisations):
+        raise ScanFormatError(folder, f"none of its {len(photos)} photos could be placed in "
+                                      f"the scan ({photos[0].name}: "
+                                      f"{localisations[0].reason})")
+    return localisations

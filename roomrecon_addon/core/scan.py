@@ -80,6 +80,10 @@ class Frame:
     timestamp: float
     depth: DepthSource | None = None
     depth_intrinsics: Intrinsics | None = None
+    #: The focal length's relative uncertainty (one sigma): 0 for calibrated cameras (a
+    #: scan's), more for photos localised with EXIF's or an estimated focal length, whose
+    #: pose refinement then solves the focal length too.
+    focal_uncertainty: float = 0.0
 
     @property
     def image_size(self) -> tuple[int, int]:

@@ -6,6 +6,7 @@ import bpy
 from ..blender.capture_plan import guides_collection, mark_captured, set_guides_visible
 from ..blender.pipeline import prepare_scene_step
 from ..core.capture_plan.photo_assignment import uncovered_lines
+from ..core.capture_plan.photo_localisation import localisation_lines
 from ..core.pipeline.timing import StepClock
 from .progress import NeedsScan, run_step
 
@@ -26,7 +27,8 @@ def _acquire(operator, context) -> set:
         return {"CANCELLED"}
     covered = sum(a.frame is not None for a in result.assignments)
     flagged = sum(bool(s.flags) and s.flags != ["sample"] for s in result.plan.subplanes)
-    props.capture_todo = "\n".join(uncovered_lines(result.coverage)) \
+    props.capture_todo = "\n".join(localisation_lines(result.localisations)
+                                   + uncovered_lines(result.coverage)) \
         if result.source != "scan frames" else ""
     props.capture_status = (f"{len(result.plan.subplanes)} sub-planes, {covered} with a photo "
                             f"({result.source}), {flagged} flagged; walk "
@@ -48,7 +50,8 @@ class ROOMRECON_OT_plan_capture(NeedsScan, bpy.types.Operator):
 
 
 class ROOMRECON_OT_assign_photos(NeedsScan, bpy.types.Operator):
-    """Assign photos taken along the plan (a scan folder of any format) to their sub-planes"""
+    """Assign photos of the room (a scan folder of any format, or plain images without poses,
+    placed against the scan) and report the sub-planes they cover"""
 
     bl_idname = "roomrecon.assign_photos"
     bl_label = "Assign Photos"

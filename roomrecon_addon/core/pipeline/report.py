@@ -49,7 +49,7 @@ def capture_summary(result, frame_count: int, blur_ms: float) -> dict:
     def mean(values) -> float | None:
         return float(sum(values) / len(values)) if values else None
 
-    return {"subplanes": len(result.plan.subplanes), "flags": flags,
+    summary = {"subplanes": len(result.plan.subplanes), "flags": flags,
             "walk_length_m": result.plan.walk_length_m, "source": result.source,
             "sampled": len(result.sampled), "recaptured": len(result.recaptured),
             "blur": {"original_mean": mean(result.blurriness),
@@ -57,3 +57,6 @@ def capture_summary(result, frame_count: int, blur_ms: float) -> dict:
                      "recaptured_mean": mean(result.recaptured_blurriness)},
             "blur_ms_per_frame": blur_ms / frame_count if frame_count else None,
             "coverage": result.coverage}
+    if result.localisations:
+        summary["localisation"] = result.localisation_summary()
+    return summary

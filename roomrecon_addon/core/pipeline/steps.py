@@ -30,7 +30,7 @@ PIPELINE = (
          ("fusion", "layout_estimation", "layout_fitting", "layout_parsing", "loop_check",
           "form_floor_ceiling", "mesh_processing"),
          ("scan",), ("mesh", "layout", "combined", "obstacles"), ("process_mesh",)),
-    Step("capture", "Capture Plan", "capture", ("blur", "capture_plan"),
+    Step("capture", "Capture Plan", "capture", ("blur", "localisation", "capture_plan"),
          ("scan", "layout", "obstacles"), ("acquisition",), ("plan_capture",)),
     Step("texturing", "Texturing", "texturing", ("texturing",),
          ("scan", "layout", "combined", "acquisition"), ("textured",), ("texture",)),

@@ -6,12 +6,12 @@ plane points in the photo is minimised with Huber weights.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ...camera import NEAR_M, camera_pixels, camera_rays, stepped_pose, to_camera
-from ...scan import Frame
+from ...scan import Frame, Intrinsics
 from .settings import PoseRefinementSettings
 from .tracking import Matches
 
@@ -40,7 +40,8 @@ class StackedMatches:
 
 
 def solve_jointly(photo: Frame, matches: list[Matches], photo_prior: np.ndarray,
-                  settings: PoseRefinementSettings) -> tuple[np.ndarray, np.ndarray]:
+                  settings: PoseRefinementSettings, focal_sigma: float = 0.0
+                  ) -> tuple[np.ndarray, np.ndarray, float]:
     """The photo's pose and its references' poses that best explain the matches.
 
     Gauss-Newton over all of them: each reference keeps its registration to the planes as a
@@ -48,18 +49,31 @@ def solve_jointly(photo: Frame, matches: list[Matches], photo_prior: np.ndarray,
     directions its planes constrain, and the photo in turn corrects a reference along a
     direction its planes leave free. Matches are weighted by Huber IRLS, and those beyond 3
     robust widths are dropped after the first iteration. `photo_prior` is the 6x6 information
-    of the photo's starting pose. Returns the photo pose (4x4) and every match's final
-    reprojection error (N,, px).
+    of the photo's starting pose. With `focal_sigma` > 0 the photo's focal length is solved
+    too, held by a prior of that relative width (a photo localised with EXIF's rounded focal
+    length: on a wall seen face-on a 1 % focal error shifts the pose by 1 % of the distance).
+    Returns the photo pose (4x4), every match's final reprojection error (N,, px) and the
+    focal length's scale.
     """
     stacked = StackedMatches.of(matches)
     count = len(matches)
     informations = np.array([m.reference.information for m in matches])
     pose = photo.camera_to_world
     references = np.array([m.reference.frame.camera_to_world for m in matches])
-    offsets = np.zeros((1 + count, 6))
+    free = 7 if focal_sigma > 0 else 6
+    prior = np.zeros((free, free))
+    prior[:6, :6] = photo_prior
+    if free == 7:
+        prior[6, 6] = focal_sigma ** -2
+    offsets = np.zeros(free + 6 * count)
+    log_focal = 0.0
     rows = np.searchsorted(np.repeat(stacked.owner, 2), np.arange(count))
     for iteration in range(settings.solve_iterations):
-        error, jacobian = _linearised(photo, pose, stacked, references)
+        camera = scaled_focal(photo.intrinsics, np.exp(log_focal))
+        error, jacobian = _linearised(camera, pose, stacked, references)
+        if free == 7:
+            jacobian = np.concatenate([jacobian[:, :6], _focal_column(camera, error, stacked),
+                                       jacobian[:, 6:]], axis=1)
         norm = np.linalg.norm(error.reshape(-1, 2), axis=1)
         weight = np.minimum(1.0, settings.robust_px / np.maximum(norm, 1e-12))
         if iteration:
@@ -68,27 +82,46 @@ def solve_jointly(photo: Frame, matches: list[Matches], photo_prior: np.ndarray,
         blocks = np.add.reduceat(jacobian[:, :, None] * (jacobian * weight[:, None])[:, None, :],
                                  rows, axis=0)
         sums = np.add.reduceat(jacobian * (weight * error)[:, None], rows, axis=0)
-        hessian = np.zeros((6 * (1 + count),) * 2)
-        gradient = np.zeros(6 * (1 + count))
-        hessian[:6, :6] = photo_prior + blocks[:, :6, :6].sum(axis=0)
-        gradient[:6] = photo_prior @ offsets[0] + sums[:, :6].sum(axis=0)
+        hessian = np.zeros((free + 6 * count,) * 2)
+        gradient = np.zeros(free + 6 * count)
+        hessian[:free, :free] = prior + blocks[:, :free, :free].sum(axis=0)
+        gradient[:free] = prior @ offsets[:free] + sums[:, :free].sum(axis=0)
         for number in range(count):
-            block = slice(6 + 6 * number, 12 + 6 * number)
-            hessian[block, block] = blocks[number, 6:, 6:] + informations[number]
-            hessian[block, :6] = blocks[number, 6:, :6]
-            hessian[:6, block] = blocks[number, :6, 6:]
-            gradient[block] = sums[number, 6:] + informations[number] @ offsets[1 + number]
-        step = -np.linalg.solve(hessian, gradient).reshape(-1, 6)
+            block = slice(free + 6 * number, free + 6 + 6 * number)
+            hessian[block, block] = blocks[number, free:, free:] + informations[number]
+            hessian[block, :free] = blocks[number, free:, :free]
+            hessian[:free, block] = blocks[number, :free, free:]
+            gradient[block] = sums[number, free:] + informations[number] @ offsets[block]
+        step = -np.linalg.solve(hessian, gradient)
         offsets += step
-        pose = stepped_pose(pose, step[0])
-        references = np.array([stepped_pose(r, d) for r, d in zip(references, step[1:])])
+        pose = stepped_pose(pose, step[:6])
+        log_focal += step[6] if free == 7 else 0.0
+        references = np.array([stepped_pose(r, d)
+                               for r, d in zip(references, step[free:].reshape(-1, 6))])
         if np.abs(step).max() < 1e-8:
             break
-    error, _ = _linearised(photo, pose, stacked, references)
-    return pose, np.linalg.norm(error.reshape(-1, 2), axis=1)
+    error, _ = _linearised(scaled_focal(photo.intrinsics, np.exp(log_focal)), pose, stacked,
+                           references)
+    return pose, np.linalg.norm(error.reshape(-1, 2), axis=1), float(np.exp(log_focal))
 
 
-def _linearised(photo: Frame, pose: np.ndarray, matches: StackedMatches,
+def scaled_focal(camera: Intrinsics, scale: float) -> Intrinsics:
+    """The camera with its focal length scaled (principal point kept)."""
+    return replace(camera, fx=camera.fx * scale, fy=camera.fy * scale)
+
+
+def _focal_column(camera: Intrinsics, error: np.ndarray, matches: StackedMatches
+                  ) -> np.ndarray:
+    """d(pixel)/d(log focal) (2N, 1): a projected pixel moves away from the principal point in
+    proportion to its distance from it (0 where the point is behind the photo)."""
+    projected = error.reshape(-1, 2) + matches.photo_pixels
+    column = projected - [camera.cx, camera.cy]
+    behind = np.abs(error.reshape(-1, 2)).max(axis=1) >= 1e3
+    column[behind] = 0.0
+    return column.reshape(-1, 1)
+
+
+def _linearised(kp: Intrinsics, pose: np.ndarray, matches: StackedMatches,
                 references: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Reprojection errors (2N,, flattened; 1e3 px where a point is behind the photo) and
     their analytic Jacobian (2N x 12) with respect to steps of the photo's pose and of each
@@ -101,7 +134,6 @@ def _linearised(photo: Frame, pose: np.ndarray, matches: StackedMatches,
     depth = (matches.offsets - np.einsum("ij,ij->i", normals, centres)) / facing
     points = centres + depth[:, None] * rays
     camera = to_camera(pose, points)
-    kp = photo.intrinsics
     z = camera[:, 2]
     valid = z > NEAR_M
     z = np.where(valid, z, 1.0)

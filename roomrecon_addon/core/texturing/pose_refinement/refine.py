@@ -18,7 +18,7 @@ from ...layout import Layout
 from ...pipeline.parallel import parallel_map, single_threaded_blas
 from ...pipeline.progress import Progress, no_progress
 from ...scan import Frame
-from .joint_solve import solve_jointly
+from .joint_solve import scaled_focal, solve_jointly
 from .planes import LayoutPlanes, on_planes
 from .references import Candidate, Reference, choose_references
 from .registration import Registration, register, spread
@@ -144,7 +144,7 @@ def _refine_photo(photo: Frame, references: list[Reference], planes: LayoutPlane
     default the photo's expected error); the change is reported from the photo's own pose.
     `rgb` is the photo's decoded image, when the caller has it.
     """
-    start = start or photo
+    start, given = start or photo, photo
     prior = _photo_prior(settings) if prior is None else prior
     chosen = [r for r in references if r.refinement.moved]
     if not chosen:
@@ -156,30 +156,34 @@ def _refine_photo(photo: Frame, references: list[Reference], planes: LayoutPlane
         labels = corner_planes(photo, pose, image, planes)
         matches = [m for m in (tracked_matches(photo, pose, image, labels, r, planes, settings)
                                for r in chosen) if m is not None and len(m)]
+        start = replace(start, intrinsics=photo.intrinsics)
         count = sum(len(m) for m in matches)
         if count < settings.min_matches:
-            return kept(photo, f"only {count} matches on the layout planes "
+            return kept(given, f"only {count} matches on the layout planes "
                                f"(need {settings.min_matches})", inliers=count,
                         references=names)
-        solved, norms = solve_jointly(start, matches, prior, settings)
+        solved, norms, focal_scale = solve_jointly(start, matches, prior, settings,
+                                                   photo.focal_uncertainty)
         inliers = int(np.sum(norms < 3 * settings.robust_px))
         if inliers < settings.min_matches:
-            return kept(photo, f"only {inliers} consistent matches", inliers=inliers,
+            return kept(given, f"only {inliers} consistent matches", inliers=inliers,
                         references=names)
-        shift = _view_shift_px(photo, pose, solved, matches) * image.scale
-        pose = solved
+        refocused = replace(photo, intrinsics=scaled_focal(photo.intrinsics, focal_scale))
+        shift = _view_shift_px(photo, pose, refocused, solved, matches) * image.scale
+        pose, photo = solved, refocused
         if shift <= settings.retrack_px:
             break
     names = [m.reference.frame.name for m in matches]
-    result = refinement(photo, pose, REFINED, inliers=inliers,
+    result = refinement(replace(photo, camera_to_world=given.camera_to_world), pose, REFINED,
+                        inliers=inliers,
                         residual_px=float(np.median(norms[norms < 3 * settings.robust_px])),
                         references=names)
     if result.residual_px > settings.max_median_residual_px:
-        return kept(photo, f"refused: matches disagree ({result.residual_px:.1f} px median "
+        return kept(given, f"refused: matches disagree ({result.residual_px:.1f} px median "
                            "reprojection error)", inliers=result.inliers, references=names)
     if result.translation_m > settings.max_translation_m or \
             result.rotation_deg > settings.max_rotation_deg:
-        return kept(photo, f"refused: the matches move the pose {result.translation_m * 1000:.0f}"
+        return kept(given, f"refused: the matches move the pose {result.translation_m * 1000:.0f}"
                            f" mm and {result.rotation_deg:.2f} degrees", inliers=result.inliers,
                     references=names)
     return result
@@ -192,13 +196,13 @@ def _photo_prior(settings: PoseRefinementSettings) -> np.ndarray:
                                    np.full(3, settings.photo_prior_translation_m ** -2)]))
 
 
-def _view_shift_px(photo: Frame, before: np.ndarray, after: np.ndarray,
+def _view_shift_px(photo: Frame, before: np.ndarray, refocused: Frame, after: np.ndarray,
                    matches: list[Matches]) -> float:
     """How far (median, full-resolution pixels) the matched plane points moved in the photo
-    from pose `before` to `after`."""
+    from pose `before` to `after` (with the `refocused` photo's focal length)."""
     pixels = np.concatenate([m.photo_pixels for m in matches])
     normals = np.concatenate([m.normals for m in matches])
     offsets = np.concatenate([m.offsets for m in matches])
     points = on_planes(photo, before, pixels, normals, offsets)
-    moved = pixels_in_front(photo.intrinsics, after, points)
+    moved = pixels_in_front(refocused.intrinsics, after, points)
     return float(np.nanmedian(np.linalg.norm(moved - pixels, axis=1)))

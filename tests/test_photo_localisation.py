@@ -1,0 +1,181 @@
+"""Photos without poses: EXIF focal lengths, plain image folders, localisation against the scan
+and the refinement of their poses and focal lengths, on a simulated room whose true poses are
+known and on the real iPhone scan."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from roomrecon_addon.core.capture_plan.photo_localisation import (localisation_lines,
+                                                                  localise_photos)
+from roomrecon_addon.core.errors import ScanFormatError
+from roomrecon_addon.core.formats import load_scan
+from roomrecon_addon.core.formats.exif import (FILM_DIAGONAL_MM, exif_segment,
+                                               read_exif_camera, with_exif)
+from roomrecon_addon.core.formats.plain_photos import is_plain_photo_folder, read_plain_photos
+from roomrecon_addon.core.texturing.pose_refinement import refine_poses
+from test_pose_refinement import pose_error, recaptured  # noqa: F401  (the shared fixture)
+
+
+def write_jpeg(path: Path, image: np.ndarray, focal_px: float | None) -> None:
+    """`image` as a JPEG, with a phone's EXIF (FocalLength and the rounded 35 mm equivalent)
+    when `focal_px` is given."""
+    encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes()
+    if focal_px is not None:
+        height, width = image.shape[:2]
+        equivalent = round(focal_px * FILM_DIAGONAL_MM / np.hypot(width, height))
+        encoded = with_exif(encoded, exif_segment(5.1, equivalent))
+    path.write_bytes(encoded)
+
+
+def plain_folder(photos, folder: Path, exif: bool) -> Path:
+    """The photos' images alone, as a camera app leaves them (no poses, no depth)."""
+    folder.mkdir()
+    for photo in photos:
+        image = cv2.imread(str(photo.image_path))
+        write_jpeg(folder / f"{photo.name}.jpg", image, photo.intrinsics.fx if exif else None)
+    return folder
+
+
+def test_exif_written_by_pillow_is_read(tmp_path):
+    """Pillow writes floats as DOUBLE; the orientation tag turns the shown image."""
+    image = pytest.importorskip("PIL.Image")
+    exif = image.Exif()
+    exif[0x0112] = 6
+    details = exif.get_ifd(0x8769)
+    details[0x920A], details[0xA405], details[0xA20E], details[0xA210] = 4.25, 26, 1000.0, 3
+    image.new("RGB", (40, 30)).save(tmp_path / "photo.jpg", exif=exif)
+    camera = read_exif_camera(tmp_path / "photo.jpg")
+    assert camera.orientation == 6 and camera.swaps_axes
+    assert camera.focal_mm == pytest.approx(4.25) and camera.focal_35mm == 26
+    assert camera.focal_plane_px_per_mm == pytest.approx(100.0)
+    assert camera.focal_pixels(30, 40)[0] == pytest.approx(425.0)
+    photo = read_plain_photos(tmp_path)[0]
+    assert (photo.width, photo.height) == (30, 40)
+
+
+def test_the_simulators_exif_is_what_pillow_reads(tmp_path):
+    image = pytest.importorskip("PIL.Image")
+    write_jpeg(tmp_path / "photo.jpg", np.zeros((1920, 1440, 3), np.uint8), 1536.0)
+    details = image.open(tmp_path / "photo.jpg").getexif().get_ifd(0x8769)
+    assert float(details[0x920A]) == pytest.approx(5.1) and details[0xA405] == 28
+    focal, source = read_exif_camera(tmp_path / "photo.jpg").focal_pixels(1440, 1920)
+    assert focal == pytest.approx(1536.0, rel=0.02) and "35 mm" in source
+
+
+def test_photos_without_exif_or_with_a_broken_block_have_no_focal(tmp_path):
+    cv2.imwrite(str(tmp_path / "a.png"), np.zeros((8, 8, 3), np.uint8))
+    encoded = cv2.imencode(".jpg", np.zeros((8, 8, 3), np.uint8))[1].tobytes()
+    (tmp_path / "b.jpg").write_bytes(with_exif(encoded, b"\xff\xe1\x00\x10Exif\x00\x00MM\x00*"
+                                               b"\xff\xff\xff\xff"))
+    for name in ("a.png", "b.jpg"):
+        assert read_exif_camera(tmp_path / name).focal_pixels(8, 8) is None
+
+
+def test_a_folder_of_images_is_plain_photos_and_a_scan_is_not(small_sample_scan, tmp_path):
+    assert not is_plain_photo_folder(small_sample_scan)
+    assert not is_plain_photo_folder(tmp_path)
+    shutil.copy(next((small_sample_scan / "images").iterdir()), tmp_path / "photo.png")
+    assert is_plain_photo_folder(tmp_path)
+
+
+@pytest.fixture(scope="module")
+def localised(recaptured, tmp_path_factory):  # noqa: F811
+    """The recaptured photos as JPEGs with EXIF, localised against the small scan's frames."""
+    scan, photos, truth = recaptured
+    folder = plain_folder(photos, tmp_path_factory.mktemp("plain") / "photos", exif=True)
+    return scan, photos, truth, localise_photos(read_plain_photos(folder), scan.frames)
+
+
+def test_plain_photos_are_placed_within_centimetres(localised):
+    """Measured: 4 of 4 placed, within 4.1-5.9 cm and 0.2-1.4 degrees (this small scan's
+    320x240 frames lift the features by their depth a few centimetres off; the demo's 640x480
+    scan places its photos within 2-5.5 cm)."""
+    scan, photos, truth, localisations = localised
+    placed = [(entry, true) for entry, true in zip(localisations, truth) if entry.frame]
+    assert len(placed) >= 3, localisation_lines(localisations)
+    for entry, true in placed:
+        distance, angle = pose_error(entry.frame.camera_to_world, true)
+        assert distance < 0.08 and angle < 2.0, (entry.photo.name, distance, angle)
+        assert entry.inliers >= 30 and entry.frame.focal_uncertainty > 0
+        assert entry.frame.depth is None and entry.frame.image_path == entry.photo.image_path
+        assert entry.frame.image_size == (entry.photo.width, entry.photo.height)
+
+
+def test_refinement_makes_the_placed_photos_sharp_and_solves_their_focal_length(localised):
+    """The EXIF focal length is 1-2 % off (the 35 mm equivalent is rounded); the refinement
+    solves it with the pose. Measured: from 1.1 % off to 0.003-0.4 %, and within 2.1-15 mm
+    and 0.03-0.09 degrees: on a wall seen face-on the focal length and the distance trade
+    against each other, and the photo that keeps 0.4 % of focal error is 15 mm off."""
+    scan, photos, truth, localisations = localised
+    placed = [(entry.frame, true, photo) for entry, true, photo
+              in zip(localisations, truth, photos) if entry.frame]
+    results = refine_poses([frame for frame, _, _ in placed], scan.layout, scan.frames)
+    assert all(result.moved for result in results), [result.reason for result in results]
+    for result, (frame, true, photo) in zip(results, placed):
+        distance, angle = pose_error(result.frame.camera_to_world, true)
+        assert distance < 0.025 and angle < 0.15, (frame.name, distance, angle)
+        before = abs(frame.intrinsics.fx / photo.intrinsics.fx - 1)
+        after = abs(result.frame.intrinsics.fx / photo.intrinsics.fx - 1)
+        assert after < 0.008 and after < before + 0.002, (frame.name, before, after)
+
+
+def test_a_calibrated_photo_keeps_its_focal_length(recaptured):  # noqa: F811
+    scan, photos, truth = recaptured
+    results = refine_poses(photos[:2], scan.layout, scan.frames)
+    for result, photo in zip(results, photos):
+        assert result.frame.intrinsics == photo.intrinsics
+
+
+def test_a_photo_of_something_else_is_left_out_with_the_reason(recaptured, tmp_path):  # noqa: F811
+    scan, _, _ = recaptured
+    noise = np.random.default_rng(0).integers(0, 255, (400, 300, 3), dtype=np.uint8)
+    write_jpeg(tmp_path / "elsewhere.jpg", cv2.GaussianBlur(noise, (0, 0), 2.0), 300.0)
+    (entry,) = localise_photos(read_plain_photos(tmp_path), scan.frames)
+    assert entry.frame is None and entry.reason
+    assert localisation_lines([entry])[1].startswith("elsewhere left out: ")
+
+
+def test_acquisition_uses_the_placed_photos_and_refuses_a_folder_it_cannot_place(
+        recaptured, localised, tmp_path):  # noqa: F811
+    from roomrecon_addon.blender.capture_plan import acquire_images
+    from roomrecon_addon.core.pipeline.timing import StepClock
+    from roomrecon_addon.core.settings import AcquisitionSettings
+
+    scan, photos, _ = recaptured
+    folder = plain_folder(photos, tmp_path / "photos", exif=False)
+    result = acquire_images(scan, AcquisitionSettings(), StepClock(), photos=folder)
+    summary = result.localisation_summary()
+    assert [entry["photo"] for entry in summary] == [photo.name for photo in photos]
+    assert len(result.recaptured) == sum(entry["localised"] for entry in summary) >= 3
+    assert all(entry["focal_source"] == "estimated" for entry in summary)
+    noise = np.random.default_rng(1).integers(0, 255, (400, 300, 3), dtype=np.uint8)
+    (tmp_path / "other").mkdir()
+    write_jpeg(tmp_path / "other" / "a.jpg", noise, None)
+    with pytest.raises(ScanFormatError, match="none of its 1 photos could be placed"):
+        acquire_images(scan, AcquisitionSettings(), StepClock(), photos=tmp_path / "other")
+
+
+def test_held_out_real_keyframes_are_placed_against_the_rest(roomscanalpha, tmp_path):
+    """Three keyframes of the real iPhone scan, as plain JPEGs (their EXIF has no focal
+    length), placed against every other keyframe of the rest. Measured: 2.4-7.5 cm,
+    0.3-0.7 degrees; focal length estimated 1.5-5 % above ARKit's."""
+    scan = load_scan(roomscanalpha)
+    held = [3, 23, 43]
+    for index in held:
+        shutil.copy(scan.frames[index].image_path, tmp_path)
+    others = [frame for index, frame in enumerate(scan.frames) if index not in held][::2]
+    localisations = localise_photos(read_plain_photos(tmp_path), others)
+    for entry, index in zip(localisations, held):
+        truth = scan.frames[index]
+        assert entry.frame is not None, entry.reason
+        distance, angle = pose_error(entry.frame.camera_to_world, truth.camera_to_world)
+        assert distance < 0.12 and angle < 2.0, (entry.photo.name, distance, angle)
+        assert entry.frame.intrinsics.fx == pytest.approx(truth.intrinsics.fx, rel=0.08)
+        assert entry.focal_source == "estimated"
+
