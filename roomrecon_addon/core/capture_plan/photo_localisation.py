@@ -14,18 +14,25 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
-from scipy.optimize import least_squares
 
 from ..formats.plain_photos import PlainPhoto
+from ..pipeline.lazy_import import lazy_module
 from ..pipeline.parallel import parallel_map
 from ..pipeline.progress import Progress, no_progress
 from ..scan import Frame, Intrinsics
 
-#: OpenCV's reduced decoders, by the reduction they apply.
-_REDUCED_GREY = {1: cv2.IMREAD_GRAYSCALE, 2: cv2.IMREAD_REDUCED_GRAYSCALE_2,
-                 4: cv2.IMREAD_REDUCED_GRAYSCALE_4, 8: cv2.IMREAD_REDUCED_GRAYSCALE_8}
+cv2 = lazy_module("cv2", "opencv-python-headless")
+optimize = lazy_module("scipy.optimize", "scipy")
+
+#: OpenCV's reduced decoders (flag names), by the reduction they apply.
+_REDUCED_GREY = {1: "IMREAD_GRAYSCALE", 2: "IMREAD_REDUCED_GRAYSCALE_2",
+                 4: "IMREAD_REDUCED_GRAYSCALE_4", 8: "IMREAD_REDUCED_GRAYSCALE_8"}
+
+
+def _read_grey(path, reduction: int) -> np.ndarray | None:
+    """The image decoded in grey, `reduction` (1, 2, 4 or 8) times smaller; None if unreadable."""
+    return cv2.imread(str(path), getattr(cv2, _REDUCED_GREY[reduction]))
 
 
 @dataclass(frozen=True)
@@ -145,7 +152,7 @@ def _sift(settings: LocalisationSettings):
 
 def _frame_features(frame: Frame, settings: LocalisationSettings) -> ReferenceFeatures:
     reduction = _reduction(max(frame.image_size), settings)
-    grey = cv2.imread(str(frame.image_path), _REDUCED_GREY[reduction])
+    grey = _read_grey(frame.image_path, reduction)
     if grey is None:
         return ReferenceFeatures(frame.name, np.zeros((0, 3)), np.zeros((0, 128), np.float32))
     keypoints, descriptors = _sift(settings).detectAndCompute(grey, None)
@@ -185,7 +192,7 @@ def localise_photo(photo: PlainPhoto, references: list[ReferenceFeatures],
                    settings: LocalisationSettings = LocalisationSettings()) -> Localisation:
     """One photo's pose (and focal length) from its matches to the references' features."""
     reduction = _reduction(max(photo.width, photo.height), settings)
-    grey = cv2.imread(str(photo.image_path), _REDUCED_GREY[reduction])
+    grey = _read_grey(photo.image_path, reduction)
     exif_focal = photo.focal_pixels()
     focal_source = exif_focal[1] if exif_focal else "estimated"
     if grey is None:
@@ -353,7 +360,7 @@ def _focal_refined(photo: PlainPhoto, points: np.ndarray, pixels: np.ndarray,
         return np.append((projected[:, 0] - pixels[inliers]).ravel(), prior)
 
     start = np.concatenate([pose.rotation.ravel(), pose.translation.ravel(), [start_focal]])
-    solution = least_squares(residuals, start, loss="soft_l1", f_scale=threshold / 2).x
+    solution = optimize.least_squares(residuals, start, loss="soft_l1", f_scale=threshold / 2).x
     camera = _camera(photo, float(np.exp(solution[6])))
     return camera, _refined(points, pixels, camera, solution[:3].reshape(3, 1),
                             solution[3:6].reshape(3, 1), threshold)
