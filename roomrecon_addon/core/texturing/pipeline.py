@@ -21,6 +21,7 @@ from ..scan import Frame
 from ..settings import TexturingSettings
 from ..triangle_mesh import TriangleMesh
 from .atlas import TextureAtlas, build_atlas
+from .borrowed_depth import with_borrowed_depth
 from .exposure import (ExposureGains, ExposureSettings, compensated_images, reduced_rgb,
                        view_gains)
 from .gap_filling import fill_gaps
@@ -146,7 +147,10 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
     view_settings = ViewSettings(max_angle_deg=settings.max_angle_deg,
                                  data_term=settings.data_term)
     with clock.step("view_selection"):
-        candidates = view_candidates(mesh, photos, blocked, view_settings,
+        # Photos without depth (a camera app's) borrow the scan's, so the depth test keeps
+        # furniture the mesh lacks off the walls behind it.
+        seeing = with_borrowed_depth(photos, list(references))
+        candidates = view_candidates(mesh, seeing, blocked, view_settings,
                                      lambda f, t: progress(0.1 + 0.4 * f, t), images)
     photo_count = len(photos)
     if settings.fills_from_scan and references:
