@@ -45,8 +45,10 @@ PAPER = {
 METRICS = ("psnr", "ssim", "st_lpips", "blur")
 
 
-def textured_planes(scan, result, folder: Path) -> dict:
-    """Plane2Image (Workbench) of a texturing result, scored against gt/planes."""
+def textured_planes(scan, result, folder: Path) -> tuple[dict, dict]:
+    """Plane2Image (Workbench) of a texturing result, and the final images after
+    post-texturing (the walls inpainted as the pipeline does), scored against gt/planes: the
+    first on the pixels textured, the second on every pixel of the wall."""
     import bpy
 
     from roomrecon_addon.blender.plane2image import render_plane_images, write_plane_pngs
@@ -59,9 +61,26 @@ def textured_planes(scan, result, folder: Path) -> dict:
     obj = textured_objects(result.mesh, result.atlas,
                           new_collection(bpy.context.scene, TEXTURED_COLLECTION),
                           len(scan.layout.walls))[0]
-    write_plane_pngs(render_plane_images(obj, layout_plane_frames(scan.layout)), folder)
-    planes = evaluate_planes(scan.root, folder)["planes"]
-    return {name: metrics for name, metrics in planes.items() if name.startswith("wall_")}
+    images = {name: image for name, image in
+              render_plane_images(obj, layout_plane_frames(scan.layout)).items()
+              if name.startswith("wall_")}
+    write_plane_pngs(images, folder / "plane2image")
+    write_plane_pngs({name: finished_wall(image) for name, image in images.items()},
+                     folder / "final")
+    return tuple(evaluate_planes(scan.root, folder / kind)["planes"]
+                 for kind in ("plane2image", "final"))
+
+
+def finished_wall(image: np.ndarray) -> np.ndarray:
+    """A wall's Plane2Image after post-texturing: its untextured pixels inpainted (Telea, the
+    default), every pixel then counted as textured; a wall no view textured stays empty."""
+    from roomrecon_addon.core.post_texturing.inpainting import inpaint, untextured_mask
+
+    if untextured_mask(image).all():
+        return image
+    finished = inpaint(image)
+    finished[..., 3] = 1.0
+    return finished
 
 
 def local_views(scan_dir: Path, result) -> list[dict]:
@@ -193,7 +212,8 @@ def simulated_tables(rooms: list[str], methods: list[str], scans: dict[str, Path
     from roomrecon_addon.core.texturing.pipeline import method_photos, texture_mesh
     from roomrecon_addon.core.texturing.views import open3d_ray_blocker
 
-    table = {method: {"global_rows": [], "local_rows": [], "times": []} for method in methods}
+    table = {method: {"global_rows": [], "final_rows": [], "local_rows": [], "times": []}
+             for method in methods}
     for room in rooms:
         scan, combined, sampled, recaptured = texturing_inputs(scans[room])
         references = [scan.frames[i] for i in sampled]
@@ -206,15 +226,21 @@ def simulated_tables(rooms: list[str], methods: list[str], scans: dict[str, Path
                                   scan_frames=scan.frames)
             table[method]["times"].append(time.perf_counter() - start)
             with tempfile.TemporaryDirectory() as folder:
-                walls = textured_planes(scan, result, Path(folder))
+                walls, final = textured_planes(scan, result, Path(folder))
             table[method]["global_rows"] += list(walls.values())
+            table[method]["final_rows"] += list(final.values())
             table[method]["local_rows"] += local_views(scans[room], result)
-            psnrs = [m["psnr"] for m in walls.values()]
             print(f"  {room:7s} {method:17s} texturing {table[method]['times'][-1]:6.2f} s, "
-                  f"walls PSNR {statistics.mean(psnrs):5.2f} dB", flush=True)
-    return {method: {"global": spread(t["global_rows"]), "local": spread(t["local_rows"]),
+                  f"walls PSNR {_mean_psnr(walls):5.2f} dB, final images "
+                  f"{_mean_psnr(final):5.2f} dB", flush=True)
+    return {method: {"global": spread(t["global_rows"]), "final": spread(t["final_rows"]),
+                     "local": spread(t["local_rows"]),
                      "texturing_s": statistics.mean(t["times"])}
             for method, t in table.items()}
+
+
+def _mean_psnr(planes: dict) -> float:
+    return statistics.mean(metrics["psnr"] for metrics in planes.values())
 
 
 def real_tables(scan_dir: Path, methods: list[str]) -> dict:
@@ -271,19 +297,23 @@ def cell(value) -> str:
 
 
 def print_tables(results: dict) -> None:
-    """Table 1 (local and global) and the texturing-time table, ours beside the paper's."""
-    for scope in ("global", "local"):
+    """Table 1 (local and global) and the texturing-time table, ours beside the paper's;
+    then the final images (after post-texturing), which the paper does not score."""
+    for scope in ("global", "local", "final"):
         print(f"\n{scope} texture quality: ours mean (std) [the paper's mean]")
         print(f"{'method':17s} " + " ".join(f"{m:>23s}" for m in METRICS))
         for method, row in results.items():
             paper = PAPER.get(method, {}).get(scope, {})
-            cells = [f"{cell(row[scope][m])} [{paper.get(m, float('nan')):5.2f}]"
-                     for m in METRICS]
+            cells = [f"{cell(row[scope][m])} [{_paper_cell(paper.get(m))}]" for m in METRICS]
             print(f"{method:17s} " + " ".join(f"{c:>23s}" for c in cells))
     print("\ntexturing time (s): ours on this machine / the paper's 12-core desktop")
     for method, row in results.items():
         paper = PAPER.get(method, {}).get("texturing_s", float("nan"))
         print(f"{method:17s} {row['texturing_s']:7.2f} / {paper:6.2f}")
+
+
+def _paper_cell(value: float | None) -> str:
+    return f"{value:5.2f}" if value is not None else "  -  "
 
 
 def write_results(path: Path, results: dict, real: dict | None) -> None:
