@@ -222,16 +222,25 @@ def run_exposure(args: argparse.Namespace) -> int:
                     result = texture_mesh(combined, photos, settings, scan.layout,
                                           open3d_ray_blocker(combined), references,
                                           scan_frames=scan.frames)
-                    scores[exposed, method, compensation] = wall_psnr(scan, result)
+                    scores[exposed, method, compensation] = (
+                        wall_psnr(scan, result, pooled=True), wall_psnr(scan, result))
         for method in args.methods.split(","):
-            one = scores[False, method, True]
-            compensated, raw = scores[True, method, True], scores[True, method, False]
-            loss = one - compensated
-            verdict = "meets" if loss <= EXPOSURE_LOSS_TARGET_DB else "MISSES"
-            print(f"{room} {method}: walls {one:5.2f} dB with one exposure "
-                  f"({scores[False, method, False]:5.2f} without compensation); phone "
-                  f"exposure {compensated:5.2f} dB compensated, {raw:5.2f} dB without: loss "
-                  f"{loss:+.2f} dB (without compensation {one - raw:+.2f} dB); target <= "
-                  f"{EXPOSURE_LOSS_TARGET_DB} dB ({verdict})",
-                  flush=True)
+            _print_exposure_loss(room, method, scores)
     return 0
+
+
+def _print_exposure_loss(room: str, method: str, scores: dict) -> None:
+    """One room and method: the walls' PSNR with one exposure and with a phone's, the loss
+    beside its target. The verdict is on the walls' pixels pooled; the mean of the walls'
+    own PSNRs is printed beside it, since a plain wall reproduced at 59 dB (a quarter of a
+    grey level) loses 5 dB to the 8-bit rounding of a gain applied and divided out again."""
+    one, one_raw = scores[False, method, True], scores[False, method, False]
+    compensated, raw = scores[True, method, True], scores[True, method, False]
+    loss, mean_loss = one[0] - compensated[0], one[1] - compensated[1]
+    verdict = "meets" if loss <= EXPOSURE_LOSS_TARGET_DB else "MISSES"
+    print(f"{room} {method}: walls {one[0]:5.2f} dB pooled with one exposure "
+          f"({one_raw[0]:5.2f} without compensation); phone exposure {compensated[0]:5.2f} dB "
+          f"compensated, {raw[0]:5.2f} dB without: loss {loss:+.2f} dB (without compensation "
+          f"{one[0] - raw[0]:+.2f} dB); target <= {EXPOSURE_LOSS_TARGET_DB} dB ({verdict}); "
+          f"mean of the walls' PSNRs {one[1]:5.2f} -> {compensated[1]:5.2f} dB, loss "
+          f"{mean_loss:+.2f} dB", flush=True)

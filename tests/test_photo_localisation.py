@@ -13,7 +13,7 @@ import pytest
 
 from roomrecon_addon.core.capture_plan.photo_localisation import (localisation_lines,
                                                                   localise_photos)
-from roomrecon_addon.core.errors import ScanFormatError
+from roomrecon_addon.core.errors import RoomReconError, ScanFormatError
 from roomrecon_addon.core.formats import load_scan
 from roomrecon_addon.core.formats.exif import (FILM_DIAGONAL_MM, exif_segment,
                                                read_exif_camera, with_exif)
@@ -179,3 +179,26 @@ def test_held_out_real_keyframes_are_placed_against_the_rest(roomscanalpha, tmp_
         assert entry.frame.intrinsics.fx == pytest.approx(truth.intrinsics.fx, rel=0.08)
         assert entry.focal_source == "estimated"
 
+
+
+def test_a_placed_photo_whose_refinement_fails_is_left_out_with_the_reason(recaptured):  # noqa: F811
+    """A localised pose is centimetres off: unrefined, its texture would land that far off. A
+    photo with a pose of its own (focal uncertainty 0) is kept whatever its refinement did."""
+    from dataclasses import replace
+
+    from roomrecon_addon.core.texturing.pipeline import _placed
+
+    _, photos, _ = recaptured
+    placed = [replace(photo, focal_uncertainty=0.02) for photo in photos[:2]]
+    changes = [{"photo": placed[0].name, "status": "refined", "reason": ""},
+               {"photo": placed[1].name, "status": "kept", "reason": "only 3 matches"},
+               {"photo": photos[2].name, "status": "kept", "reason": "only 4 matches"}]
+    kept, images, unplaced = _placed(placed + [photos[2]], ["a", "b", "c"], changes)
+    assert [photo.name for photo in kept] == [placed[0].name, photos[2].name]
+    assert images == ["a", "c"]
+    assert unplaced == [{"photo": placed[1].name, "faces_seen": 0, "faces_textured": 0,
+                         "used": False, "pose_refinement": "kept",
+                         "reason": "its pose from localisation could not be refined: "
+                                   "only 3 matches"}]
+    with pytest.raises(RoomReconError, match="none of the 1 photos placed by localisation"):
+        _placed(placed[1:], None, changes)

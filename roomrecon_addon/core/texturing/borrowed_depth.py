@@ -52,7 +52,7 @@ def with_borrowed_depth(photos: list[Frame], scan_frames: list[Frame]) -> list[F
     """The photos, each without a depth map given one borrowed from the scan frames (a photo
     whose view no scan frame shares keeps none)."""
     sources = [frame for frame in scan_frames if frame.depth is not None]
-    if not sources:
+    if not sources or all(photo.depth is not None for photo in photos):
         return list(photos)
     depths = dict(zip(map(id, sources), parallel_map(Frame.load_depth, sources)))
     return parallel_map(lambda photo: photo if photo.depth is not None

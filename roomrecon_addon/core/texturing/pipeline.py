@@ -110,7 +110,7 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
     anchor the photos' poses; `scan_frames`, all the scan's, their exposure."""
     clock = StepClock()
     pose_changes: list[dict] = []
-    images = None
+    images, unplaced = None, []
     decodes = settings.method not in ("colormapopt", "planeopt")
     if settings.refines_poses and layout is not None:
         with clock.step("pose_refinement"), ThreadPoolExecutor(1) as reader:
@@ -122,6 +122,7 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
                                             decoded.result if decoded else None,
                                             lambda f, t: progress(0.1 * f, t))
             images = decoded.result() if decoded else None
+            photos, images, unplaced = _placed(photos, images, pose_changes)
     elif decodes:
         with clock.step("loading_photos"):
             progress(0.0, f"Reading {len(photos)} photos")
@@ -148,7 +149,7 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
                                  data_term=settings.data_term)
     with clock.step("view_selection"):
         # Photos without depth (a camera app's) borrow the scan's, so the depth test keeps
-        # furniture the mesh lacks off the walls behind it.
+        # furniture the mesh lacks off the walls behind it (in exposure's overlaps too).
         seeing = with_borrowed_depth(photos, list(references))
         candidates = view_candidates(mesh, seeing, blocked, view_settings,
                                      lambda f, t: progress(0.1 + 0.4 * f, t), images)
@@ -161,12 +162,13 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
             fill = fill_gaps(mesh, photos, candidates, list(references), list(scan_frames),
                              blocked, view_settings, register)
         photos, images = photos + fill.frames, images + fill.images
+        seeing = seeing + fill.frames
         candidates, pose_changes = fill.candidates, pose_changes + fill.pose_changes
     gains = None
     if settings.exposure_compensation:
         with clock.step("exposure"):
             progress(0.6, "Comparing the photos' exposures")
-            gains = _exposure_gains(mesh, photos, images, list(scan_frames))
+            gains = _exposure_gains(mesh, seeing, images, list(scan_frames))
     with clock.step("view_selection"):
         selection = select_among(mesh, candidates,
                                  SelectionSettings(settings.smoothness, settings.outlier_removal),
@@ -202,7 +204,7 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
         leveling, photo_count,
         plane_sources(mesh, selection.labels, photo_count, _part_namer(layout)),
         photo_usage(photos[:photo_count], selection.candidates, selection.labels,
-                    pose_changes))
+                    pose_changes) + unplaced)
 
 
 #: At most this many scan frames, evenly along the scan, link the photos' exposures.
@@ -266,6 +268,31 @@ def _registered(frames: list[Frame], layout: Layout) -> tuple[list[Frame], list[
 
     registrations = register_frames(frames, layout)
     return [r.frame for r in registrations], [_change_entry(r) for r in registrations]
+
+
+def _placed(photos: list[Frame], images: list[np.ndarray] | None, pose_changes: list[dict]
+            ) -> tuple[list[Frame], list[np.ndarray] | None, list[dict]]:
+    """The photos without those placed by localisation (a coarse pose, centimetres off)
+    whose refinement failed: their texture would land that far off. Returns the photos kept,
+    their images, and a photo-usage entry for each one left out."""
+    from .pose_refinement.result import REFINED
+
+    status = {change["photo"]: change for change in pose_changes}
+    left_out = [index for index, photo in enumerate(photos) if photo.focal_uncertainty > 0
+                and status[photo.name]["status"] != REFINED]
+    if not left_out:
+        return photos, images, []
+    if len(left_out) == len(photos):
+        raise RoomReconError(f"none of the {len(photos)} photos placed by localisation could "
+                             f"have its pose refined ({photos[0].name}: "
+                             f"{status[photos[0].name]['reason']})")
+    unplaced = [{"photo": photos[i].name, "faces_seen": 0, "faces_textured": 0, "used": False,
+                 "reason": "its pose from localisation could not be refined: "
+                           + status[photos[i].name]["reason"],
+                 "pose_refinement": status[photos[i].name]["status"]} for i in left_out]
+    kept = [i for i in range(len(photos)) if i not in left_out]
+    return ([photos[i] for i in kept], None if images is None else [images[i] for i in kept],
+            unplaced)
 
 
 def _change_entry(refinement) -> dict:
