@@ -181,7 +181,7 @@ def _frame_candidates(mesh, corners, centroids, normals, frame: Frame, index: in
     if len(faces) and blocked is not None:
         faces = faces[_unoccluded(mesh, faces, frame, blocked, settings)]
     if len(faces) and frame.depth is not None:
-        faces = faces[depth_consistent(frame, centroids[faces], settings)]
+        faces = faces[_depth_consistent_faces(frame, corners[faces], settings)]
     samples = np.einsum("sk,fkd->fsd", _SAMPLES, pixels[faces])
     colours = _sample(image, samples).mean(axis=1) * _unit_scale(image)
     area = 0.5 * np.abs(np.cross(pixels[faces, 1] - pixels[faces, 0],
@@ -215,6 +215,21 @@ def _unoccluded(mesh: TriangleMesh, faces: np.ndarray, frame: Frame, blocked: Ra
     centroids = mesh.vertices[mesh.faces[faces]].mean(axis=1)
     return visible[mesh.faces[faces]].all(axis=1) & _sees_camera(centroids, frame, blocked,
                                                                 offset)
+
+
+#: The depth test's points in a face: its centroid and its corners drawn this far towards
+#: it (the corners themselves lie on the edges the next face shares).
+CORNER_INSET = 0.2
+
+
+def _depth_consistent_faces(frame: Frame, corners: np.ndarray, settings: ViewSettings
+                            ) -> np.ndarray:
+    """Faces (corners (F, 3, 3)) the depth map agrees with at the centroid and near each
+    corner: a face the furniture hides in part (a box in front of a wall's lower corner)
+    must not take the box's colour because its centroid is clear."""
+    centroids = corners.mean(axis=1, keepdims=True)
+    points = np.concatenate([centroids, corners + CORNER_INSET * (centroids - corners)], axis=1)
+    return depth_consistent(frame, points.reshape(-1, 3), settings).reshape(-1, 4).all(axis=1)
 
 
 def depth_consistent(frame: Frame, centroids: np.ndarray, settings: ViewSettings) -> np.ndarray:
