@@ -330,3 +330,25 @@ def test_leveling_keeps_the_walls_mean_colour_where_vertices_are_denser_on_one_s
 
     drift = area_weighted_mean(leveled) - area_weighted_mean(atlas)
     assert np.abs(drift).max() < LEVEL, drift * 255
+
+
+def test_a_correction_that_clips_at_white_does_not_darken_the_rest_of_its_plane():
+    """Two faces of one wall, of equal area: the seam asks the bright one (5 levels of
+    headroom) to rise by 0.2 and the other to stay. Taking the plain mean (0.1) off both
+    would lift the bright face only to white and lower the other by 0.1: the wall 0.025
+    darker on average. The applied corrections must average zero."""
+    from roomrecon_addon.core.texturing.global_leveling import _plane_mean_corrections
+    from roomrecon_addon.core.triangle_mesh import TriangleMesh
+
+    vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], float)
+    mesh = TriangleMesh(vertices, np.array([[0, 1, 2], [1, 3, 2]]), labels=np.array([0, 0]))
+    unknown = np.array([[0, 1, 2], [3, 4, 5]])
+    corrections = np.zeros((6, 3))
+    corrections[:3] = 0.2
+    headroom = np.ones((2, 2, 3))
+    headroom[0, 0] = 0.05
+    offsets = _plane_mean_corrections(mesh, unknown, corrections, headroom)
+    applied = np.clip(corrections[unknown].mean(axis=1) - offsets, -headroom[:, 1],
+                      headroom[:, 0])
+    assert np.abs(applied.mean(axis=0)).max() < 1e-3, applied
+    assert np.all(applied[0] == pytest.approx(0.05)) and np.all(applied[1] < 0)

@@ -27,6 +27,10 @@ _MAX_EDGE_SAMPLES = 32
 _CORRECTION_STEP_PX = 4
 
 
+#: Fixed-point steps that make each part's applied (clipped) corrections zero-mean.
+CLIPPED_MEAN_STEPS = 8
+
+
 def level_globally(mesh: TriangleMesh, seams: Seams, texels: dict[int, PatchTexels],
                    images: list[np.ndarray], smoothness: float) -> int:
     """Solve the per-(vertex, patch) corrections of the patches on seams and add them to the
@@ -39,31 +43,61 @@ def level_globally(mesh: TriangleMesh, seams: Seams, texels: dict[int, PatchTexe
     first, second, jump = _seam_constraints(seams, unknown, images)
     corrections = _solve_corrections(len(distinct), first, second, jump,
                                      _patch_edges(unknown[textured]), smoothness)
-    offsets = _plane_mean_corrections(mesh, unknown, corrections)
+    offsets = _plane_mean_corrections(mesh, unknown, corrections,
+                                      _face_headroom(mesh, texels, images))
     for patch in texels.values():
         _add_corrections(patch, patch.region(images[patch.atlas]), unknown, corrections,
                          offsets)
     return len(distinct)
 
 
+def _face_headroom(mesh: TriangleMesh, texels: dict[int, PatchTexels],
+                   images: list[np.ndarray]) -> np.ndarray:
+    """Per face (F, 2, 3): how far its texture can be raised and lowered before it clips at
+    1 and 0, from its colour at the centroid and near its corners (a face on no seam patch:
+    unlimited)."""
+    room = np.ones((mesh.face_count, 2, 3))
+    for patch in texels.values():
+        region = patch.region(images[patch.atlas])
+        centre = patch.corners.mean(axis=1, keepdims=True)
+        points = np.concatenate([centre, patch.corners + 0.2 * (centre - patch.corners)], axis=1)
+        column = np.clip(np.rint(points[..., 0]).astype(int), 0, region.shape[1] - 1)
+        row = np.clip(np.rint(points[..., 1]).astype(int), 0, region.shape[0] - 1)
+        colours = region[row, column, :3]
+        room[patch.faces, 0] = 1.0 - colours.max(axis=1)
+        room[patch.faces, 1] = colours.min(axis=1)
+    return room
+
+
 def _plane_mean_corrections(mesh: TriangleMesh, unknown: np.ndarray,
-                            corrections: np.ndarray) -> np.ndarray:
+                            corrections: np.ndarray, headroom: np.ndarray) -> np.ndarray:
     """Per face, the area-weighted mean correction of its semantic part (a wall, the floor,
     the objects; the whole mesh without labels), which is taken off again.
 
     Seams only fix differences of corrections; the free constant left is the mean over the
     (vertex, patch) unknowns, which drifts a plane's colour wherever vertices are denser on
     one side of a seam than the other (measured: +7 levels on a wall of the real scan).
-    Corrections with zero mean over each part keep its mean colour that of its photos."""
+    Corrections with zero mean over each part keep its mean colour that of its photos. The
+    mean is of the corrections as applied: a correction that would lift a bright face past
+    white clips there (`headroom`, (F, 2, 3): room up and down), so the constant is found by
+    a few fixed-point steps on the clipped corrections (on the real scan a wall near a
+    bright window drifted 3.7 levels darker when its clipped lift was taken off the rest)."""
     textured = (unknown >= 0).all(axis=1)
     face_mean = np.zeros((mesh.face_count, 3))
     face_mean[textured] = corrections[unknown[textured]].mean(axis=1)
     parts = np.zeros(mesh.face_count, np.int64) if mesh.labels is None else \
         np.unique(mesh.labels, return_inverse=True)[1].reshape(-1)
     weights = np.where(textured, mesh.face_areas(), 0.0)
-    total = np.bincount(parts, weights=weights)
-    means = np.column_stack([np.bincount(parts, weights=weights * face_mean[:, c])
-                             for c in range(3)]) / np.maximum(total, 1e-12)[:, None]
+    total = np.maximum(np.bincount(parts, weights=weights), 1e-12)[:, None]
+
+    def part_mean(values: np.ndarray) -> np.ndarray:
+        return np.column_stack([np.bincount(parts, weights=weights * values[:, c])
+                                for c in range(3)]) / total
+
+    means = part_mean(face_mean)
+    for _ in range(CLIPPED_MEAN_STEPS):
+        applied = np.clip(face_mean - means[parts], -headroom[:, 1], headroom[:, 0])
+        means = means + part_mean(applied)
     return means[parts]
 
 
