@@ -7,6 +7,7 @@
     python batch/benchmark.py texture [--runs 3] [--methods ours-mvstex,mvstex,...]
                                       [--rooms sample,sample-phone]
     python batch/benchmark.py exposure [--rooms sample,lshape] [--methods ours-mvstex,mvstex]
+    python batch/benchmark.py poseless [--rooms sample]
     python batch/benchmark.py offplan [--rooms sample,lshape]
     python batch/benchmark.py plane2image [--runs 3] [--engines WORKBENCH,CYCLES_BAKE,EEVEE]
     python batch/benchmark.py export [--runs 3]
@@ -29,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # Blender's -P does no
 from cli_common import REPO, empty_scene, script_arguments  # noqa: E402
 from benchmark_rooms import cached_room_scan, cached_sample_scan, texturing_inputs  # noqa: E402
 from texture_benchmark import (PAPER_TEXTURING_S, TEXTURE_ROOMS, run_exposure,  # noqa: E402
-                               run_off_plan, run_texture)
+                               run_off_plan, run_poseless, run_texture)
 
 SIMULATE_TARGET_S = 90.0
 MESH_PROCESSING_TARGET_S = 0.25
@@ -76,6 +77,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     off_plan = commands.add_parser("offplan", help="walls PSNR from photos taken 1.5 m and 40 "
                                    "degrees off the capture plan, against photos on it")
     off_plan.add_argument("--rooms", default="sample,lshape")
+    poseless = commands.add_parser("poseless", help="photos without poses: placement, pose "
+                                   "errors and walls PSNR against the posed photos")
+    poseless.add_argument("--rooms", default="sample")
     plane2image = commands.add_parser("plane2image", help="time Plane2Image of the sample room")
     plane2image.add_argument("--runs", type=int, default=3)
     plane2image.add_argument("--engines", default="WORKBENCH,CYCLES_BAKE")
@@ -380,7 +384,7 @@ def main(argv: list[str]) -> int:
     try:
         return {"planes": run_planes, "simulate": run_simulate, "mesh": run_mesh,
                 "capture": run_capture, "texture": run_texture, "exposure": run_exposure,
-                "offplan": run_off_plan,
+                "offplan": run_off_plan, "poseless": run_poseless,
                 "plane2image": run_plane2image, "export": run_export,
                 "paper": run_paper}[args.command](args)
     except RoomReconError as error:

@@ -244,3 +244,90 @@ def _print_exposure_loss(room: str, method: str, scores: dict) -> None:
           f"{one[0] - raw[0]:+.2f} dB); target <= {EXPOSURE_LOSS_TARGET_DB} dB ({verdict}); "
           f"mean of the walls' PSNRs {one[1]:5.2f} -> {compensated[1]:5.2f} dB, loss "
           f"{mean_loss:+.2f} dB", flush=True)
+
+
+def run_poseless(args: argparse.Namespace) -> int:
+    """Each room's recaptured photos written as a camera app leaves them (JPEGs with a
+    phone's EXIF: FocalLength and the rounded 35 mm equivalent; no pose, no depth): how
+    many are placed in the scan, their pose error before and after refinement, and
+    ours-mvstex's walls from them beside the walls from the posed photos."""
+    import tempfile
+
+    from benchmark_rooms import cached_room_scan
+
+    from roomrecon_addon.core.capture_plan.photo_localisation import localise_photos
+    from roomrecon_addon.core.formats.plain_photos import read_plain_photos
+
+    for room in args.rooms.split(","):
+        scan_dir = cached_room_scan(room)
+        scan, combined, sampled, photos = texturing_inputs(scan_dir)
+        truth = json.loads((recaptured_folder(scan_dir) / "gt" / "recaptured.json")
+                           .read_text())["true_camera_to_world"]
+        references = [scan.frames[i] for i in sampled]
+        with tempfile.TemporaryDirectory() as folder:
+            start = time.perf_counter()
+            placed = localise_photos(read_plain_photos(_plain_copies(photos, Path(folder))),
+                                     references)
+            seconds = time.perf_counter() - start
+            frames = [entry.frame for entry in placed if entry.frame is not None]
+            truths = {photo.name: truth[index] for index, photo in enumerate(photos)}
+            print(f"{room}: {len(frames)} of {len(photos)} photos placed in {seconds:.1f} s; "
+                  f"before refinement {_pose_errors(frames, truths)}", flush=True)
+            for entry in placed:
+                if entry.frame is None:
+                    print(f"  {entry.photo.name} left out: {entry.reason}", flush=True)
+            plain = _ours_mvstex(scan, combined, frames, references)
+            posed = _ours_mvstex(scan, combined, photos, references)
+        print(f"{room}: after refinement {_pose_errors(plain.photos, truths)}; focal length "
+              f"off by {_focal_errors(plain.photos, photos)}", flush=True)
+        print(f"{room}: ours-mvstex walls from the plain photos {wall_psnr(scan, plain):5.2f} dB "
+              f"(pooled {wall_psnr(scan, plain, pooled=True):5.2f} dB), from the posed photos "
+              f"{wall_psnr(scan, posed):5.2f} dB (pooled "
+              f"{wall_psnr(scan, posed, pooled=True):5.2f} dB); target within 0.5 dB",
+              flush=True)
+    return 0
+
+
+def _plain_copies(photos, folder: Path) -> Path:
+    """The photos' images alone, as JPEGs with a phone's EXIF focal length."""
+    import cv2
+    import numpy as np
+
+    from roomrecon_addon.core.formats.exif import FILM_DIAGONAL_MM, exif_segment, with_exif
+
+    for photo in photos:
+        image = cv2.imread(str(photo.image_path))
+        encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes()
+        equivalent = round(photo.intrinsics.fx * FILM_DIAGONAL_MM / np.hypot(*photo.image_size))
+        (folder / f"{photo.name}.jpg").write_bytes(
+            with_exif(encoded, exif_segment(5.1, equivalent)))
+    return folder
+
+
+def _ours_mvstex(scan, combined, photos, references):
+    from roomrecon_addon.core.settings import TexturingSettings
+    from roomrecon_addon.core.texturing.pipeline import texture_mesh
+    from roomrecon_addon.core.texturing.views import open3d_ray_blocker
+
+    return texture_mesh(combined, photos, TexturingSettings(method="ours-mvstex"), scan.layout,
+                        open3d_ray_blocker(combined), references, scan_frames=scan.frames)
+
+
+def _pose_errors(frames, truths: dict) -> str:
+    """The range of the frames' position (mm) and rotation (degrees) errors."""
+    import numpy as np
+
+    from roomrecon_addon.core.camera import pose_change
+
+    if not frames:
+        return "no photo"
+    errors = np.array([pose_change(np.array(truths[frame.name]), frame.camera_to_world)
+                       for frame in frames])
+    return (f"{1000 * errors[:, 0].min():.1f}-{1000 * errors[:, 0].max():.1f} mm, "
+            f"{errors[:, 1].min():.3f}-{errors[:, 1].max():.3f} degrees")
+
+
+def _focal_errors(frames, photos) -> str:
+    true_focal = {photo.name: photo.intrinsics.fx for photo in photos}
+    errors = [100 * abs(frame.intrinsics.fx / true_focal[frame.name] - 1) for frame in frames]
+    return f"{min(errors):.2f}-{max(errors):.2f} %" if errors else "no photo"
