@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..camera import pose_change, to_world, unproject
 from ..formats.plain_photos import PlainPhoto
 from ..pipeline.lazy_import import lazy_module
 from ..pipeline.parallel import parallel_map
@@ -173,10 +174,7 @@ def lifted(frame: Frame, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     inside = (column >= 0) & (column < camera.width) & (row >= 0) & (row < camera.height)
     z = np.zeros(len(pixels))
     z[inside] = _smooth_depth(depth)[row[inside], column[inside]]
-    local = np.stack([(pixels[:, 0] - colour.cx) / colour.fx * z,
-                      (pixels[:, 1] - colour.cy) / colour.fy * z, z], axis=1)
-    world = local @ frame.camera_to_world[:3, :3].T + frame.camera_to_world[:3, 3]
-    return world, z > 0
+    return to_world(frame.camera_to_world, unproject(colour, pixels, z)), z > 0
 
 
 def _smooth_depth(depth: np.ndarray, spread: float = 0.03) -> np.ndarray:
@@ -306,10 +304,7 @@ def _rival(poses: list[_Pose], settings: LocalisationSettings
            ) -> tuple[float, float, int] | None:
     best = poses[0].camera_to_world()
     for pose in poses[1:]:
-        other = pose.camera_to_world()
-        distance = float(np.linalg.norm(other[:3, 3] - best[:3, 3]))
-        cosine = (np.trace(other[:3, :3].T @ best[:3, :3]) - 1) / 2
-        angle = float(np.degrees(np.arccos(np.clip(cosine, -1, 1))))
+        distance, angle = pose_change(best, pose.camera_to_world())
         distinct = distance > settings.distinct_m or angle > settings.distinct_deg
         own = int((pose.inliers & ~poses[0].inliers).sum())
         if distinct and own > settings.ambiguous_share * poses[0].count:

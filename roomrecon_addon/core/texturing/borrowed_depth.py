@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..camera import NEAR_M, depth_map_points, project, unproject
+from ..camera import NEAR_M, depth_map_points, project, to_world, unproject
 from ..pipeline.lazy_import import lazy_module
 from ..pipeline.parallel import parallel_map
 from ..scan import DepthSource, Frame
@@ -119,10 +119,8 @@ def _overlap(photo: Frame, frame: Frame, depth: np.ndarray) -> int:
 
 def _world_points(frame: Frame, depth: np.ndarray) -> np.ndarray:
     """Every depth pixel of the frame with depth, in world coordinates."""
-    local = depth_map_points(frame.depth_camera(), depth, 1)
-    return local @ frame.camera_to_world[:3, :3].T + frame.camera_to_world[:3, 3]
+    return to_world(frame.camera_to_world, depth_map_points(frame.depth_camera(), depth, 1))
 
 
 def _points(frame: Frame, depth_pixels: np.ndarray, z: np.ndarray) -> np.ndarray:
-    local = unproject(frame.depth_camera(), depth_pixels, z)
-    return local @ frame.camera_to_world[:3, :3].T + frame.camera_to_world[:3, 3]
+    return to_world(frame.camera_to_world, unproject(frame.depth_camera(), depth_pixels, z))
