@@ -11,8 +11,9 @@ import cv2
 import numpy as np
 import pytest
 
-from roomrecon_addon.core.capture_plan.photo_localisation import (localisation_lines,
-                                                                  localise_photos)
+from roomrecon_addon.core.capture_plan.photo_localisation import (
+    LocalisationSettings, localisation_lines, localise_photos, photo_image,
+    photometric_agreement, reference_features)
 from roomrecon_addon.core.errors import RoomReconError, ScanFormatError
 from roomrecon_addon.core.formats import load_scan
 from roomrecon_addon.core.formats.exif import (FILM_DIAGONAL_MM, exif_segment,
@@ -202,3 +203,56 @@ def test_a_placed_photo_whose_refinement_fails_is_left_out_with_the_reason(recap
                                    "only 3 matches"}]
     with pytest.raises(RoomReconError, match="none of the 1 photos placed by localisation"):
         _placed(placed[1:], None, changes)
+
+
+def _shifted(camera_to_world: np.ndarray, metres: float) -> np.ndarray:
+    """The pose moved `metres` along its camera's x axis (sideways in the picture)."""
+    moved = np.array(camera_to_world, dtype=float)
+    moved[:3, 3] += metres * moved[:3, 0]
+    return moved
+
+
+def test_a_pose_that_does_not_look_like_the_scan_there_is_told_apart(recaptured):  # noqa: F811
+    """Through the scan frames' depth, each photo at its true pose correlates with their
+    pictures; 0.4 m to its side it does not, however many matches a repeated pattern lends
+    it. Measured: these photos 0.79-0.92 at their true poses, 0.21-0.62 0.4 m aside; placed
+    photos of the demo and L-shaped rooms 0.75-0.92 (2-6 cm off), one of a tiled gravel wall
+    placed 0.8 m off 0.47; held-out real keyframes 0.81-0.92."""
+    scan, photos, truth = recaptured
+    settings = LocalisationSettings()
+    references = reference_features(scan.frames, settings)
+    for photo, true in zip(photos, truth):
+        image = photo_image(photo.image_path, max(photo.image_size), settings)
+        right = photometric_agreement(image, photo.intrinsics, np.array(true), references,
+                                      settings)
+        wrong = photometric_agreement(image, photo.intrinsics, _shifted(true, 0.4),
+                                      references, settings)
+        assert right > settings.min_agreement, (photo.name, right)
+        assert wrong is None or wrong < right - settings.agreement_margin, (photo.name, wrong)
+
+
+
+def test_of_two_far_apart_poses_the_one_that_looks_like_the_scan_is_taken(recaptured):  # noqa: F811
+    """A repeated pattern can lend a wrong pose as many matches as the right one: the
+    pictures decide; a wrong pose alone is left out."""
+    from roomrecon_addon.core.capture_plan.photo_localisation import _pictured, _Pose
+
+    def candidate(camera_to_world, inliers: int) -> _Pose:
+        rotation = np.asarray(camera_to_world)[:3, :3].T
+        translation = -rotation @ np.asarray(camera_to_world)[:3, 3]
+        return _Pose(cv2.Rodrigues(rotation)[0], translation.reshape(3, 1),
+                     np.arange(400) < inliers)
+
+    scan, photos, truth = recaptured
+    settings = LocalisationSettings()
+    references = reference_features(scan.frames, settings)
+    photo, true = photos[0], np.array(truth[0])
+    image = photo_image(photo.image_path, max(photo.image_size), settings)
+    wrong, right = candidate(_shifted(true, 0.5), 300), candidate(true, 280)
+    chosen, agreement, reason = _pictured([wrong, right], photo.intrinsics, image, references,
+                                          settings)
+    assert chosen is right and agreement > settings.min_agreement and not reason
+    chosen, agreement, reason = _pictured([wrong], photo.intrinsics, image, references,
+                                          settings)
+    assert chosen is None and agreement < settings.min_agreement
+    assert reason.startswith("its placement does not look like the scan there")

@@ -6,8 +6,12 @@ frame's correspondences give a pose hypothesis (PnP with RANSAC); the hypotheses
 the correspondences of every frame together, the best refined on its inliers (Levenberg-
 Marquardt). Without an EXIF focal length, a few fields of view are tried and the focal length is
 then refined with the pose. A photo is left out, with the reason, when too few correspondences
-agree with one pose, or when two far-apart poses agree about equally well (a repeated pattern
-such as tiles). The result is a coarse pose (centimetres); pose refinement makes it sharp.
+agree with one pose. A pose is then checked against the scan's pictures: the scan frames'
+depth carries the photo's pixels onto their images, and the two must correlate. This catches a
+pose that a repeated pattern (tiles, gravel) lined up in the wrong place, and picks between two
+far-apart poses that the matches support about equally well; when the pictures cannot tell
+them apart either, the photo is left out. The result is a coarse pose (centimetres); pose
+refinement makes it sharp.
 """
 
 from __future__ import annotations
@@ -16,15 +20,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import pose_change, to_world, unproject
+from ..camera import NEAR_M, pose_change, project, to_world, unproject
 from ..formats.plain_photos import PlainPhoto
 from ..pipeline.lazy_import import lazy_module
 from ..pipeline.parallel import parallel_map
 from ..pipeline.progress import Progress, no_progress
 from ..scan import Frame, Intrinsics
+from ..texturing.image_sampling import sample_bilinear
 
 cv2 = lazy_module("cv2", "opencv-python-headless")
 optimize = lazy_module("scipy.optimize", "scipy")
+
+#: The photometric check compares detail finer than this (pixels of each pyramid level).
+HIGH_PASS_SIGMA_PX = 16.0
 
 #: OpenCV's reduced decoders (flag names), by the reduction they apply.
 _REDUCED_GREY = {1: "IMREAD_GRAYSCALE", 2: "IMREAD_REDUCED_GRAYSCALE_2",
@@ -51,15 +59,36 @@ class LocalisationSettings:
     #: A correspondence agrees with a pose within this many decoded photo pixels.
     reprojection_px: float = 4.0
     min_inliers: int = 30
+    #: Each scan frame's correspondences give a hypothesis: RANSAC's iterations and solver.
+    ransac_iterations: int = 300
+    ransac_solver: str = "SOLVEPNP_EPNP"
     #: Per-frame hypotheses scored on every frame's correspondences.
     hypotheses: int = 8
     #: A second pose this far from the best (m, degrees)...
     distinct_m: float = 0.3
     distinct_deg: float = 10.0
-    #: ...with this share of the best's inliers makes the photo ambiguous.
+    #: ...with this share of the best's inliers makes the photo ambiguous, unless the
+    #: pictures tell them apart.
     ambiguous_share: float = 0.7
+    #: The photo seen through the scan frames' depth must correlate with their images this
+    #: well (normalised cross-correlation of high-passed grey levels, weighted by overlap).
+    #: Measured: placed photos of the simulated rooms 0.75-0.92 (2-6 cm off), a photo placed
+    #: 0.8 m off on a tiled gravel wall 0.47, held-out real keyframes 0.81-0.92.
+    min_agreement: float = 0.6
+    #: Of two far-apart poses, the better must correlate this much better to be taken.
+    agreement_margin: float = 0.2
+    #: The scan frames' images are halved to about this long side before the comparison,
+    #: the photo to match: structure (corners, edges, furniture) decides, not fine texture
+    #: that a repeated pattern shares at the wrong place.
+    comparison_long_side: int = 100
+    #: A scan frame counts in the correlation when this many of its depth samples fall in
+    #: the photo.
+    min_overlap_samples: int = 200
     #: Fields of view (across the long side, degrees) tried without an EXIF focal length.
     fields_of_view_deg: tuple[float, ...] = (45.0, 55.0, 65.0, 75.0, 85.0)
+    #: Fields of view whose best pose has this share of the most inliers are told apart by
+    #: the photometric check.
+    focal_share: float = 0.8
     #: How far the focal length may move from EXIF's (a share, one sigma): the 35 mm
     #: equivalent is rounded to a millimetre. A wall seen face-on confounds focal length with
     #: distance, so the estimate leans on EXIF.
@@ -70,11 +99,33 @@ class LocalisationSettings:
 
 @dataclass(frozen=True)
 class ReferenceFeatures:
-    """A scan frame's features that have depth: world points (N, 3) and SIFT descriptors."""
+    """A scan frame's features that have depth: world points (N, 3) and SIFT descriptors; and
+    for the photometric check, its depth samples as world points (M, 3), their grey levels
+    (M,) and their footprints (M,): metres per decoded pixel."""
 
     frame: str
     points: np.ndarray
     descriptors: np.ndarray
+    surface: np.ndarray
+    surface_grey: np.ndarray
+    surface_footprint: np.ndarray
+
+
+@dataclass(frozen=True)
+class PhotoImage:
+    """A photo decoded in grey as a pyramid of halvings, and the decoder's reduction."""
+
+    pyramid: list[np.ndarray]
+    reduction: int
+
+
+def photo_image(path, long_side: int, settings: LocalisationSettings = LocalisationSettings()
+                ) -> PhotoImage | None:
+    """The photo at `path` (its long side `long_side` pixels) decoded as localisation decodes
+    it; None if unreadable."""
+    reduction = _reduction(long_side, settings)
+    grey = _read_grey(path, reduction)
+    return None if grey is None else PhotoImage(_pyramid(grey), reduction)
 
 
 @dataclass
@@ -87,6 +138,8 @@ class Localisation:
     correspondences: int
     focal_source: str
     reason: str = ""
+    #: How well the photo at its pose looks like the scan frames (photometric_agreement).
+    agreement: float | None = None
 
     def summary(self) -> dict:
         """The report's entry for this photo."""
@@ -95,6 +148,8 @@ class Localisation:
                  "focal_source": self.focal_source}
         if self.frame is not None:
             entry["fx"] = round(self.frame.intrinsics.fx, 2)
+        if self.agreement is not None:
+            entry["agreement"] = round(self.agreement, 3)
         if self.reason:
             entry["reason"] = self.reason
         return entry
@@ -155,14 +210,38 @@ def _frame_features(frame: Frame, settings: LocalisationSettings) -> ReferenceFe
     reduction = _reduction(max(frame.image_size), settings)
     grey = _read_grey(frame.image_path, reduction)
     if grey is None:
-        return ReferenceFeatures(frame.name, np.zeros((0, 3)), np.zeros((0, 128), np.float32))
+        return ReferenceFeatures(frame.name, np.zeros((0, 3)), np.zeros((0, 128), np.float32),
+                                 np.zeros((0, 3)), np.zeros(0), np.zeros(0))
     keypoints, descriptors = _sift(settings).detectAndCompute(grey, None)
     pixels = (np.array([k.pt for k in keypoints], dtype=float).reshape(-1, 2) + 0.5) \
         * reduction - 0.5
     points, valid = lifted(frame, pixels)
     if descriptors is None:
         descriptors = np.zeros((0, 128), np.float32)
-    return ReferenceFeatures(frame.name, points[valid], descriptors[valid])
+    halvings = max(0, round(np.log2(max(grey.shape) / settings.comparison_long_side)))
+    surface, surface_grey, footprint = _surface_samples(frame, grey, reduction, halvings)
+    return ReferenceFeatures(frame.name, points[valid], descriptors[valid], surface,
+                             surface_grey, footprint)
+
+
+def _surface_samples(frame: Frame, grey: np.ndarray, reduction: int, halvings: int,
+                     step: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every `step`-th depth pixel of the frame as a world point, with the grey level there of
+    its decoded image halved `halvings` times and the metres one pixel of that image spans at
+    its depth."""
+    depth, camera, colour = frame.load_depth(), frame.depth_camera(), frame.intrinsics
+    rows, columns = np.mgrid[0:camera.height:step, 0:camera.width:step]
+    z = depth[rows, columns].astype(np.float64).ravel()
+    valid = np.isfinite(z) & (z > 0)
+    pixels = np.stack([(columns.ravel() + 0.5) * colour.width / camera.width - 0.5,
+                       (rows.ravel() + 0.5) * colour.height / camera.height - 0.5], axis=-1)
+    pixels, z = pixels[valid], z[valid]
+    pyramid = _pyramid(grey, halvings + 1)
+    reduction *= 2 ** (len(pyramid) - 1)
+    levels = sample_bilinear(pyramid[-1][..., None], (pixels[:, 0] + 0.5) / reduction - 0.5,
+                             (pixels[:, 1] + 0.5) / reduction - 0.5)[:, 0]
+    points = to_world(frame.camera_to_world, unproject(colour, pixels, z))
+    return points, levels, z * reduction / colour.fx
 
 
 def lifted(frame: Frame, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -188,7 +267,8 @@ def _smooth_depth(depth: np.ndarray, spread: float = 0.03) -> np.ndarray:
 
 def localise_photo(photo: PlainPhoto, references: list[ReferenceFeatures],
                    settings: LocalisationSettings = LocalisationSettings()) -> Localisation:
-    """One photo's pose (and focal length) from its matches to the references' features."""
+    """One photo's pose (and focal length) from its matches to the references' features,
+    checked against their pictures."""
     reduction = _reduction(max(photo.width, photo.height), settings)
     grey = _read_grey(photo.image_path, reduction)
     exif_focal = photo.focal_pixels()
@@ -207,21 +287,118 @@ def localise_photo(photo: PlainPhoto, references: list[ReferenceFeatures],
                             "its features match no scan frame's")
     threshold = settings.reprojection_px * reduction
     focals = [exif_focal[0]] if exif_focal else _tried_focals(photo, settings)
-    sigma = settings.exif_focal_sigma if exif_focal else settings.estimated_focal_sigma
-    pose, rival, camera = _focal_and_pose(photo, groups, focals, sigma, threshold, settings)
-    if pose is None or pose.count < settings.min_inliers:
-        count = 0 if pose is None else pose.count
+    tried = _candidate_poses(photo, groups, focals, threshold, settings)
+    count = tried[0][0][0].count if tried else 0
+    if count < settings.min_inliers:
         return Localisation(photo, None, count, total, focal_source,
                             f"only {count} of {total} matches agree with one pose "
                             f"({settings.min_inliers} needed)")
-    if rival is not None:
-        return Localisation(photo, None, pose.count, total, focal_source,
-                            f"ambiguous: poses {rival[0]:.2f} m and {rival[1]:.0f} degrees "
-                            f"apart agree with {pose.count} and {rival[2]} other matches "
-                            "(a repeated pattern?)")
+    image = PhotoImage(_pyramid(grey), reduction)
+    candidates, camera = _best_focal(tried, image, references, settings)
+    chosen, agreement, reason = _pictured(candidates, camera, image, references, settings)
+    if chosen is None:
+        return Localisation(photo, None, count, total, focal_source, reason, agreement)
+    sigma = settings.exif_focal_sigma if exif_focal else settings.estimated_focal_sigma
+    points = np.concatenate([group[0] for group in groups])
+    matched = np.concatenate([group[1] for group in groups])
+    camera, pose = _focal_refined(photo, points, matched, camera, chosen, sigma, threshold)
     frame = Frame(photo.name, photo.image_path, camera, pose.camera_to_world(), 0.0,
                   focal_uncertainty=sigma)
-    return Localisation(photo, frame, pose.count, total, focal_source)
+    return Localisation(photo, frame, pose.count, total, focal_source, agreement=agreement)
+
+
+def photometric_agreement(image: PhotoImage, camera: Intrinsics, camera_to_world: np.ndarray,
+                          references: list[ReferenceFeatures],
+                          settings: LocalisationSettings = LocalisationSettings()
+                          ) -> float | None:
+    """How well the photo at this pose looks like the scan frames where it sees what they
+    saw: each frame's depth samples are projected into the photo, whose grey levels there
+    (from the pyramid level of the frame's footprint) are correlated with the frame's own.
+    Samples hidden from the photo behind nearer ones are left out. The correlations' mean
+    weighted by overlap, or None where no frame overlaps."""
+    projected = [project(camera, camera_to_world, reference.surface) for reference in references]
+    seen = _visible(projected, camera)
+    correlations, weights = [], []
+    for reference, (pixels, depth), visible in zip(references, projected, seen):
+        if visible.sum() < settings.min_overlap_samples:
+            continue
+        levels = _photo_levels(image, camera, pixels[visible], depth[visible],
+                               reference.surface_footprint[visible])
+        correlations.append(_correlation(reference.surface_grey[visible], levels))
+        weights.append(visible.sum())
+    return float(np.average(correlations, weights=weights)) if weights else None
+
+
+def _visible(projected: list[tuple[np.ndarray, np.ndarray]], camera: Intrinsics,
+             cell_px: float = 16.0, tolerance: float = 0.05) -> list[np.ndarray]:
+    """Per reference, which of its projected samples the photo sees: inside the image and no
+    more than `tolerance` (a share of the depth, plus 2 cm) behind the nearest sample of any
+    reference in the same cell of a coarse depth buffer."""
+    columns = int(np.ceil(camera.width / cell_px))
+    nearest = np.full(columns * int(np.ceil(camera.height / cell_px)), np.inf)
+    cells = []
+    for pixels, depth in projected:
+        inside = (depth > NEAR_M) & (pixels[:, 0] >= 0) & (pixels[:, 1] >= 0) \
+            & (pixels[:, 0] <= camera.width - 1) & (pixels[:, 1] <= camera.height - 1)
+        cell = np.full(len(depth), -1)
+        cell[inside] = (pixels[inside, 1] // cell_px).astype(int) * columns \
+            + (pixels[inside, 0] // cell_px).astype(int)
+        np.minimum.at(nearest, cell[inside], depth[inside])
+        cells.append(cell)
+    return [(cell >= 0) & (depth <= nearest[np.maximum(cell, 0)] * (1 + tolerance) + 0.02)
+            for cell, (_, depth) in zip(cells, projected)]
+
+
+def _pyramid(grey: np.ndarray, levels: int = 5) -> list[np.ndarray]:
+    """Halvings of the image, each high-passed (HIGH_PASS_SIGMA_PX): what correlates is
+    where edges and details lie, not the large bright and dark areas that a sideways slip
+    along a wall keeps in place."""
+    halvings = [grey.astype(np.float32)]
+    while len(halvings) < levels and min(halvings[-1].shape) > 16:
+        halvings.append(cv2.pyrDown(halvings[-1]))
+    return [level - cv2.GaussianBlur(level, (0, 0), HIGH_PASS_SIGMA_PX) for level in halvings]
+
+
+def _photo_levels(image: PhotoImage, camera: Intrinsics, pixels: np.ndarray,
+                  depth: np.ndarray, footprint: np.ndarray) -> np.ndarray:
+    """The photo's grey levels at full-resolution `pixels`, from the pyramid level whose
+    pixels span about the reference's `footprint` (metres) at these depths."""
+    ratio = np.median(footprint / (depth * image.reduction / camera.fx))
+    level = int(np.clip(np.rint(np.log2(max(ratio, 1.0))), 0, len(image.pyramid) - 1))
+    scale = image.reduction * 2 ** level
+    return sample_bilinear(image.pyramid[level][..., None], (pixels[:, 0] + 0.5) / scale - 0.5,
+                           (pixels[:, 1] + 0.5) / scale - 0.5)[:, 0]
+
+
+def _correlation(first: np.ndarray, second: np.ndarray) -> float:
+    """Normalised cross-correlation (0 where either is flat)."""
+    first, second = first - first.mean(), second - second.mean()
+    norm = np.sqrt((first ** 2).sum() * (second ** 2).sum())
+    return float((first * second).sum() / norm) if norm > 1e-9 else 0.0
+
+
+def _pictured(candidates: list[_Pose], camera: Intrinsics, image: PhotoImage,
+              references: list[ReferenceFeatures], settings: LocalisationSettings
+              ) -> tuple[_Pose | None, float | None, str]:
+    """Of the best-supported pose and its far-apart rivals, the one whose picture agrees with
+    the scan's, its agreement, and why none is taken when none is ("" when one is)."""
+    scores = [photometric_agreement(image, camera, pose.camera_to_world(), references,
+                                    settings) for pose in candidates]
+    scores = [-1.0 if score is None else score for score in scores]
+    best = int(np.argmax(scores))
+    if scores[best] < settings.min_agreement:
+        return None, scores[best], (f"its placement does not look like the scan there "
+                                    f"(correlation {max(scores[best], 0.0):.2f}, "
+                                    f"{settings.min_agreement:.2f} needed)")
+    for index, score in enumerate(scores):
+        if index != best and scores[best] - score < settings.agreement_margin:
+            distance, angle = pose_change(candidates[best].camera_to_world(),
+                                          candidates[index].camera_to_world())
+            return None, scores[best], (
+                f"ambiguous: poses {distance:.2f} m and {angle:.0f} degrees apart agree with "
+                f"{candidates[best].count} and {candidates[index].count} matches and look "
+                f"alike (correlation {scores[best]:.2f} and {score:.2f}; a repeated pattern?)")
+    return candidates[best], scores[best], ""
 
 
 def _reduction(long_side: int, settings: LocalisationSettings) -> int:
@@ -277,39 +454,37 @@ def _refined(points: np.ndarray, pixels: np.ndarray, camera: Intrinsics, rotatio
                  _agreeing(points, pixels, camera, rotation, translation, threshold))
 
 
-def _best_pose(groups, camera: Intrinsics, threshold: float, settings: LocalisationSettings
-               ) -> tuple[_Pose | None, tuple[float, float, int] | None]:
-    """The best pose over every group's hypothesis, and a distinct rival that other
-    correspondences support about as well (distance m, angle degrees, its own inliers), if any:
-    a planar wall lets near poses share inliers, a repeated pattern does not."""
+def _best_poses(groups, camera: Intrinsics, threshold: float, settings: LocalisationSettings
+                ) -> list[_Pose]:
+    """The best pose over every group's hypothesis, then its distinct rivals that other
+    correspondences support about as well: a planar wall lets near poses share inliers, a
+    repeated pattern does not."""
     points = np.concatenate([group[0] for group in groups])
     pixels = np.concatenate([group[1] for group in groups])
     hypotheses = []
     for group_points, group_pixels in groups:
         found, rotation, translation, inliers = cv2.solvePnPRansac(
             group_points, group_pixels, camera.matrix, None, reprojectionError=threshold,
-            iterationsCount=300, flags=cv2.SOLVEPNP_EPNP)
+            iterationsCount=settings.ransac_iterations, flags=getattr(cv2, settings.ransac_solver))
         if found and inliers is not None and len(inliers) >= 8:
             hypotheses.append((len(inliers), rotation, translation))
     hypotheses.sort(key=lambda hypothesis: -hypothesis[0])
     poses = [_refined(points, pixels, camera, rotation, translation, threshold)
              for _, rotation, translation in hypotheses[:settings.hypotheses]]
-    if not poses:
-        return None, None
     poses.sort(key=lambda pose: -pose.count)
-    return poses[0], _rival(poses, settings)
+    return poses[:1] + _rivals(poses, settings) if poses else []
 
 
-def _rival(poses: list[_Pose], settings: LocalisationSettings
-           ) -> tuple[float, float, int] | None:
+def _rivals(poses: list[_Pose], settings: LocalisationSettings) -> list[_Pose]:
     best = poses[0].camera_to_world()
+    rivals = []
     for pose in poses[1:]:
         distance, angle = pose_change(best, pose.camera_to_world())
         distinct = distance > settings.distinct_m or angle > settings.distinct_deg
         own = int((pose.inliers & ~poses[0].inliers).sum())
         if distinct and own > settings.ambiguous_share * poses[0].count:
-            return distance, angle, own
-    return None
+            rivals.append(pose)
+    return rivals
 
 
 def _tried_focals(photo: PlainPhoto, settings: LocalisationSettings) -> list[float]:
@@ -319,29 +494,40 @@ def _tried_focals(photo: PlainPhoto, settings: LocalisationSettings) -> list[flo
             for field in settings.fields_of_view_deg]
 
 
-def _focal_and_pose(photo: PlainPhoto, groups, focals: list[float], sigma: float,
-                    threshold: float, settings: LocalisationSettings):
-    """The pose of the best focal length tried (EXIF's, or a few fields of view), then the
-    focal length refined jointly with the pose on the inliers (robust least squares), held
-    near the tried one by a prior of relative width `sigma`."""
+def _candidate_poses(photo: PlainPhoto, groups, focals: list[float], threshold: float,
+                     settings: LocalisationSettings) -> list[tuple[list[_Pose], Intrinsics]]:
+    """Per focal length tried (EXIF's, or a few fields of view) whose best pose has nearly
+    the most inliers (`focal_share`): the best pose and its rivals, and that camera; the most
+    inliers first."""
+    cv2.setRNGSeed(0)  # RANSAC draws from the thread's generator: the same photo, the same pose
     tried = []
     for focal in focals:
         camera = _camera(photo, focal)
-        pose, rival = _best_pose(groups, camera, threshold, settings)
-        if pose is not None:
-            tried.append((pose.count, pose, rival, camera))
-    if not tried:
-        return None, None, _camera(photo, focals[0])
-    _, pose, rival, camera = max(tried, key=lambda entry: entry[0])
-    points = np.concatenate([group[0] for group in groups])
-    pixels = np.concatenate([group[1] for group in groups])
-    camera, pose = _focal_refined(photo, points, pixels, camera, pose, sigma, threshold)
-    return pose, rival, camera
+        poses = _best_poses(groups, camera, threshold, settings)
+        if poses:
+            tried.append((poses, camera))
+    tried.sort(key=lambda entry: -entry[0][0].count)
+    return [entry for entry in tried
+            if entry[0][0].count >= settings.focal_share * tried[0][0][0].count]
+
+
+def _best_focal(tried: list[tuple[list[_Pose], Intrinsics]], image: PhotoImage,
+                references: list[ReferenceFeatures], settings: LocalisationSettings
+                ) -> tuple[list[_Pose], Intrinsics]:
+    """Of the focal lengths tried, the one whose best pose looks most like the scan: on a
+    wall seen face-on a wrong focal length and distance gather nearly as many inliers."""
+    if len(tried) == 1:
+        return tried[0]
+    scores = [photometric_agreement(image, camera, poses[0].camera_to_world(), references,
+                                    settings) for poses, camera in tried]
+    return tried[int(np.argmax([-1.0 if score is None else score for score in scores]))]
 
 
 def _focal_refined(photo: PlainPhoto, points: np.ndarray, pixels: np.ndarray,
                    camera: Intrinsics, pose: _Pose, sigma: float, threshold: float
                    ) -> tuple[Intrinsics, _Pose]:
+    """The focal length refined jointly with the pose on its inliers (robust least squares),
+    held near the tried one by a prior of relative width `sigma`."""
     inliers = pose.inliers
     start_focal = np.log(camera.fx)
     # The prior weighs as much as all the inliers would at a typical residual.
