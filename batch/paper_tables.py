@@ -134,6 +134,54 @@ def held_out_views(frames, result) -> list[dict]:
     return rows
 
 
+def nearest_frame_views(held_out, training, result) -> list[dict]:
+    """A reference for the real hold-out: each held-out photo predicted by its nearest
+    training frame (the same moment of the scan, so the same exposure and tracking drift)
+    reprojected through the model's surfaces, on held_out_views' mask where that frame sees.
+    A texture made for all frames knows no single frame's exposure: this is what the
+    hold-out can reward beyond the texture's consistency."""
+    from roomrecon_addon.core.camera import project, world_rays
+    from roomrecon_addon.core.evaluation.metrics import psnr
+    from roomrecon_addon.core.texturing.image_sampling import sample_bilinear
+    from roomrecon_addon.core.texturing.view_rendering import render_view
+    from roomrecon_addon.core.texturing.views import load_rgb
+
+    rows = []
+    for frame in held_out:
+        if frame.depth is None:
+            continue
+        view = render_view(result.mesh, result.atlas, frame)
+        mask = view.textured(result.atlas) & permanent_surface(frame)
+        if mask.mean() <= 0.05:
+            continue
+        nearest = min(training, key=lambda other: _pose_distance(frame, other))
+        rows_, columns = np.nonzero(mask)
+        rays = world_rays(frame.intrinsics, frame.camera_to_world,
+                          np.stack([columns, rows_], axis=-1).astype(float))
+        points = frame.camera_center + rays * view.depth[rows_, columns][:, None]
+        pixels, depth = project(nearest.intrinsics, nearest.camera_to_world, points)
+        k = nearest.intrinsics
+        seen = (depth > 0.05) & (pixels[:, 0] >= 0) & (pixels[:, 1] >= 0) \
+            & (pixels[:, 0] <= k.width - 1) & (pixels[:, 1] <= k.height - 1)
+        prediction = np.zeros((*mask.shape, 3), np.float32)
+        prediction[rows_[seen], columns[seen]] = sample_bilinear(
+            load_rgb(nearest), pixels[seen, 0], pixels[seen, 1])
+        scored = np.zeros_like(mask)
+        scored[rows_[seen], columns[seen]] = True
+        photo = load_rgb(frame)
+        rows.append({"psnr": psnr(prediction, photo, scored),
+                     "psnr_exposure_matched": psnr(exposure_matched(prediction, photo, scored),
+                                                   photo, scored)})
+    return rows
+
+
+def _pose_distance(frame, other) -> float:
+    """Metres between the cameras plus half the cosine distance of their view directions."""
+    directions = frame.camera_to_world[:3, 2] @ other.camera_to_world[:3, 2]
+    return float(np.linalg.norm(frame.camera_center - other.camera_center)
+                 + 0.5 * (1.0 - directions))
+
+
 def exposure_matched(render: np.ndarray, photo: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """The render with the held-out photo's own exposure: a least-squares RGB gain over the
     mask (a phone exposes and white-balances each frame on its own, which no texture made
@@ -281,6 +329,13 @@ def real_table(scan_dir: Path, methods: list[str], fit: bool) -> dict:
               f"{_mean(scores['psnr']):5.2f} dB, with each frame's exposure matched "
               f"{_mean(scores['psnr_exposure_matched']):5.2f} dB, over "
               f"{len(rows)} of {len(held_out)} held-out frames", flush=True)
+    nearest = spread(nearest_frame_views(held_out, scan.frames, state.textured),
+                     ("psnr", "psnr_exposure_matched"))
+    table["nearest scan frame"] = {"local": nearest}
+    print(f"  real ({'fitted' if fit else 'as annotated'}) {'nearest scan frame':17s} "
+          f"reprojected: {_mean(nearest['psnr']):5.2f} dB, exposure matched "
+          f"{_mean(nearest['psnr_exposure_matched']):5.2f} dB (what the hold-out rewards "
+          "beyond a consistent texture)", flush=True)
     return table
 
 
