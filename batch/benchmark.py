@@ -9,6 +9,7 @@
     python batch/benchmark.py exposure [--rooms sample,lshape] [--methods ours-mvstex,mvstex]
     python batch/benchmark.py poseless [--rooms sample]
     python batch/benchmark.py offplan [--rooms sample,lshape]
+    python batch/benchmark.py finish [--rooms sample,lshape] [--methods exemplar,telea]
     python batch/benchmark.py plane2image [--runs 3] [--engines WORKBENCH,CYCLES_BAKE,EEVEE]
     python batch/benchmark.py export [--runs 3]
     python batch/benchmark.py paper [--rooms sample,lshape,open] [--real] [--json FILE]
@@ -29,6 +30,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # Blender's -P does not add it
 from cli_common import REPO, empty_scene, script_arguments  # noqa: E402
 from benchmark_rooms import cached_room_scan, cached_sample_scan, texturing_inputs  # noqa: E402
+from finish_benchmark import run_finish  # noqa: E402
 from texture_benchmark import (PAPER_TEXTURING_S, TEXTURE_ROOMS, run_exposure,  # noqa: E402
                                run_off_plan, run_poseless, run_texture)
 
@@ -80,6 +82,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     poseless = commands.add_parser("poseless", help="photos without poses: placement, pose "
                                    "errors and walls PSNR against the posed photos")
     poseless.add_argument("--rooms", default="sample")
+    finish = commands.add_parser("finish", help="post-texturing against the truth: LBP of the "
+                                 "filled floors, ceilings and hidden wall parts, bleeding, time")
+    finish.add_argument("--rooms", default="sample,lshape")
+    finish.add_argument("--methods", default="exemplar,telea")
     plane2image = commands.add_parser("plane2image", help="time Plane2Image of the sample room")
     plane2image.add_argument("--runs", type=int, default=3)
     plane2image.add_argument("--engines", default="WORKBENCH,CYCLES_BAKE")
@@ -384,7 +390,7 @@ def main(argv: list[str]) -> int:
     try:
         return {"planes": run_planes, "simulate": run_simulate, "mesh": run_mesh,
                 "capture": run_capture, "texture": run_texture, "exposure": run_exposure,
-                "offplan": run_off_plan, "poseless": run_poseless,
+                "offplan": run_off_plan, "poseless": run_poseless, "finish": run_finish,
                 "plane2image": run_plane2image, "export": run_export,
                 "paper": run_paper}[args.command](args)
     except RoomReconError as error:

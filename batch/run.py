@@ -81,13 +81,15 @@ def progress_line(name: str, milliseconds: float | None) -> None:
 STOP_AFTER = {"capture_plan": "capture", "texturing": "texturing", "export": "export"}
 
 
-def ground_truth_metrics(scan: Path, out: Path) -> dict:
+def ground_truth_metrics(scan: Path, out: Path, pixels_per_metre: float) -> dict:
     """Plane2Image's images against a simulated scan's gt/planes (global plane-to-plane:
-    where textured and not hidden by furniture), and the final images (inpainted) too."""
+    where textured and not hidden by furniture), and the final images (inpainted) too, with
+    whether each reads as its material over the whole plane (LBP)."""
     from roomrecon_addon.core.evaluation.plane_evaluation import evaluate_planes
 
     return {"plane2image": evaluate_planes(scan, out / "plane2image"),
-            "final": evaluate_planes(scan, out / "planes")}
+            "final": evaluate_planes(scan, out / "planes",
+                                     material_pixels_per_metre=pixels_per_metre)}
 
 
 def steps_for(scan, stop_after: str) -> list[str]:
@@ -157,7 +159,8 @@ def run(args: argparse.Namespace) -> dict:
                               state.textured.registration())
         outputs["refined_transforms"] = str(args.out / "refined_transforms.json")
     if state.exported and (state.scan.root / "gt" / "planes").is_dir():
-        report["metrics"] = ground_truth_metrics(state.scan.root, args.out)
+        report["metrics"] = ground_truth_metrics(state.scan.root, args.out,
+                                                 settings.plane2image.pixels_per_metre)
     report["counts"] = {"frames": len(state.scan.frames),
                         "sampled": report.get("capture", {}).get("sampled", 0),
                         "recaptured": report.get("capture", {}).get("recaptured", 0),

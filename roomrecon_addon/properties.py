@@ -144,7 +144,10 @@ class RoomReconSceneProperties(ImportSettingsProperties, bpy.types.PropertyGroup
     texturing_status: bpy.props.StringProperty(name="Texturing Status")
 
 
-INPAINT_METHODS = [("telea", "Telea", "OpenCV fast marching (Telea 2004)"),
+INPAINT_METHODS = [("exemplar", "Exemplar", "Copy the plane's own photographed pixels along "
+                    "the translations its material repeats under: tiles, planks and bricks "
+                    "continue across the hole"),
+                   ("telea", "Telea", "OpenCV fast marching (Telea 2004)"),
                    ("ns", "Navier-Stokes", "OpenCV Navier-Stokes (Bertalmio 2001)"),
                    ("onnx", "ONNX Model", "The LaMa-style model set in the add-on preferences")]
 
@@ -219,7 +222,7 @@ _annotations = {name: _with_update(SampleParameters.__annotations__[name], _prev
 _annotations.update({
     "plane": bpy.props.PointerProperty(type=bpy.types.Image, name="Plane", poll=_plane_poll,
                                        description="The plane image to edit"),
-    "inpaint_method": bpy.props.EnumProperty(name="Method", default="telea",
+    "inpaint_method": bpy.props.EnumProperty(name="Method", default="exemplar",
                                              items=INPAINT_METHODS),
     "sample_source": bpy.props.EnumProperty(name="Sample From", items=SAMPLE_SOURCES),
     "sample_path": bpy.props.StringProperty(name="Sample File", subtype="FILE_PATH"),

@@ -205,3 +205,8 @@ def test_a_simulated_scan_reports_its_metrics_against_the_ground_truth(tmp_path,
                                                      "wall_03", "floor", "ceiling"}
     assert metrics["plane2image"]["mean"]["psnr"] > 20.0
     assert 0.0 < metrics["final"]["mean"]["ssim"] <= 1.0
+    # Finished, the floor and ceiling read as their material (issue 6/9). Measured on this
+    # small scan at 100 px/m: exemplar inpainting 0.050 and 0.032, Telea 0.31 and 0.25.
+    final = metrics["final"]["planes"]
+    for name in ("floor", "ceiling"):
+        assert final[name]["lbp_chi_square"] <= 0.08, (name, final[name])

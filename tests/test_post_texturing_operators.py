@@ -282,3 +282,35 @@ def test_undo_and_redo_bring_back_the_pixels_before_and_after_an_edit(floor):
         np.testing.assert_array_equal(image_pixels(bpy.data.images["RR plane floor"]), before)
         bpy.ops.ed.redo()
         np.testing.assert_array_equal(image_pixels(bpy.data.images["RR plane floor"]), after)
+
+
+def test_exemplar_inpainting_finds_the_tile_and_use_found_tile_sets_sample_mode(
+        post_texturing):
+    """Inpaint All with the default method on a tiled floor: the holes are filled along its
+    0.3 m tiles, the SampleMode box shows the tile, and Use Found Tile (greyed out before)
+    copies it into the sample width, height and angle."""
+    from test_exemplar_inpainting import hole, material
+
+    from roomrecon_addon.blender.post_texturing import estimated_tile
+    from roomrecon_addon.panels.post_texturing_panel import ROOMRECON_PT_post_texturing
+
+    tiles = material({"pattern": "tiles", "color": [0.9, 0.88, 0.85],
+                      "grout": [0.5, 0.5, 0.48], "tile_size": 0.3, "seed": 3}, (2.0, 1.5))
+    pixels = np.concatenate([tiles, np.ones((*tiles.shape[:2], 1), np.float32)], axis=2)
+    pixels[hole(tiles.shape[:2]), 3] = 0.0
+    floor = new_plane_image("floor", pixels, 200.0)
+    settings = bpy.context.scene.roomrecon_post_texturing
+    settings.plane = floor
+    assert not bpy.ops.roomrecon.use_estimated_tile.poll()
+    assert bpy.ops.roomrecon.inpaint_all_planes("EXEC_DEFAULT") == {"FINISHED"}
+    assert (image_pixels(floor)[..., 3] == 1).all()
+    tile = estimated_tile(floor)
+    assert tile["width_m"] == pytest.approx(0.3, rel=0.03)
+    drawn = []
+    panel = type("Panel", (), {"layout": RecordingLayout(drawn)})()
+    ROOMRECON_PT_post_texturing.draw(panel, bpy.context)
+    assert "roomrecon.use_estimated_tile" in drawn
+    assert bpy.ops.roomrecon.use_estimated_tile(plane=floor.name) == {"FINISHED"}
+    assert settings.width_m == pytest.approx(tile["width_m"])
+    assert settings.height_m == pytest.approx(tile["height_m"])
+    assert settings.angle_deg == pytest.approx(tile["angle_deg"])

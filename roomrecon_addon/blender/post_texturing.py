@@ -7,14 +7,16 @@ step computes the new pixels first and writes them last, so a failure changes no
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import bpy
 import numpy as np
 
 from ..core.errors import RoomReconError
+from ..core.pipeline.parallel import parallel_map
 from ..core.pipeline.progress import Progress, no_progress
-from ..core.post_texturing.inpainting import inpaint, untextured_mask
+from ..core.post_texturing.inpainting import inpaint_with_details, untextured_mask
 from ..core.post_texturing.sample_mode import SampleSettings, cut_sample, fit_image, tile_sample
 from .datablocks import undone_on_error
 from .plane_images import (find_plane_image, image_pixels, plane_image_name, plane_images,
@@ -43,12 +45,15 @@ def reload_plane_image(image: bpy.types.Image) -> None:
     replace_plane_image(image, path)
 
 
-def inpaint_plane_image(image: bpy.types.Image, method: str = "telea",
+def inpaint_plane_image(image: bpy.types.Image, method: str = "exemplar",
                         model_path: str | None = None, radius: float = 3.0) -> int:
     """Fill a plane image's untextured pixels; returns how many were filled."""
     pixels = image_pixels(image)
     filled = int(untextured_mask(pixels).sum())
-    set_image_pixels(image, inpaint(pixels, method=method, model_path=model_path, radius=radius))
+    result, details = inpaint_with_details(pixels, None, method, model_path, radius,
+                                           plane_pixels_per_metre(image))
+    set_image_pixels(image, result)
+    _keep_estimate(image, details)
     return filled
 
 
@@ -91,7 +96,7 @@ def kept_sample(image: bpy.types.Image) -> bpy.types.Image | None:
     return bpy.data.images.get(SAMPLE_IMAGE_PREFIX + _plane_name(image))
 
 
-def post_texture_planes(inpaint_method: str | None = "telea", model_path: str | None = None,
+def post_texture_planes(inpaint_method: str | None = "exemplar", model_path: str | None = None,
                         radius: float = 3.0, samples: dict[str, str | Path] | None = None,
                         sample_settings: SampleSettings = SampleSettings()) -> dict[str, str]:
     """Batch post-texturing: tile each sample file over its plane (by PlaneFrame name, e.g.
@@ -106,13 +111,30 @@ def post_texture_planes(inpaint_method: str | None = "telea", model_path: str | 
         pending, notes = planes_to_inpaint()
         filled = inpaint_planes(pending, inpaint_method, model_path, radius)
         write_inpainted(filled)
-        done.update(notes | inpainted_notes(pending, inpaint_method))
+        done.update(notes | inpainted_notes(filled, inpaint_method))
     return done
 
 
-def planes_to_inpaint() -> tuple[dict[str, np.ndarray], dict[str, str]]:
-    """Every plane image with untextured pixels and texture to fill them from, by name, as
-    (H, W, 4) pixels (main thread); and a note for each plane with no texture at all."""
+@dataclass(frozen=True)
+class PendingPlane:
+    """A plane image's (H, W, 4) pixels to inpaint and its resolution."""
+
+    pixels: np.ndarray
+    pixels_per_metre: float
+
+
+@dataclass(frozen=True)
+class InpaintedPlane:
+    """A plane image's filled pixels, how many were filled and what the method found."""
+
+    pixels: np.ndarray
+    filled_px: int
+    details: dict
+
+
+def planes_to_inpaint() -> tuple[dict[str, PendingPlane], dict[str, str]]:
+    """Every plane image with untextured pixels and texture to fill them from, by name
+    (main thread); and a note for each plane with no texture at all."""
     pending, notes = {}, {}
     for image in plane_images():
         pixels = image_pixels(image)
@@ -120,31 +142,68 @@ def planes_to_inpaint() -> tuple[dict[str, np.ndarray], dict[str, str]]:
         if holes.all():
             notes[image.name] = "no texture to inpaint from: give it a sample (SampleMode)"
         elif holes.any():
-            pending[image.name] = pixels
+            pending[image.name] = PendingPlane(pixels, plane_pixels_per_metre(image))
     return pending, notes
 
 
-def inpaint_planes(pending: dict[str, np.ndarray], method: str, model_path: str | None,
-                   radius: float, progress: Progress = no_progress) -> dict[str, np.ndarray]:
-    """The pending planes' pixels with their holes filled (no bpy calls: any thread)."""
-    filled = {}
-    for number, (name, pixels) in enumerate(pending.items()):
-        progress(number / max(1, len(pending)), f"Inpainting {name}")
-        filled[name] = inpaint(pixels, method=method, model_path=model_path, radius=radius)
-    return filled
+def inpaint_planes(pending: dict[str, PendingPlane], method: str, model_path: str | None,
+                   radius: float, progress: Progress = no_progress
+                   ) -> dict[str, InpaintedPlane]:
+    """The pending planes with their holes filled (no bpy calls: any thread)."""
+    progress(0.0, f"Inpainting {len(pending)} plane images")
+
+    def filled(name: str) -> InpaintedPlane:
+        plane = pending[name]
+        pixels, details = inpaint_with_details(plane.pixels, None, method, model_path, radius,
+                                               plane.pixels_per_metre)
+        return InpaintedPlane(pixels, int(untextured_mask(plane.pixels).sum()), details)
+
+    def done(count: int, name: str) -> None:
+        progress(count / max(1, len(pending)), f"Inpainted {name}")
+
+    names = list(pending)
+    return dict(zip(names, parallel_map(filled, names, done)))
 
 
-def write_inpainted(filled: dict[str, np.ndarray]) -> None:
-    """Store inpainted pixels in their plane images, all of them or (on failure) none."""
+def write_inpainted(filled: dict[str, InpaintedPlane]) -> None:
+    """Store inpainted pixels in their plane images, all of them or (on failure) none, with
+    the tile the exemplar method found (shown in SampleMode)."""
     with undone_on_error():
-        for name, pixels in filled.items():
-            set_image_pixels(bpy.data.images[name], pixels)
+        for name, plane in filled.items():
+            set_image_pixels(bpy.data.images[name], plane.pixels)
+            _keep_estimate(bpy.data.images[name], plane.details)
 
 
-def inpainted_notes(pending: dict[str, np.ndarray], method: str) -> dict[str, str]:
-    """What inpainting did to each pending plane, for the report."""
-    return {name: f"{int(untextured_mask(pixels).sum())} pixels inpainted ({method})"
-            for name, pixels in pending.items()}
+def inpainted_notes(filled: dict[str, InpaintedPlane], method: str) -> dict[str, str]:
+    """What inpainting did to each plane, for the report."""
+    return {name: f"{plane.filled_px} pixels inpainted ({method}{_pattern_note(plane.details)})"
+            for name, plane in filled.items()}
+
+
+def estimated_tile(image: bpy.types.Image) -> dict | None:
+    """The repeating tile the exemplar method found in a plane image, if it found one:
+    width_m, height_m and angle_deg, as SampleMode takes them."""
+    if "rr_tile_width_m" not in image:
+        return None
+    return {key: float(image[f"rr_tile_{key}"]) for key in ("width_m", "height_m", "angle_deg")}
+
+
+def _keep_estimate(image: bpy.types.Image, details: dict) -> None:
+    """Record the lattice an exemplar fill found on the image (its custom properties)."""
+    for key in ("width_m", "height_m", "angle_deg"):
+        if details.get("pattern") == "periodic":
+            image[f"rr_tile_{key}"] = details[key]
+        elif f"rr_tile_{key}" in image:
+            del image[f"rr_tile_{key}"]
+
+
+def _pattern_note(details: dict) -> str:
+    if details.get("pattern") == "periodic":
+        return (f": repeats every {details['width_m']:.3f} x {details['height_m']:.3f} m at "
+                f"{details['angle_deg']:.1f} deg")
+    if details.get("pattern") == "aperiodic":
+        return ": no period, copied along its most self-similar shifts"
+    return ""
 
 
 def _sample_image(image: bpy.types.Image, width: int, height: int) -> bpy.types.Image:

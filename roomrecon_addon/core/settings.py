@@ -201,9 +201,11 @@ class Plane2ImageSettings:
 class PostTexturingSettings:
     """Post-texturing (section 3.8): inpainting and SampleMode."""
 
-    inpaint_method: str = setting("telea", "Fill untextured pixels: OpenCV Telea or NS, a "
-                                           "LaMa-style ONNX model, or none",
-                                  ("telea", "ns", "onnx", "none"))
+    inpaint_method: str = setting("exemplar", "Fill untextured pixels: exemplar (the plane's "
+                                              "own photographed pixels, along the shifts "
+                                              "its material repeats under), OpenCV Telea "
+                                              "or NS, a LaMa-style ONNX model, or none",
+                                  ("exemplar", "telea", "ns", "onnx", "none"))
     inpaint_radius: float = setting(3.0, "OpenCV inpainting radius (pixels)")
     onnx_model_path: str = setting("", "LaMa-style ONNX model for the onnx method")
     floor_sample: str = setting("", "Image tiled over the floor (SampleMode); empty keeps it")

@@ -8,7 +8,8 @@ from bpy_extras.io_utils import ImportHelper
 from ..blender.datablocks import undone_on_error
 from ..blender.plane_images import (find_plane_image, plane_images, read_image_file,
                                     reload_undone_images)
-from ..blender.post_texturing import (apply_sample, inpaint_plane_image, inpaint_planes,
+from ..blender.post_texturing import (apply_sample, estimated_tile, inpaint_plane_image,
+                                      inpaint_planes,
                                       inpainted_notes, planes_to_inpaint, reload_plane_image,
                                       replace_plane_image, sample_from_plane, write_inpainted)
 from ..core.errors import RoomReconError
@@ -81,7 +82,7 @@ class ROOMRECON_OT_inpaint_plane(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     plane: _plane_property()
-    method: bpy.props.EnumProperty(name="Method", default="telea", items=INPAINT_METHODS)
+    method: bpy.props.EnumProperty(name="Method", default="exemplar", items=INPAINT_METHODS)
     radius: bpy.props.FloatProperty(name="Radius", default=3.0, min=1.0, max=50.0,
                                     description="OpenCV's neighbourhood radius (pixels)")
     model_path: bpy.props.StringProperty(
@@ -109,7 +110,7 @@ class ROOMRECON_OT_inpaint_all_planes(ModalStep, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
     step = "post_texturing"
 
-    method: bpy.props.EnumProperty(name="Method", default="telea", items=INPAINT_METHODS)
+    method: bpy.props.EnumProperty(name="Method", default="exemplar", items=INPAINT_METHODS)
     radius: bpy.props.FloatProperty(name="Radius", default=3.0, min=1.0, max=50.0,
                                     description="Neighbourhood of each filled pixel, in pixels "
                                                 "(Telea and Navier-Stokes)")
@@ -132,7 +133,7 @@ class ROOMRECON_OT_inpaint_all_planes(ModalStep, bpy.types.Operator):
         write_inpainted(result)
 
     def report_result(self, context, result) -> None:
-        notes = self._notes | inpainted_notes(self._pending, self.method)
+        notes = self._notes | inpainted_notes(result, self.method)
         for name, note in self._notes.items():
             self.report({"WARNING"}, f"{name}: {note}")
         self.report({"INFO"}, f"{len(result)} of {len(notes)} plane images inpainted "
@@ -224,9 +225,39 @@ class ROOMRECON_OT_apply_sample_mode(SampleParameters, bpy.types.Operator):
         return read_image_file(bpy.path.abspath(self.filepath))
 
 
+class ROOMRECON_OT_use_estimated_tile(bpy.types.Operator):
+    """Set SampleMode's width, height and angle to the repeating tile that exemplar
+    inpainting found in this plane image"""
+
+    bl_idname = "roomrecon.use_estimated_tile"
+    bl_label = "Use Found Tile"
+    bl_options = {"REGISTER", "UNDO"}
+
+    plane: _plane_property()
+
+    @classmethod
+    def poll(cls, context):
+        plane = context.scene.roomrecon_post_texturing.plane
+        if plane is not None and estimated_tile(plane) is not None:
+            return True
+        cls.poll_message_set("No repeating tile found in this plane: inpaint it with the "
+                             "Exemplar method first")
+        return False
+
+    def execute(self, context):
+        tile = estimated_tile(find_plane_image(self.plane))
+        if tile is None:
+            self.report({"ERROR"}, f"{self.plane}: no repeating tile found")
+            return {"CANCELLED"}
+        settings = context.scene.roomrecon_post_texturing
+        for name, value in tile.items():
+            setattr(settings, name, value)
+        return {"FINISHED"}
+
+
 classes = (ROOMRECON_OT_replace_plane_image, ROOMRECON_OT_inpaint_plane,
            ROOMRECON_OT_inpaint_all_planes, ROOMRECON_OT_edit_plane_image, ROOMRECON_OT_reload_plane_image,
-           ROOMRECON_OT_apply_sample_mode)
+           ROOMRECON_OT_apply_sample_mode, ROOMRECON_OT_use_estimated_tile)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
 _UNDO_HANDLERS = (bpy.app.handlers.undo_post, bpy.app.handlers.redo_post)
 

@@ -3,7 +3,7 @@
 
 import bpy
 
-from ..blender.post_texturing import kept_sample
+from ..blender.post_texturing import estimated_tile, kept_sample
 from ..properties import PREVIEWED_SAMPLE_PARAMETERS
 from .main_panel import StepPanel, draw_step_status
 
@@ -57,6 +57,12 @@ def _draw_sample_mode(box, settings, plane: str) -> None:
         row = column.row(align=True)
         row.prop(settings, "cut_width_m")
         row.prop(settings, "cut_height_m")
+    tile = estimated_tile(settings.plane)
+    if tile is not None:
+        box.label(text=f"Repeats every {tile['width_m']:.3f} x {tile['height_m']:.3f} m at "
+                       f"{tile['angle_deg']:.1f}\u00b0 (found by exemplar inpainting)",
+                  icon="MOD_ARRAY")
+        box.operator("roomrecon.use_estimated_tile", icon="IMPORT").plane = plane
     column = box.column(align=True)
     for name in PREVIEWED_SAMPLE_PARAMETERS:
         column.prop(settings, name)

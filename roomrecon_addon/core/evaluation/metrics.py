@@ -1,4 +1,6 @@
-"""Texture-quality metrics of the paper's section 4: PSNR, SSIM, Crete blur, ST-LPIPS.
+"""Texture-quality metrics of the paper's section 4: PSNR, SSIM, Crete blur, ST-LPIPS; and
+whether a filled image reads as its material: the chi-square distance of local binary
+pattern histograms.
 
 Images are float arrays in 0..1, (H, W, 3) or (H, W). Every metric takes an optional mask
 (True = compare this pixel). Lower blur is sharper. ST-LPIPS needs torch and the
@@ -22,6 +24,41 @@ def _as_float(image: np.ndarray) -> np.ndarray:
 def _grey(image: np.ndarray) -> np.ndarray:
     image = _as_float(image)
     return image if image.ndim == 2 else image[..., :3] @ np.array([0.2125, 0.7154, 0.0721])
+
+
+#: Local binary patterns are compared at these radii (pixels of the image at LBP_PIXELS_PER_METRE).
+LBP_RADII = (1, 3, 8)
+LBP_PIXELS_PER_METRE = 125.0
+
+
+def lbp_chi_square(image: np.ndarray, truth: np.ndarray, mask: np.ndarray,
+                   pixels_per_metre: float) -> float:
+    """How unlike its material an image reads: the chi-square distance (0 alike, 1 disjoint)
+    between the uniform local-binary-pattern histograms (8 neighbours) of the image and of the
+    truth over the mask, averaged over LBP_RADII, both at LBP_PIXELS_PER_METRE. Pixel
+    positions do not matter, only the local structure: a floor tiled from a crop of itself
+    scores near 0, a smear or a flat colour near 0.6-0.8."""
+    import cv2
+    from skimage.feature import local_binary_pattern
+
+    scale = LBP_PIXELS_PER_METRE / pixels_per_metre
+    size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))
+    kept = cv2.resize(np.asarray(mask, np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
+    distances = []
+    for radius in LBP_RADII:
+        histograms = []
+        for picture in (image, truth):
+            grey = cv2.resize(_grey(picture).astype(np.float32), size,
+                              interpolation=cv2.INTER_AREA)
+            codes = local_binary_pattern(np.rint(grey * 255).astype(np.uint8), 8, radius,
+                                         "uniform")
+            counts = np.bincount(codes[kept].astype(int), minlength=10)[:10].astype(float)
+            histograms.append(counts / max(counts.sum(), 1.0))
+        first, second = histograms
+        total = first + second
+        distances.append(0.5 * float(np.sum(np.where(total > 0, (first - second) ** 2
+                                                     / np.maximum(total, 1e-12), 0.0))))
+    return float(np.mean(distances))
 
 
 def psnr(prediction: np.ndarray, truth: np.ndarray, mask: np.ndarray | None = None) -> float:

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import ScanFormatError
 from ..pipeline.lazy_import import lazy_module
-from .metrics import UNAVAILABLE, image_metrics
+from .metrics import UNAVAILABLE, image_metrics, lbp_chi_square
 
 cv2 = lazy_module("cv2", "opencv-python-headless")
 
@@ -57,12 +57,27 @@ def evaluate_plane(scan: Path, prediction_dir: Path, name: str,
     return image_metrics(prediction, truth, mask)
 
 
-def evaluate_planes(scan: Path, prediction_dir: Path, include_hidden: bool = False) -> dict:
-    """{"planes": {name: metrics}, "mean": ..., "std": ...}; mean and std are over walls."""
+def material_distance(scan: Path, prediction_dir: Path, name: str,
+                      pixels_per_metre: float) -> float:
+    """Whether a finished plane image reads as its material all over the plane, inpainted
+    parts included: the LBP chi-square distance to the ground truth over the plane."""
+    truth, inside = read_rgba(scan / "gt" / "planes" / f"{name}.png")
+    prediction, _ = read_rgba(prediction_dir / f"{name}.png")
+    return round(lbp_chi_square(prediction, truth, inside, pixels_per_metre), 4)
+
+
+def evaluate_planes(scan: Path, prediction_dir: Path, include_hidden: bool = False,
+                    material_pixels_per_metre: float | None = None) -> dict:
+    """{"planes": {name: metrics}, "mean": ..., "std": ...}; mean and std are over walls.
+    With `material_pixels_per_metre` (the images' resolution), each plane also gets its
+    "lbp_chi_square" (material_distance)."""
     planes = {}
     for name in ground_truth_planes(scan):
         if (prediction_dir / f"{name}.png").is_file():
             planes[name] = evaluate_plane(scan, prediction_dir, name, include_hidden)
+            if material_pixels_per_metre:
+                planes[name]["lbp_chi_square"] = material_distance(
+                    scan, prediction_dir, name, material_pixels_per_metre)
     if not planes:
         raise ScanFormatError(prediction_dir, "holds none of the plane images "
                                               f"{ground_truth_planes(scan)}")

@@ -1,6 +1,8 @@
 """ImageMode inpainting: fill a plane image's untextured pixels.
 
-OpenCV's Telea (fast marching) and Navier-Stokes methods are built in. A learned model runs
+The default, exemplar, copies photographed pixels of the plane along the translations its
+material repeats under (exemplar.py): tiles, planks and bricks continue across the hole.
+OpenCV's Telea (fast marching) and Navier-Stokes methods are built in too. A learned model runs
 through onnxruntime when the user supplies a LaMa-style ONNX file: inputs `image`
 (1, 3, H, W) float32 in 0..1 and `mask` (1, 1, H, W) float32, 1 = fill; output (1, 3, H, W).
 The masked pixels are zeroed before the model sees them, as LaMa does. Models with free H
@@ -16,8 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MissingDependencyError, RoomReconError
+from ..plane_frames import PIXELS_PER_METRE
 
-INPAINT_METHODS = ("telea", "ns", "onnx")
+INPAINT_METHODS = ("exemplar", "telea", "ns", "onnx")
 #: LaMa exports downsample by 8, so free input sizes are padded to a multiple of this.
 _MODEL_MULTIPLE = 8
 #: Holes larger than this many pixels are inpainted coarse to fine.
@@ -35,12 +38,22 @@ def untextured_mask(image: np.ndarray) -> np.ndarray:
 
 
 def inpaint(image: np.ndarray, mask: np.ndarray | None = None, method: str = "telea",
-            model_path: str | Path | None = None, radius: float = 3.0) -> np.ndarray:
+            model_path: str | Path | None = None, radius: float = 3.0,
+            pixels_per_metre: float = PIXELS_PER_METRE) -> np.ndarray:
     """Fill the masked pixels of an RGB or RGBA image (0..1), keeping every other pixel.
 
     Without a mask, an RGBA image's untextured pixels (alpha < 0.5) are filled. The result
     has the input's channels; its alpha is 1 on the filled pixels.
     """
+    return inpaint_with_details(image, mask, method, model_path, radius, pixels_per_metre)[0]
+
+
+def inpaint_with_details(image: np.ndarray, mask: np.ndarray | None = None,
+                         method: str = "telea", model_path: str | Path | None = None,
+                         radius: float = 3.0, pixels_per_metre: float = PIXELS_PER_METRE
+                         ) -> tuple[np.ndarray, dict]:
+    """inpaint, and what it did: the exemplar method's pattern (its lattice's SampleMode
+    parameters when the material repeats) and pixel counts; the pixel count otherwise."""
     image = np.asarray(image, np.float32)
     if image.ndim != 3 or image.shape[2] not in (3, 4):
         raise RoomReconError(f"inpainting needs an (H, W, 3) or (H, W, 4) image, got "
@@ -53,18 +66,23 @@ def inpaint(image: np.ndarray, mask: np.ndarray | None = None, method: str = "te
         raise RoomReconError(f"unknown inpainting method {method!r}; known: {INPAINT_METHODS}")
     result = image.copy()
     if not fill.any():
-        return result
+        return result, {"filled_px": 0}
     if fill.all():
         raise RoomReconError("the whole image is masked: there is nothing to inpaint from")
     rgb = image[..., :3]
-    if method == "onnx":
+    details = {"filled_px": int(fill.sum())}
+    if method == "exemplar":
+        from .exemplar import fill_plane
+
+        filled, details = fill_plane(np.ascontiguousarray(rgb), fill, pixels_per_metre)
+    elif method == "onnx":
         filled = _model_inpaint(rgb, fill, model_path)
     else:
         filled = _opencv_inpaint(rgb, fill, method, radius)
-    result[..., :3][fill] = filled[fill]
+    np.copyto(result[..., :3], filled, where=fill[..., None])
     if image.shape[2] == 4:
-        result[..., 3][fill] = 1.0
-    return result
+        np.copyto(result[..., 3], 1.0, where=fill)
+    return result, details
 
 
 def _opencv_inpaint(rgb: np.ndarray, fill: np.ndarray, method: str, radius: float

@@ -1,0 +1,123 @@
+"""`benchmark.py finish`: post-texturing of simulated rooms against their ground truth.
+
+Each room runs through the pipeline up to Plane2Image as `make demo` runs it (its recaptured
+photos along the plan), then every plane image's holes are filled with each inpainting
+method. Printed per plane: whether the finished image reads as its material (LBP chi-square
+against gt/planes over the plane, and over the hidden-by-furniture pixels of the walls), the
+PSNR there, how much of the hidden part photos textured with the furniture's colour
+(bleeding), and the whole room's post-texturing time, each beside its target.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmark_rooms import cached_room_scan, recaptured_folder, texturing_inputs
+from cli_common import empty_scene
+
+#: Issue 6/9's targets.
+FLOOR_CEILING_LBP_TARGET = 0.05
+BLEEDING_TARGET = 0.01
+POST_TEXTURING_TARGET_S = 2.0
+#: CIE Delta E (1976) beyond which a hidden pixel shows something else than its wall.
+BLEEDING_DELTA_E = 20.0
+
+
+def run_finish(args: argparse.Namespace) -> int:
+    """The finish benchmark over `args.rooms` and `args.methods`."""
+    for room in args.rooms.split(","):
+        scan_dir = cached_room_scan(room)
+        pending = _plane_images(scan_dir)
+        truth = scan_dir / "gt" / "planes"
+        for name, plane in pending.items():
+            print(f"{room} {name}: {_bleeding(plane, truth, name)}", flush=True)
+        for method in args.methods.split(","):
+            start = time.perf_counter()
+            filled = _filled(pending, method)
+            seconds = time.perf_counter() - start
+            for name, pixels in filled.items():
+                print(f"{room} {name:8s} {method:8s} {_scores(pixels, pending[name], truth, name)}",
+                      flush=True)
+            print(f"{room}: post-texturing with {method} {seconds:.2f} s for {len(filled)} "
+                  f"planes; target <= {POST_TEXTURING_TARGET_S} s "
+                  f"({'meets' if seconds <= POST_TEXTURING_TARGET_S else 'MISSES'})", flush=True)
+    return 0
+
+
+def _plane_images(scan_dir: Path) -> dict:
+    """The room's plane images after Plane2Image, by plane name, as PendingPlane."""
+    import bpy
+
+    from roomrecon_addon.blender.pipeline import PipelineState, RunOptions, run_steps
+    from roomrecon_addon.blender.post_texturing import planes_to_inpaint
+    from roomrecon_addon.core.pipeline.timing import StepClock
+    from roomrecon_addon.core.settings import Settings
+
+    photos = recaptured_folder(scan_dir)
+    if not (photos / "scan.json").is_file():
+        texturing_inputs(scan_dir)  # the photos along the plan, simulated once and cached
+    empty_scene(bpy)
+    run_steps(["import", "mesh", "capture", "texturing", "plane2image"], bpy.context.scene,
+              PipelineState(), Settings(), StepClock(), RunOptions(scan_dir, photos=photos))
+    pending, _ = planes_to_inpaint()
+    return {str(bpy.data.images[name].get("rr_plane", name)): plane
+            for name, plane in pending.items()}
+
+
+def _filled(pending: dict, method: str) -> dict:
+    """The planes inpainted as the pipeline's post-texturing step does (in parallel)."""
+    from roomrecon_addon.blender.post_texturing import inpaint_planes
+
+    return {name: plane.pixels
+            for name, plane in inpaint_planes(pending, method, None, 3.0).items()}
+
+
+def _truth(truth: Path, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The plane's true RGB, its plane mask and its hidden-by-furniture mask."""
+    import cv2
+
+    image = cv2.imread(str(truth / f"{name}.png"), cv2.IMREAD_UNCHANGED).astype(np.float32) / 255
+    hidden = cv2.imread(str(truth / f"{name}_mask.png"), cv2.IMREAD_GRAYSCALE) > 127
+    return image[..., 2::-1], image[..., 3] > 0.5, hidden
+
+
+def _scores(filled: np.ndarray, plane, truth: Path, name: str) -> str:
+    from roomrecon_addon.core.evaluation.metrics import lbp_chi_square, psnr
+
+    rgb, inside, hidden = _truth(truth, name)
+    holes = plane.pixels[..., 3] < 0.5
+    ppm = plane.pixels_per_metre
+    parts = [f"LBP plane {lbp_chi_square(filled, rgb, inside, ppm):.3f}"]
+    if name in ("floor", "ceiling"):
+        parts.append(f"(target <= {FLOOR_CEILING_LBP_TARGET})")
+    parts.append(f"holes: LBP {lbp_chi_square(filled, rgb, inside & holes, ppm):.3f}, "
+                 f"PSNR {psnr(filled[..., :3], rgb, inside & holes):.2f} dB")
+    if hidden.any():
+        parts.append(f"hidden: LBP {lbp_chi_square(filled, rgb, hidden, ppm):.3f}, "
+                     f"PSNR {psnr(filled[..., :3], rgb, hidden):.2f} dB")
+    return "; ".join(parts)
+
+
+def _bleeding(plane, truth: Path, name: str) -> str:
+    """The share of the pixels furniture hides that are textured and differ from the truth by
+    more than BLEEDING_DELTA_E: the furniture painted onto the plane."""
+    import cv2
+
+    rgb, inside, hidden = _truth(truth, name)
+    hidden &= inside
+    if not hidden.any():
+        return "no pixel hidden by furniture"
+    textured = plane.pixels[..., 3] >= 0.5
+
+    def lab(image: np.ndarray) -> np.ndarray:
+        return cv2.cvtColor(np.ascontiguousarray(image[..., :3], np.float32), cv2.COLOR_RGB2Lab)
+
+    delta = np.linalg.norm(lab(plane.pixels) - lab(rgb), axis=-1)
+    bled = float((hidden & textured & (delta > BLEEDING_DELTA_E)).sum() / hidden.sum())
+    covered = float((hidden & textured).sum() / hidden.sum())
+    return (f"{hidden.mean():.1%} hidden by furniture, {covered:.1%} of it textured, "
+            f"bleeding {bled:.2%} (target < {BLEEDING_TARGET:.0%})")
