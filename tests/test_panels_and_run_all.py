@@ -157,3 +157,86 @@ def test_steps_that_need_a_scan_are_greyed_out_with_the_reason_before_import(add
         assert not operator.poll(), name
         with pytest.raises(RuntimeError, match="Import a scan first"):
             operator()
+
+
+class _UIContext:
+    """bpy.context with a stand-in status bar: background Blender has no window, so the
+    modal loop's progress and status text are recorded here."""
+
+    def __init__(self, shown: list):
+        self.window_manager = type("WindowManager", (), {
+            "progress_update": staticmethod(lambda value: None)})()
+        self.workspace = type("Workspace", (), {
+            "status_text_set": staticmethod(lambda text: shown.append(text))})()
+
+    def __getattr__(self, name):
+        return getattr(bpy.context, name)
+
+
+def _run_all_in_the_ui(monkeypatch):
+    """Run All invoked as a click in the UI (its invoke and modal methods, on an object that
+    records its reports), with the status bar recorded: (operator, context, status texts)."""
+    from types import SimpleNamespace
+
+    from roomrecon_addon.operators import modal_step, run_all
+
+    monkeypatch.setattr(run_all, "modal_wanted", lambda context: True)
+    monkeypatch.setattr(run_all, "start_modal", lambda op, context, interval: {"RUNNING_MODAL"})
+    monkeypatch.setattr(modal_step, "stop_modal", lambda op, context: None)
+    cls, reports, shown = bpy.types.ROOMRECON_OT_run_all, [], []
+    operator = SimpleNamespace(bl_label="Run All", report=lambda kind, text: reports.append(text))
+    operator._finish = lambda job: cls._finish(operator, job)
+    context = _UIContext(shown)
+    assert cls.invoke(operator, context, None) == {"RUNNING_MODAL"}
+    return operator, context, shown, reports
+
+
+def test_run_all_in_the_ui_runs_each_long_step_in_a_worker_thread(addon, small_sample_scan,
+                                                                   tmp_path, monkeypatch):
+    """In the UI Run All keeps Blender live: a long step's work runs in a worker thread while
+    the timer ticks (each tick returns at once), and its result reaches the scene when it
+    ends; every step is done after the last tick."""
+    from roomrecon_addon.core.pipeline.background_work import BackgroundWork
+
+    props = bpy.context.scene.roomrecon
+    assert bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan)) == {"FINISHED"}
+    props.mesh.voxel_size, props.plane2image.pixels_per_metre = 0.04, 100.0
+    props.texturing.pose_refinement = "off"
+    props.export_path = str(tmp_path / "out" / "room.glb")
+    operator, context, shown, reports = _run_all_in_the_ui(monkeypatch)
+    cls, timer = bpy.types.ROOMRECON_OT_run_all, type("Event", (), {"type": "TIMER"})()
+    in_threads, outcome = set(), {"RUNNING_MODAL"}
+    while outcome == {"RUNNING_MODAL"}:
+        outcome = cls.modal(operator, context, timer)
+        job = operator._job._job
+        if isinstance(job, BackgroundWork) and not job.done:
+            in_threads.add(operator._job.step)
+    assert outcome == {"FINISHED"}, reports
+    assert {"mesh", "texturing", "post_texturing"} <= in_threads
+    assert {getattr(props.steps, step) for step in
+            ("mesh", "capture", "texturing", "plane2image", "post_texturing", "export")} == \
+        {"DONE"}
+    assert (tmp_path / "out" / "room.glb").is_file()
+    assert any(text.startswith("RoomRecon Run All: Texturing: ") for text in shown)
+
+
+def test_esc_during_a_step_of_run_all_cancels_it_and_leaves_the_scene_unchanged(
+        addon, small_sample_scan, monkeypatch):
+    props = bpy.context.scene.roomrecon
+    assert bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan)) == {"FINISHED"}
+    props.mesh.voxel_size = 0.04
+    operator, context, shown, reports = _run_all_in_the_ui(monkeypatch)
+    cls = bpy.types.ROOMRECON_OT_run_all
+    timer, esc = (type("Event", (), {"type": kind})() for kind in ("TIMER", "ESC"))
+    while operator._job.step != "texturing" or operator._job._job is None:
+        assert cls.modal(operator, context, timer) == {"RUNNING_MODAL"}, reports
+    objects = sorted(bpy.data.objects.keys())
+    assert cls.modal(operator, context, esc) == {"PASS_THROUGH"}
+    outcome = {"RUNNING_MODAL"}
+    while outcome == {"RUNNING_MODAL"}:
+        outcome = cls.modal(operator, context, timer)
+    assert outcome == {"CANCELLED"}
+    assert reports == ["Run All cancelled: the step that was running changed nothing"]
+    assert (props.steps.mesh, props.steps.capture) == ("DONE", "DONE")
+    assert props.steps.texturing != "DONE"
+    assert sorted(bpy.data.objects.keys()) == objects
