@@ -23,20 +23,40 @@ def enum_items(choices) -> list[tuple[str, str, str]]:
     return [(choice, choice, "") for choice in choices]
 
 
+#: How a settings unit shows in the N-panel: the property's unit or subtype, and a suffix of
+#: the label where Blender has no unit (angles are kept in degrees, as the settings are).
+_UNIT_DISPLAY = {"m": ({"unit": "LENGTH"}, ""), "deg": ({}, " (°)"),
+                 "share": ({"subtype": "FACTOR"}, ""), "px": ({"subtype": "PIXEL"}, ""),
+                 "": ({}, "")}
+
+
+def property_label(name: str) -> str:
+    """A settings field's name as a Title Case label, without its unit suffix."""
+    for suffix in ("_deg", "_m", "_px"):
+        if name.endswith(suffix):
+            name = name[:-len(suffix)]
+    return name.replace("_", " ").title()
+
+
 def _blender_property(field: dataclasses.Field, update):
-    """A bpy property mirroring one settings field: its type, default and help."""
-    label = field.name.replace("_deg", "").replace("_", " ").title()
-    common = {"name": label, "default": field.default,
+    """A bpy property mirroring one settings field: its type, default, help, unit and the
+    limits batch mode enforces too."""
+    unit = field.metadata.get("unit", "")
+    options, suffix = _UNIT_DISPLAY[unit]
+    common = {"name": property_label(field.name) + suffix, "default": field.default,
               "description": field.metadata.get("help", ""), "update": update}
     if field.metadata.get("choices"):
         return bpy.props.EnumProperty(items=enum_items(field.metadata["choices"]), **common)
     if field.type in (bool, "bool"):
         return bpy.props.BoolProperty(**common)
-    if field.type in (int, "int"):
-        return bpy.props.IntProperty(**common)
     if field.type in (str, "str"):
         return bpy.props.StringProperty(**common)
-    return bpy.props.FloatProperty(precision=3, **common)
+    limits = field.metadata.get("limits")
+    if limits is not None:
+        common.update(min=limits[0], max=limits[1])
+    if field.type in (int, "int"):
+        return bpy.props.IntProperty(**common, **({"subtype": "PIXEL"} if unit == "px" else {}))
+    return bpy.props.FloatProperty(precision=3, **common, **options)
 
 
 def settings_group(settings_type: type, name: str, step: str) -> type:
@@ -70,7 +90,8 @@ RoomReconPlane2ImageSettings = settings_group(Plane2ImageSettings,
 _STATE_ITEMS = [(state, state.title(), "") for state in STATES]
 RoomReconStepStates = type("RoomReconStepStates", (bpy.types.PropertyGroup,), {
     "__doc__": "Each pipeline step's state: not run, done, stale or failed.",
-    "__annotations__": {step: bpy.props.EnumProperty(name=label, items=_STATE_ITEMS)
+    "__annotations__": {step: bpy.props.EnumProperty(
+        name=label, items=_STATE_ITEMS, description=f"Whether {label} ran, and is up to date")
                         for step, label in STEPS.items()}})
 
 
@@ -112,17 +133,24 @@ class RoomReconSceneProperties(ImportSettingsProperties, bpy.types.PropertyGroup
 
     scan_path: bpy.props.StringProperty(name="Scan", subtype="FILE_PATH",
                                         description="The imported scan folder or layout file")
-    scan_format: bpy.props.StringProperty(name="Format")
-    frame_count: bpy.props.IntProperty(name="Frames")
-    wall_count: bpy.props.IntProperty(name="Walls")
-    closed: bpy.props.BoolProperty(name="Closed")
-    floor_height: bpy.props.FloatProperty(name="Floor", unit="LENGTH")
-    ceiling_height: bpy.props.FloatProperty(name="Ceiling", unit="LENGTH")
-    import_status: bpy.props.StringProperty(name="Status")
+    scan_format: bpy.props.StringProperty(name="Format", description="The imported scan's "
+                                          "format (ARKit keyframes, RoomPlan, ScanNet, ...)")
+    frame_count: bpy.props.IntProperty(name="Frames", description="Frames the scan holds")
+    wall_count: bpy.props.IntProperty(name="Walls", description="Walls of the room's layout")
+    closed: bpy.props.BoolProperty(name="Closed",
+                                   description="Whether the walls close into a loop")
+    floor_height: bpy.props.FloatProperty(name="Floor", unit="LENGTH",
+                                          description="Height of the layout's floor")
+    ceiling_height: bpy.props.FloatProperty(name="Ceiling", unit="LENGTH",
+                                            description="Height of the layout's ceiling")
+    import_status: bpy.props.StringProperty(name="Status",
+                                            description="What Import found in the scan")
     mesh: bpy.props.PointerProperty(type=RoomReconMeshSettings)
-    mesh_status: bpy.props.StringProperty(name="Mesh Status")
+    mesh_status: bpy.props.StringProperty(name="Mesh Status",
+                                          description="What Process Mesh made")
     capture: bpy.props.PointerProperty(type=RoomReconCaptureSettings)
-    capture_status: bpy.props.StringProperty(name="Capture Status")
+    capture_status: bpy.props.StringProperty(name="Capture Status",
+                                             description="What Plan Capture planned")
     capture_todo: bpy.props.StringProperty(
         name="Still to Take", description="Per plane, the sub-planes no photo covers yet "
                                           "(one line each)")
@@ -134,14 +162,17 @@ class RoomReconSceneProperties(ImportSettingsProperties, bpy.types.PropertyGroup
         description="Folder of photos of the room: a scan folder, or plain images without poses")
     texturing: bpy.props.PointerProperty(type=RoomReconTexturingSettings)
     plane2image: bpy.props.PointerProperty(type=RoomReconPlane2ImageSettings)
-    plane2image_status: bpy.props.StringProperty(name="Plane2Image Status")
+    plane2image_status: bpy.props.StringProperty(name="Plane2Image Status",
+                                                 description="What Plane2Image rendered")
     steps: bpy.props.PointerProperty(type=RoomReconStepStates)
-    export_status: bpy.props.StringProperty(name="Export Status")
+    export_status: bpy.props.StringProperty(name="Export Status",
+                                            description="What Export wrote")
     export_path: bpy.props.StringProperty(
         name="Export To", subtype="FILE_PATH",
         description="The .glb Run All exports to; empty: <scan>_roomrecon/room.glb beside the "
                     "scan")
-    texturing_status: bpy.props.StringProperty(name="Texturing Status")
+    texturing_status: bpy.props.StringProperty(name="Texturing Status",
+                                               description="What Texture did")
 
 
 INPAINT_METHODS = [("exemplar", "Exemplar", "Copy the plane's own photographed pixels along "
@@ -223,9 +254,12 @@ _annotations.update({
     "plane": bpy.props.PointerProperty(type=bpy.types.Image, name="Plane", poll=_plane_poll,
                                        description="The plane image to edit"),
     "inpaint_method": bpy.props.EnumProperty(name="Method", default="exemplar",
-                                             items=INPAINT_METHODS),
-    "sample_source": bpy.props.EnumProperty(name="Sample From", items=SAMPLE_SOURCES),
-    "sample_path": bpy.props.StringProperty(name="Sample File", subtype="FILE_PATH"),
+                                             items=INPAINT_METHODS,
+                                             description="How untextured pixels are filled"),
+    "sample_source": bpy.props.EnumProperty(name="Sample From", items=SAMPLE_SOURCES,
+                                            description="Where SampleMode's sample comes from"),
+    "sample_path": bpy.props.StringProperty(name="Sample File", subtype="FILE_PATH",
+                                            description="The image SampleMode tiles"),
     "sample_plane": bpy.props.PointerProperty(type=bpy.types.Image, name="Sample Plane",
                                               poll=_plane_poll),
     "live_preview": bpy.props.BoolProperty(

@@ -7,16 +7,25 @@ holds any subset, by section: {"import": {"story": 1, "create_cameras": false}}.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import ScanFormatError
 
 
-def setting(default, help_text: str, choices: tuple[str, ...] | dict[str, tuple[str, str]] = ()):
-    """A settings field with the one-line help that the UI shows as its tooltip, and for
-    text fields the values it may take (a menu in the UI)."""
-    return field(default=default, metadata={"help": help_text, "choices": choices})
+#: Units a numeric setting is in: metres, degrees, a share of 0..1, pixels ("" a count or a
+#: plain number).
+UNITS = ("m", "deg", "share", "px", "")
+
+
+def setting(default, help_text: str, choices: tuple[str, ...] | dict[str, tuple[str, str]] = (),
+            limits: tuple[float, float] | None = None, unit: str = ""):
+    """A settings field with the one-line help that the UI shows as its tooltip; for text
+    fields the values it may take (a menu in the UI); for numbers the range batch mode
+    accepts and the N-panel allows (inclusive), and its unit."""
+    return field(default=default, metadata={"help": help_text, "choices": choices,
+                                            "limits": limits, "unit": unit})
 
 
 #: The texturing methods of the paper's tables; `ours-*` texture from C_recaptured.
@@ -28,7 +37,7 @@ TEXTURING_METHODS = ("colormapopt", "planeopt", "mvstex", "seamlesstex", "ours-m
 class ImportSettings:
     """How a scan is read and shown."""
 
-    story: int = setting(-1, "RoomPlan story to import; -1 takes the lowest")
+    story: int = setting(-1, "RoomPlan story to import; -1 takes the lowest", limits=(-1, 100))
     create_cameras: bool = setting(False, "Add a camera object per frame")
     import_mesh: bool = setting(True, "Add the scan's own mesh when it has one")
     layout_path: str = setting("", "Take the layout from this file instead (RoomPlan JSON or "
@@ -44,22 +53,31 @@ class MeshSettings:
                                            "without a layout always gets an estimated one)")
     fit_layout: bool = setting(True, "Move each layout plane onto the scanned surface near "
                                      "it before filtering (a layout is never exact)")
-    fit_max_offset: float = setting(0.5, "Layout fitting: how far a plane may move (m)")
+    fit_max_offset: float = setting(0.5, "Layout fitting: how far a plane may move (m)",
+                                    limits=(0.0, 3.0), unit="m")
     fit_max_turn_deg: float = setting(10.0, "Layout fitting: how far a wall may turn about "
-                                            "the vertical (degrees)")
-    voxel_size: float = setting(0.02, "TSDF voxel size (m)")
-    truncation_voxels: float = setting(4.0, "TSDF truncation distance, in voxels")
-    depth_max: float = setting(4.0, "Depth beyond this is not fused (m)")
-    simplify_ratio: float = setting(0.5, "QEM simplification keeps this share of the faces")
-    filter_distance: float = setting(0.05, "Faces this close to a layout plane are removed (m)")
+                                            "the vertical (degrees)",
+                                      limits=(0.0, 45.0), unit="deg")
+    voxel_size: float = setting(0.02, "TSDF voxel size (m)", limits=(0.002, 0.2), unit="m")
+    truncation_voxels: float = setting(4.0, "TSDF truncation distance, in voxels",
+                                       limits=(1.0, 20.0))
+    depth_max: float = setting(4.0, "Depth beyond this is not fused (m)",
+                               limits=(0.3, 20.0), unit="m")
+    simplify_ratio: float = setting(0.5, "QEM simplification keeps this share of the faces",
+                                    limits=(0.01, 1.0), unit="share")
+    filter_distance: float = setting(0.05, "Faces this close to a layout plane are removed (m)",
+                                     limits=(0.0, 1.0), unit="m")
     normal_band: float = setting(0.10, "Faces up to this far from a plane are removed when "
-                                       "their normal is aligned with it (m)")
+                                       "their normal is aligned with it (m)",
+                                 limits=(0.0, 1.0), unit="m")
     normal_angle_deg: float = setting(10.0, "Aligned: the face normal within this angle of "
-                                            "the plane's (degrees)")
+                                            "the plane's (degrees)", limits=(0.0, 90.0), unit="deg")
     loop_filter: bool = setting(True, "Remove faces outside the wall loop (or hull) and "
                                       "outside the floor-to-ceiling range")
-    wall_points_per_metre: float = setting(5.0, "Remeshing grid density on walls (per metre)")
-    floor_grid: int = setting(15, "Floor and ceiling grid points per side of the bounding box")
+    wall_points_per_metre: float = setting(5.0, "Remeshing grid density on walls (per metre)",
+                                           limits=(0.5, 100.0))
+    floor_grid: int = setting(15, "Floor and ceiling grid points per side of the bounding box",
+                              limits=(2, 200))
     separate_objects: bool = setting(False, "Also make one object per semantic group")
 
     def processing(self):
@@ -84,22 +102,31 @@ class MeshSettings:
 class AcquisitionSettings:
     """Texture image acquisition: C_sampled, the capture plan and C_recaptured (section 3.5)."""
 
-    sample_window: int = setting(4, "C_sampled keeps the sharpest frame of this many")
-    sample_min_translation_m: float = setting(0.3, "...and any other that moved this far (m)")
-    sample_min_rotation_deg: float = setting(20.0, "...or turned this much (degrees)")
-    margin: float = setting(0.1, "Extra distance so that a photo covers its sub-plane with room")
-    max_distance: float = setting(5.0, "Farthest allowed camera distance to a sub-plane (m)")
-    min_subplane_m: float = setting(0.3, "Sub-planes are not split below this size (m)")
-    wall_clearance_m: float = setting(0.2, "A camera position keeps this far from the walls (m)")
-    eye_height_m: float = setting(1.5, "Standing camera height above the floor (m)")
+    sample_window: int = setting(4, "C_sampled keeps the sharpest frame of this many",
+                                 limits=(1, 100))
+    sample_min_translation_m: float = setting(0.3, "...and any other that moved this far (m)",
+                                              limits=(0.0, 10.0), unit="m")
+    sample_min_rotation_deg: float = setting(20.0, "...or turned this much (degrees)",
+                                             limits=(0.0, 180.0), unit="deg")
+    margin: float = setting(0.1, "Extra distance so that a photo covers its sub-plane with room",
+                            limits=(0.0, 2.0), unit="m")
+    max_distance: float = setting(5.0, "Farthest allowed camera distance to a sub-plane (m)",
+                                  limits=(0.3, 50.0), unit="m")
+    min_subplane_m: float = setting(0.3, "Sub-planes are not split below this size (m)",
+                                    limits=(0.05, 20.0), unit="m")
+    wall_clearance_m: float = setting(0.2, "A camera position keeps this far from the walls (m)",
+                                      limits=(0.0, 5.0), unit="m")
+    eye_height_m: float = setting(1.5, "Standing camera height above the floor (m)",
+                                  limits=(0.2, 5.0), unit="m")
     full_floor_ceiling: bool = setting(False, "Cover floor and ceiling fully, not by one "
                                               "sample photo each")
     max_blocked: float = setting(0.1, "Share of blocked sight lines that makes a position "
-                                      "infeasible")
+                                      "infeasible", limits=(0.0, 1.0), unit="share")
     cover_share: float = setting(0.5, "A photo covers a sub-plane when it sees this share of "
-                                      "it (coverage report only: every photo textures)")
+                                      "it (coverage report only: every photo textures)",
+                                 limits=(0.01, 1.0), unit="share")
     cover_angle_deg: float = setting(60.0, "...looking within this angle of the planned view "
-                                           "(degrees)")
+                                           "(degrees)", limits=(1.0, 90.0), unit="deg")
 
     def plan(self):
         """The core PlanSettings."""
@@ -133,8 +160,10 @@ class TexturingSettings:
     data_term: str = setting("gmi", "View quality: gradient magnitude integral, or area",
                              ("gmi", "area"))
     max_angle_deg: float = setting(45.0, "A view textures faces it sees within this angle "
-                                         "of their normal (degrees)")
-    smoothness: float = setting(0.3, "Potts weight on a change of view between neighbours")
+                                         "of their normal (degrees)",
+                                   limits=(1.0, 89.0), unit="deg")
+    smoothness: float = setting(0.3, "Potts weight on a change of view between neighbours",
+                                limits=(0.0, 100.0))
     outlier_removal: bool = setting(False, "Drop views whose colour of a face disagrees "
                                            "with the others")
     fill_from_scan: bool = setting(True, "ours-*: faces no photo sees are textured from the "
@@ -146,21 +175,22 @@ class TexturingSettings:
                                           "least squares)")
     local_leveling: bool = setting(True, "Poisson-blend a strip along each patch border")
     seam_strip_px: int = setting(20, "Width of the Poisson-blended strip along each seam "
-                                     "(pixels)")
+                                     "(pixels)", limits=(1, 200), unit="px")
     seam_smoothness: float = setting(0.1, "Global leveling: how smooth the colour correction "
-                                          "is inside a patch")
+                                          "is inside a patch", limits=(0.0, 100.0))
     pose_refinement: str = setting("auto", "Refine the texture photos' poses against the "
                                            "layout: auto is on for ours-* methods",
                                    ("auto", "on", "off"))
     chart_search_px: int = setting(3, "seamlesstex: how far a chart may shift to line up "
-                                      "with its neighbours (pixels)")
-    colormap_iterations: int = setting(300, "colormapopt: optimiser iterations")
+                                      "with its neighbours (pixels)", limits=(0, 50), unit="px")
+    colormap_iterations: int = setting(300, "colormapopt: optimiser iterations", limits=(1, 10000))
     planeopt_texel_m: float = setting(0.005, "planeopt: spacing of the texels on the "
-                                             "layout planes (m)")
+                                             "layout planes (m)", limits=(0.001, 0.1), unit="m")
     planeopt_iterations: int = setting(5, "planeopt: rounds of texel colours and camera "
-                                          "poses optimised in turn")
+                                          "poses optimised in turn", limits=(1, 100))
     colormap_edge_m: float = setting(0.03, "colormapopt: layout faces are subdivided to "
-                                           "about this edge length (m)")
+                                           "about this edge length (m)",
+                                     limits=(0.005, 1.0), unit="m")
 
     @property
     def uses_recaptured(self) -> bool:
@@ -194,7 +224,8 @@ class Plane2ImageSettings:
 
     engine: str = setting("WORKBENCH", "Orthographic Workbench render, Cycles EMIT bake or "
                                        "EEVEE render", PLANE2IMAGE_ENGINES)
-    pixels_per_metre: float = setting(500.0, "Plane image resolution (pixels per metre)")
+    pixels_per_metre: float = setting(500.0, "Plane image resolution (pixels per metre)",
+                                      limits=(10.0, 2000.0))
 
 
 @dataclass
@@ -206,14 +237,17 @@ class PostTexturingSettings:
                                               "its material repeats under), OpenCV Telea "
                                               "or NS, a LaMa-style ONNX model, or none",
                                   ("exemplar", "telea", "ns", "onnx", "none"))
-    inpaint_radius: float = setting(3.0, "OpenCV inpainting radius (pixels)")
+    inpaint_radius: float = setting(3.0, "OpenCV inpainting radius (pixels)",
+                                    limits=(1.0, 50.0), unit="px")
     onnx_model_path: str = setting("", "LaMa-style ONNX model for the onnx method")
     floor_sample: str = setting("", "Image tiled over the floor (SampleMode); empty keeps it")
     ceiling_sample: str = setting("", "Image tiled over the ceiling; empty keeps it")
-    sample_width_m: float = setting(0.5, "Sample width (m)")
-    sample_height_m: float = setting(0.5, "Sample height (m)")
-    sample_offset_m: float = setting(0.0, "Spacing between samples (m)")
-    sample_angle_deg: float = setting(0.0, "Sample angle from MBB_align (degrees)")
+    sample_width_m: float = setting(0.5, "Sample width (m)", limits=(0.01, 20.0), unit="m")
+    sample_height_m: float = setting(0.5, "Sample height (m)", limits=(0.01, 20.0), unit="m")
+    sample_offset_m: float = setting(0.0, "Spacing between samples (m)",
+                                     limits=(0.0, 5.0), unit="m")
+    sample_angle_deg: float = setting(0.0, "Sample angle from MBB_align (degrees)",
+                                      limits=(-360.0, 360.0), unit="deg")
 
 
 @dataclass
@@ -282,4 +316,21 @@ def _apply(section, values, path: Path, name: str) -> None:
         choices = fields[key].metadata.get("choices")
         if choices and value not in choices:
             raise ScanFormatError(path, f"setting {name}.{key} must be one of {list(choices)}")
+        problem = out_of_range(fields[key], value)
+        if problem:
+            raise ScanFormatError(path, f"setting {name}.{key} {problem}")
         setattr(section, key, value)
+
+
+def out_of_range(settings_field: dataclasses.Field, value) -> str:
+    """Why a number is not a valid value of this setting ("" when it is): not finite, or
+    outside its limits."""
+    limits = settings_field.metadata.get("limits")
+    if limits is None or isinstance(value, bool) or not isinstance(value, (int, float)):
+        return ""
+    unit = {"m": " m", "deg": " degrees", "px": " pixels"}.get(
+        settings_field.metadata.get("unit", ""), "")
+    low, high = limits
+    if not math.isfinite(value) or not low <= value <= high:
+        return f"must be between {low:g} and {high:g}{unit}, got {value!r}"
+    return ""
