@@ -92,6 +92,19 @@ def ground_truth_metrics(scan: Path, out: Path, pixels_per_metre: float) -> dict
                                      material_pixels_per_metre=pixels_per_metre)}
 
 
+def refuse_output_inside_inputs(out: Path, scan: Path, photos: Path | None) -> None:
+    """ValueError when OUT is, or lies inside, a folder the run reads: the scan's folder
+    (a file given as the scan, metadata.json or a RoomPlan Room.json, is read with the
+    folder around it) or the photos' folder. Paths are compared resolved (links followed)."""
+    out = out.resolve()
+    inputs = [(scan.resolve().parent if scan.is_file() else scan.resolve(), "the scan folder")]
+    if photos is not None:
+        inputs.append((photos.resolve(), "the photos folder"))
+    for folder, what in inputs:
+        if out == folder or folder in out.parents:
+            raise ValueError(f"{out}: the output folder must lie outside {what} {folder}")
+
+
 def steps_for(scan, stop_after: str) -> list[str]:
     """The steps after import that this scan can go through, up to --stop-after."""
     from roomrecon_addon.core.pipeline.steps import PIPELINE
@@ -119,8 +132,7 @@ def run(args: argparse.Namespace) -> dict:
     from roomrecon_addon.core.texturing.texture_sources import source_lines
     from roomrecon_addon.core.pipeline.timing import StepClock
 
-    if args.out.resolve() == args.scan.resolve() or args.scan.resolve() in args.out.resolve().parents:
-        raise ValueError(f"{args.out}: the output folder must lie outside the scan folder")
+    refuse_output_inside_inputs(args.out, args.scan, args.recaptured)
     settings = load_settings(args.config)
     if args.method:
         settings.texturing.method = args.method

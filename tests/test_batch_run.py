@@ -144,10 +144,37 @@ def test_bad_input_exits_non_zero_with_one_line_naming_the_file(tmp_path):
     assert not (tmp_path / "out" / "report.json").exists()
 
 
-def test_output_inside_the_scan_folder_is_refused(tmp_path):
-    folder = realdata_path("roomplan", "libroom")
-    result = run_batch("--scan", str(folder), "--out", str(folder / "out"))
-    assert result.returncode == 2 and "outside the scan folder" in result.stderr
+def _tree(folder: Path) -> dict:
+    """Every file under a folder with its bytes."""
+    return {path: path.read_bytes() for path in sorted(folder.rglob("*")) if path.is_file()}
+
+
+@pytest.mark.parametrize("scan, out", [
+    (("roomplan", "libroom"), "out"),
+    (("roomplan", "libroom", "Room.json"), "out"),         # a file, read with its folder
+    (("roomscanalpha", "metadata.json"), "out"),
+    (("roomscanalpha", "metadata.json"), "images/out"),
+])
+def test_output_inside_the_scan_folder_is_refused_and_the_scan_is_untouched(scan, out):
+    path = realdata_path(*scan)
+    folder = path.parent if path.is_file() else path
+    before = _tree(folder)
+    result = run_batch("--scan", str(path), "--out", str(folder / out),
+                       "--stop-after", "capture_plan")
+    assert result.returncode == 2, result.stderr
+    assert "the output folder must lie outside the scan folder" in \
+        result.stderr.strip().splitlines()[-1]
+    assert _tree(folder) == before
+
+
+def test_output_inside_the_photos_folder_is_refused(tmp_path, small_sample_scan):
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    result = run_batch("--scan", str(small_sample_scan), "--recaptured", str(photos),
+                       "--out", str(photos / "out"))
+    assert result.returncode == 2
+    assert "outside the photos folder" in result.stderr.strip().splitlines()[-1]
+    assert list(photos.iterdir()) == []
 
 
 def test_config_file_settings_reach_the_report(tmp_path):
