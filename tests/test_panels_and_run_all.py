@@ -240,3 +240,18 @@ def test_esc_during_a_step_of_run_all_cancels_it_and_leaves_the_scene_unchanged(
     assert (props.steps.mesh, props.steps.capture) == ("DONE", "DONE")
     assert props.steps.texturing != "DONE"
     assert sorted(bpy.data.objects.keys()) == objects
+
+
+def test_importing_again_replaces_the_room_instead_of_adding_a_second(addon, small_sample_scan):
+    def ours() -> list[str]:
+        return sorted(c.name for c in bpy.context.scene.collection.children
+                      if c.name.startswith("RoomRecon"))
+
+    assert bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan)) == {"FINISHED"}
+    first = sorted(bpy.data.objects.keys())
+    assert bpy.ops.roomrecon.process_mesh() == {"FINISHED"}
+    assert len(bpy.data.objects) > len(first)
+    assert bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan)) == {"FINISHED"}
+    assert ours() == ["RoomRecon"]
+    assert sorted(bpy.data.objects.keys()) == first
+    assert "Mesh Processing" not in bpy.data.collections

@@ -74,5 +74,6 @@ def import_scan(scene: bpy.types.Scene, path: str | Path, settings: ImportSettin
             for number, frame in enumerate(scan.frames):
                 progress(0.5 + 0.5 * number / len(scan.frames), f"Camera {frame.name}")
                 scene_building.camera_object(frame, cameras)
+        scene_building.replace_earlier_imports(scene, collection)
     progress(1.0, "Imported")
     return ImportResult(scan, collection)

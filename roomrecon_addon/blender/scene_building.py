@@ -34,6 +34,27 @@ def roomrecon_collection(scene: bpy.types.Scene) -> bpy.types.Collection:
     return ours[-1] if ours else new_collection(scene, COLLECTION_NAME)
 
 
+def replace_earlier_imports(scene: bpy.types.Scene, new: bpy.types.Collection) -> None:
+    """Remove the scene's earlier RoomRecon collections (an earlier import and what the steps
+    built under it) with their objects, and give the new collection and its objects plain
+    names: importing again replaces the room, it does not add a second one."""
+    for collection in [c for c in scene.collection.children
+                       if c != new and c.name.split(".")[0] == COLLECTION_NAME]:
+        _remove_tree(collection)
+    new.name = COLLECTION_NAME
+    for obj in new.all_objects:  # "Wall_00.001.door.0" was named after "Wall_00.001"
+        obj.name = re.sub(r"\.\d{3}(?=$|\.)", "", obj.name)
+
+
+def _remove_tree(collection: bpy.types.Collection) -> None:
+    """A collection, its child collections and the objects in them."""
+    for child in list(collection.children):
+        _remove_tree(child)
+    for obj in list(collection.objects):
+        bpy.data.objects.remove(obj)
+    bpy.data.collections.remove(collection)
+
+
 def replace_collection(old: bpy.types.Collection | None, new: bpy.types.Collection,
                        name: str) -> None:
     """Remove an earlier run's collection and its objects; give the new ones plain names."""
