@@ -90,9 +90,13 @@ RoomReconPlane2ImageSettings = settings_group(Plane2ImageSettings,
 _STATE_ITEMS = [(state, state.title(), "") for state in STATES]
 RoomReconStepStates = type("RoomReconStepStates", (bpy.types.PropertyGroup,), {
     "__doc__": "Each pipeline step's state: not run, done, stale or failed.",
-    "__annotations__": {step: bpy.props.EnumProperty(
-        name=label, items=_STATE_ITEMS, description=f"Whether {label} ran, and is up to date")
-                        for step, label in STEPS.items()}})
+    "__annotations__": {
+        **{step: bpy.props.EnumProperty(name=label, items=_STATE_ITEMS,
+                                        description=f"Whether {label} ran, and is up to date")
+           for step, label in STEPS.items()},
+        **{f"{step}_failure": bpy.props.StringProperty(
+            name=f"{label} Failure", description=f"Why {label} failed on its last run")
+           for step, label in STEPS.items()}}})
 
 
 class ImportSettingsProperties:

@@ -33,10 +33,9 @@ def test_states_follow_runs_failures_and_setting_changes(addon, small_sample_sca
     assert (getattr(steps, "import"), steps.mesh) == ("DONE", "NONE")
     with pytest.raises(RuntimeError, match="Process Mesh first"):
         bpy.ops.roomrecon.texture()
-    assert steps.texturing == "FAILED"
-    assert "Failed" in draw(bpy.types.ROOMRECON_PT_texturing, bpy.context)
+    assert steps.texturing == "NONE"  # greyed out, not failed
     assert bpy.ops.roomrecon.process_mesh() == {"FINISHED"}
-    assert steps.mesh == "DONE" and steps.texturing == "FAILED"
+    assert steps.mesh == "DONE" and steps.texturing == "NONE"
     drawn = draw(bpy.types.ROOMRECON_PT_mesh_processing, bpy.context)
     assert "Done" in drawn and any("kept" in text for text in drawn)
     bpy.context.scene.roomrecon.mesh.voxel_size = 0.03
@@ -255,3 +254,45 @@ def test_importing_again_replaces_the_room_instead_of_adding_a_second(addon, sma
     assert ours() == ["RoomRecon"]
     assert sorted(bpy.data.objects.keys()) == first
     assert "Mesh Processing" not in bpy.data.collections
+
+
+def test_each_step_whose_prerequisite_is_missing_is_greyed_out_and_says_why(
+        addon, small_sample_scan):
+    """Blender shows an operator's poll message in its greyed-out button's tooltip; bpy.ops
+    raises it."""
+    def refused(name: str) -> str:
+        operator = getattr(bpy.ops.roomrecon, name)
+        assert not operator.poll(), name
+        with pytest.raises(RuntimeError) as raised:
+            operator()
+        return str(raised.value).strip().splitlines()[-1]
+
+    for name in ("process_mesh", "texture", "plane_to_image", "plan_capture", "run_all"):
+        assert refused(name).endswith("Import a scan first (Import Scan, or Sample Room)"), name
+    assert bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan)) == {"FINISHED"}
+    assert refused("texture").endswith("Run Process Mesh first: Texture textures its "
+                                       "M_combined")
+    assert refused("plane_to_image").endswith("Run Texture first: Plane2Image renders the "
+                                              "textured room")
+    assert refused("mark_captured").endswith("Run Plan Capture first: it places the capture "
+                                             "targets")
+    assert refused("inpaint_all_planes").endswith("There are no plane images: run "
+                                                  "Plane2Image first")
+    steps = bpy.context.scene.roomrecon.steps
+    assert (steps.texturing, steps.plane2image) == ("NONE", "NONE")
+
+
+def test_a_failed_step_shows_why_under_its_state_until_it_runs_again(addon, small_sample_scan,
+                                                                     tmp_path):
+    steps = bpy.context.scene.roomrecon.steps
+    missing = tmp_path / "no_such_scan"
+    with pytest.raises(RuntimeError):
+        bpy.ops.roomrecon.import_scan(filepath=str(missing))
+    assert getattr(steps, "import") == "FAILED"
+    drawn = draw(bpy.types.ROOMRECON_PT_import, bpy.context)
+    assert "Failed" in drawn and " ".join(drawn).endswith("scan path does not exist")
+    assert bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan)) == {"FINISHED"}
+    drawn = draw(bpy.types.ROOMRECON_PT_import, bpy.context)
+    assert "Failed" not in drawn and "does not exist" not in " ".join(drawn)
+    assert "Next to run" in draw(bpy.types.ROOMRECON_PT_mesh_processing, bpy.context)
+    assert "Next to run" not in draw(bpy.types.ROOMRECON_PT_texturing, bpy.context)

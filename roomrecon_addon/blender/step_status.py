@@ -24,11 +24,18 @@ def _store(scene: bpy.types.Scene, states: dict[str, str]) -> None:
 def mark_finished(scene: bpy.types.Scene, step: str) -> None:
     """`step` ran: it is done and the later results are stale."""
     _store(scene, pipeline_steps.finished(step_states(scene), step))
+    setattr(scene.roomrecon.steps, f"{step}_failure", "")
 
 
-def mark_failed(scene: bpy.types.Scene, step: str) -> None:
-    """`step` failed on its last run."""
+def mark_failed(scene: bpy.types.Scene, step: str, reason: str = "") -> None:
+    """`step` failed on its last run, and why (shown under its state until it runs again)."""
     _store(scene, pipeline_steps.failed(step_states(scene), step))
+    setattr(scene.roomrecon.steps, f"{step}_failure", reason)
+
+
+def step_failure(scene: bpy.types.Scene, step: str) -> str:
+    """Why `step` failed on its last run ("" when it did not)."""
+    return getattr(scene.roomrecon.steps, f"{step}_failure")
 
 
 def mark_settings_changed(scene: bpy.types.Scene, step: str) -> None:

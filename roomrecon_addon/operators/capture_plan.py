@@ -91,7 +91,15 @@ class ROOMRECON_OT_mark_captured(bpy.types.Operator):
     bl_label = "Mark Captured"
     bl_options = {"REGISTER", "UNDO"}
 
-    captured: bpy.props.BoolProperty(name="Captured", default=True)
+    captured: bpy.props.BoolProperty(name="Captured", default=True,
+                                     description="Mark the targets captured, or not")
+
+    @classmethod
+    def poll(cls, context):
+        if guides_collection() is not None:
+            return True
+        cls.poll_message_set("Run Plan Capture first: it places the capture targets")
+        return False
 
     def execute(self, context):
         targets = [o for o in context.selected_objects if "rr_subplane" in o

@@ -164,5 +164,5 @@ class ModalStep:
 
     def _failed(self, context, error) -> set:
         self.report({"ERROR"}, str(error))
-        mark_failed(context.scene, self.step)
+        mark_failed(context.scene, self.step, str(error))
         return {"CANCELLED"}

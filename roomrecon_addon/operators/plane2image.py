@@ -5,6 +5,7 @@ import bpy
 
 from ..blender.pipeline import scene_layout
 from ..blender.plane2image import plane_image_steps, textured_object
+from ..blender.texturing import TEXTURED_OBJECT
 from ..core.errors import RoomReconError
 from ..core.pipeline.background_work import SteppedWork
 from ..core.plane_frames import PIXELS_PER_METRE, layout_plane_frames
@@ -12,6 +13,7 @@ from ..core.settings import PLANE2IMAGE_ENGINES
 from ..properties import enum_items
 from .modal_step import ModalStep
 from .progress import run_step
+
 
 class ROOMRECON_OT_plane_to_image(ModalStep, bpy.types.Operator):
     """Render or bake each wall, the floor and the ceiling of the textured room to an image
@@ -31,7 +33,16 @@ class ROOMRECON_OT_plane_to_image(ModalStep, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return context.mode == "OBJECT"
+        if not context.scene.roomrecon.scan_path:
+            cls.poll_message_set("Import a scan first (Import Scan, or Sample Room)")
+            return False
+        if bpy.data.objects.get(TEXTURED_OBJECT) is None:
+            cls.poll_message_set("Run Texture first: Plane2Image renders the textured room")
+            return False
+        if context.mode != "OBJECT":
+            cls.poll_message_set("Switch the 3D Viewport to Object Mode")
+            return False
+        return True
 
     def _steps(self, context, progress=lambda fraction, text: None):
         """The per-plane renders of the imported scan's layout (a generator)."""

@@ -28,7 +28,7 @@ def run_step(operator, context, work: Callable[[Progress], Result]) -> Result | 
     except (RoomReconError, OSError) as error:
         operator.report({"ERROR"}, str(error))
         if step:
-            mark_failed(context.scene, step)
+            mark_failed(context.scene, step, str(error))
         return None
     finally:
         window_manager.progress_end()

@@ -168,7 +168,7 @@ class StepChain:
         self._operator_done()
 
     def _failed(self, error: Exception) -> None:
-        mark_failed(self._context.scene, self.step)
+        mark_failed(self._context.scene, self.step, str(error))
         raise RoomReconError(f"{STEPS[self.step]} failed: {error}") from error
 
     def _operator_done(self) -> None:

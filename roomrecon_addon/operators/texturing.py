@@ -18,6 +18,15 @@ class ROOMRECON_OT_texture(NeedsScan, ModalStep, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
     step = "texturing"
 
+    @classmethod
+    def poll(cls, context):
+        if not NeedsScan.poll.__func__(cls, context):
+            return False
+        if bpy.data.objects.get("M_combined") is None:
+            cls.poll_message_set("Run Process Mesh first: Texture textures its M_combined")
+            return False
+        return True
+
     def report_result(self, context, result) -> None:
         result = result[1]
         props = context.scene.roomrecon

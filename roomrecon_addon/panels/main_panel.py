@@ -1,8 +1,14 @@
 """The RoomRecon N-panel: one sub-panel per pipeline step, in pipeline order."""
 
+import textwrap
+
 import bpy
 
-from ..core.pipeline.steps import DONE, FAILED, STALE, STEPS
+from ..blender.step_status import step_failure, step_states
+from ..core.pipeline.steps import DONE, FAILED, STALE, STEPS, to_run
+
+#: A failure's reason is wrapped to lines this long: the sidebar is narrow.
+FAILURE_LINE_CHARS = 42
 
 _STATE_LOOK = {DONE: ("Done", "CHECKMARK"), STALE: ("Stale: an earlier step or a setting "
                                                     "changed", "TIME"),
@@ -20,14 +26,20 @@ def draw_settings(layout, owner, names: tuple[str, ...], title: str = ""):
 
 
 def draw_step_status(layout, context, step: str, figures: str = "") -> None:
-    """A step's state and, when it has run, its result figures."""
+    """A step's state: when it failed, why; when it has run, its result figures; and
+    whether it is the next step Run All would run."""
     state = getattr(context.scene.roomrecon.steps, step)
+    if to_run(step_states(context.scene))[:1] == [step] and state != FAILED:
+        layout.label(text="Next to run", icon="TRIA_RIGHT")
     if state not in _STATE_LOOK:
         layout.label(text="Not run yet", icon="DOT")
         return
     text, icon = _STATE_LOOK[state]
     layout.label(text=text, icon=icon)
-    if figures and state != FAILED:
+    if state == FAILED:
+        for line in textwrap.wrap(step_failure(context.scene, step), FAILURE_LINE_CHARS):
+            layout.label(text=line)
+    elif figures:
         layout.label(text=figures)
 
 
