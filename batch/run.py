@@ -13,10 +13,8 @@ input (a one-line error naming the file), 1 on an unexpected failure.
 from __future__ import annotations
 
 import argparse
-import json
-import os
+import signal
 import sys
-import tempfile
 import traceback
 from pathlib import Path
 
@@ -58,12 +56,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 
 
 def write_json_atomically(path: Path, document: dict) -> None:
-    """Write JSON whole or not at all: to a temporary file, then rename over `path`."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(handle, "w") as stream:
-        json.dump(document, stream, indent=1)
-    os.replace(temporary, path)
+    """Write JSON whole or not at all (core.formats.jsondoc.write_json)."""
+    from roomrecon_addon.core.formats.jsondoc import write_json
+
+    write_json(path, document)
 
 
 def progress_line(name: str, milliseconds: float | None) -> None:
@@ -234,11 +230,27 @@ def run_many(args: argparse.Namespace, argv: list[str]) -> int:
     return max((r["exit_code"] for r in failed), default=0)
 
 
+#: The exit code of a run that Ctrl-C or SIGTERM stopped (128 + SIGINT, as shells report).
+INTERRUPTED = 130
+
+
+def _terminated(signal_number, frame) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str]) -> int:
     """Entry point; returns the process exit code."""
     args = parse_args(argv)
-    if args.scans:
-        return run_many(args, argv)
+    signal.signal(signal.SIGTERM, _terminated)
+    try:
+        return run_many(args, argv) if args.scans else run_one(args)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr, flush=True)
+        return INTERRUPTED
+
+
+def run_one(args: argparse.Namespace) -> int:
+    """One scan: the run, its report, and the exit code (2 for bad input, 1 for a bug)."""
     from roomrecon_addon.core.errors import RoomReconError
 
     try:

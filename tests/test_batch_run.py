@@ -237,3 +237,29 @@ def test_a_simulated_scan_reports_its_metrics_against_the_ground_truth(tmp_path,
     final = metrics["final"]["planes"]
     for name in ("floor", "ceiling"):
         assert final[name]["lbp_chi_square"] <= 0.08, (name, final[name])
+
+
+def test_ctrl_c_ends_a_run_with_one_line_and_exit_130(tmp_path, small_sample_scan):
+    """SIGINT (Ctrl-C) and SIGTERM: one line, "interrupted", exit 130, no traceback; what was
+    written before is whole (JSON is written to a temporary name, then renamed)."""
+    import signal
+    import time
+
+    for sent in (signal.SIGINT, signal.SIGTERM):
+        out = tmp_path / f"out_{sent.name}"
+        process = subprocess.Popen(
+            [sys.executable, str(REPO / "batch" / "run.py"), "--scan", str(small_sample_scan),
+             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            cwd=REPO)
+        for line in process.stdout:
+            if "mesh_processing done" in line:  # well into the run
+                break
+        time.sleep(0.5)
+        process.send_signal(sent)
+        _, stderr = process.communicate(timeout=120)
+        assert process.returncode == 130, stderr
+        assert stderr.strip().splitlines()[-1] == "interrupted"
+        assert "Traceback" not in stderr
+        for written in out.rglob("*.json"):
+            json.loads(written.read_text())
+        assert not list(out.rglob("*.partial"))

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
+from ..formats.jsondoc import write_json
 from .targets import CapturePlan, SubPlane
 
 
@@ -25,7 +25,7 @@ def plan_document(plan: CapturePlan) -> dict:
 
 def write_plan(plan: CapturePlan, path: Path) -> None:
     """Write capture_plan.json."""
-    path.write_text(json.dumps(plan_document(plan), indent=1))
+    write_json(path, plan_document(plan))
 
 
 def read_plan(path: Path) -> CapturePlan:

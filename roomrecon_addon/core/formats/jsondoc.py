@@ -1,8 +1,11 @@
-"""Reading JSON documents so that every malformation becomes a ScanFormatError."""
+"""Reading JSON documents so that every malformation becomes a ScanFormatError, and writing
+them whole or not at all."""
 
 from __future__ import annotations
 
 import json
+import os
+import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
@@ -53,3 +56,24 @@ def require(mapping: Any, key: str, path: Path, kind: type | tuple[type, ...] = 
     if not isinstance(value, kind) or (isinstance(value, bool) and kind is not bool):
         raise ScanFormatError(path, f"{key!r} has the wrong type ({type(value).__name__})")
     return value
+
+
+def write_json(path: Path, document: Any) -> None:
+    """Write a JSON document whole or not at all: to a temporary file beside `path`, then
+    renamed over it, so a full disk or an interruption never leaves a truncated file. An
+    OSError names `path`."""
+    path = Path(path)
+    text = json.dumps(document, indent=1)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.",
+                                         suffix=".partial")
+    try:
+        with os.fdopen(handle, "w", encoding="utf-8") as stream:
+            stream.write(text)
+        os.replace(temporary, path)
+    except BaseException as error:
+        Path(temporary).unlink(missing_ok=True)
+        if isinstance(error, OSError):
+            raise OSError(error.errno, f"{path}: could not be written ({error.strerror})") \
+                from None
+        raise

@@ -10,7 +10,6 @@ For an open room ("closed": false) the corners form a chain of len(corners) - 1 
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +17,7 @@ import numpy as np
 from ..errors import LayoutError, ScanFormatError
 from ..layout import OPENING_KINDS, Layout, Opening, layout_from_corners, signed_area
 from .jsondoc import load_json, malformed_as_format_error, require
+from .jsondoc import write_json
 
 LAYOUT_FILE = "layout.json"
 
@@ -77,7 +77,7 @@ def layout_to_document(layout: Layout) -> dict:
 
 def write_layout_file(layout: Layout, path: Path) -> None:
     """Write a layout as layout.json."""
-    path.write_text(json.dumps(layout_to_document(layout), indent=1))
+    write_json(path, layout_to_document(layout))
 
 
 def find_layout(folder: Path, options) -> tuple[Layout | None, list[str]]:
