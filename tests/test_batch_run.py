@@ -263,3 +263,17 @@ def test_ctrl_c_ends_a_run_with_one_line_and_exit_130(tmp_path, small_sample_sca
         for written in out.rglob("*.json"):
             json.loads(written.read_text())
         assert not list(out.rglob("*.partial"))
+
+
+def test_a_scan_folder_whose_name_is_not_utf8_runs(tmp_path, small_sample_scan):
+    """Linux allows any bytes in a name: OpenCV's file reading crashed on such a path (SIGSEGV
+    in fusion), so images are read by Python and decoded by OpenCV."""
+    import os
+    import shutil
+
+    scan = tmp_path / os.fsdecode(b"scan\xff")
+    shutil.copytree(small_sample_scan, scan)
+    result = run_batch("--scan", str(scan), "--out", str(tmp_path / "out"),
+                       "--stop-after", "capture_plan")
+    assert result.returncode == 0, result.stderr
+    assert json.loads((tmp_path / "out" / "capture_plan.json").read_text())["subplanes"]

@@ -15,6 +15,7 @@ import numpy as np
 from ..errors import ScanFormatError
 from ..pipeline.lazy_import import lazy_module
 from ..scan import Frame
+from ..formats.images import read_image
 
 cv2 = lazy_module("cv2", "opencv-python-headless")
 
@@ -34,7 +35,7 @@ def frame_blurriness(frame: Frame, width: int = DOWNSCALED_WIDTH) -> float:
     """Crete blur (0 sharp .. 1 blurry) of a frame's image, on a downscaled grey copy."""
     from skimage.measure import blur_effect
 
-    image = cv2.imread(str(frame.image_path), cv2.IMREAD_GRAYSCALE)
+    image = read_image(frame.image_path, cv2.IMREAD_GRAYSCALE)
     if image is None:
         raise ScanFormatError(frame.image_path, "image is missing or unreadable")
     if image.shape[1] > width:

@@ -27,6 +27,7 @@ from ..pipeline.parallel import parallel_map
 from ..pipeline.progress import Progress, no_progress
 from ..scan import Frame, Intrinsics
 from ..texturing.image_sampling import sample_bilinear
+from ..formats.images import read_image
 
 cv2 = lazy_module("cv2", "opencv-python-headless")
 optimize = lazy_module("scipy.optimize", "scipy")
@@ -41,7 +42,7 @@ _REDUCED_GREY = {1: "IMREAD_GRAYSCALE", 2: "IMREAD_REDUCED_GRAYSCALE_2",
 
 def _read_grey(path, reduction: int) -> np.ndarray | None:
     """The image decoded in grey, `reduction` (1, 2, 4 or 8) times smaller; None if unreadable."""
-    return cv2.imread(str(path), getattr(cv2, _REDUCED_GREY[reduction]))
+    return read_image(path, getattr(cv2, _REDUCED_GREY[reduction]))
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ import numpy as np
 from ..errors import ScanFormatError
 from ..pipeline.lazy_import import lazy_module
 from .metrics import UNAVAILABLE, image_metrics, lbp_chi_square
+from ..formats.images import read_image
 
 cv2 = lazy_module("cv2", "opencv-python-headless")
 
@@ -23,7 +24,7 @@ METRICS = ("psnr", "ssim", "blur", "st_lpips")
 
 def read_rgba(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """An image as float RGB 0..1 and its alpha mask (all True when it has none)."""
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    image = read_image(path, cv2.IMREAD_UNCHANGED)
     if image is None:
         raise ScanFormatError(path, "image is missing or unreadable")
     if image.ndim == 2:
@@ -53,7 +54,7 @@ def evaluate_plane(scan: Path, prediction_dir: Path, name: str,
     mask = inside & textured
     hidden_path = scan / "gt" / "planes" / f"{name}_mask.png"
     if not include_hidden and hidden_path.is_file():
-        mask &= cv2.imread(str(hidden_path), cv2.IMREAD_GRAYSCALE) == 0
+        mask &= read_image(hidden_path, cv2.IMREAD_GRAYSCALE) == 0
     return image_metrics(prediction, truth, mask)
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ScanFormatError
+from .images import read_image
 
 
 def read_depth(source) -> np.ndarray:
@@ -23,7 +24,7 @@ def read_depth(source) -> np.ndarray:
     elif source.encoding in ("uint16_png", "uint16_png_max_invalid"):
         import cv2
 
-        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        image = read_image(path, cv2.IMREAD_UNCHANGED)
         if image is None or image.ndim != 2:
             raise ScanFormatError(path, "depth is not a single-channel 16-bit PNG")
         depth = image.astype(np.float32) * np.float32(source.scale)

@@ -71,3 +71,17 @@ def check_image_size(path: Path, width: int, height: int) -> None:
     if tuple(actual) != (width, height):
         raise ScanFormatError(path, f"image is {actual[0]}x{actual[1]} but the scan says "
                                     f"{width}x{height}")
+
+
+def read_image(path, flags: int):
+    """cv2.imread for any path the system takes: the file's bytes are read by Python and
+    decoded by OpenCV, whose own file opening mishandles paths that are not valid UTF-8 (it
+    crashed on them). None when the file is missing, unreadable or not an image."""
+    import cv2
+    import numpy as np
+
+    try:
+        data = np.fromfile(path, np.uint8)
+    except (OSError, ValueError):
+        return None
+    return cv2.imdecode(data, flags) if data.size else None

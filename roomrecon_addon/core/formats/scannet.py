@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import ScanFormatError
 from ..scan import DepthSource, Frame, Intrinsics, Scan, validate_intrinsics, validate_pose
 from .depth import write_uint16_png
-from .images import check_image_size, image_size
+from .images import check_image_size, image_size, read_image
 from .layout_file import LAYOUT_FILE, find_layout, write_layout_file
 
 if TYPE_CHECKING:
@@ -334,7 +334,7 @@ def _write_png(source: Path, target: Path) -> None:
         return
     import cv2
 
-    pixels = cv2.imread(str(source), cv2.IMREAD_UNCHANGED)
+    pixels = read_image(source, cv2.IMREAD_UNCHANGED)
     if pixels is None:
         raise ScanFormatError(source, "not a readable image")
     if not cv2.imwrite(str(target), pixels):

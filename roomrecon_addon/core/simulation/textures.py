@@ -22,6 +22,7 @@ import numpy as np
 
 from ..errors import ScanFormatError
 from ..texturing.image_sampling import sample_bilinear
+from ..formats.images import read_image
 
 PATTERNS = ("paint", "tiles", "planks", "brick", "gravel", "grass", "checker")
 SKIMAGE_TEXTURES = ("brick", "gravel", "grass")
@@ -120,7 +121,7 @@ def _image_file(path: str) -> np.ndarray:
     """An image file as float32 RGB in 0..1."""
     import cv2
 
-    image = cv2.imread(path, cv2.IMREAD_COLOR)
+    image = read_image(path, cv2.IMREAD_COLOR)
     if image is None:
         raise ScanFormatError(path, "texture image is missing or unreadable")
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB).astype(np.float32) / 255.0

@@ -24,6 +24,7 @@ from ..pipeline.progress import Progress, no_progress
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh
 from .image_sampling import sample_bilinear
+from ..formats.images import read_image
 
 cv2 = lazy_module("cv2", "opencv-python-headless")
 
@@ -120,7 +121,7 @@ def read_rgb8(frame: Frame, reduction: int = 1) -> np.ndarray:
     """A frame's image as 8-bit RGB (H, W, 3 uint8), as texturing holds its photos: a
     quarter of the memory of float32, which a phone scan's dozens of 1920x1440 frames need.
     `reduction` (1, 2, 4 or 8) decodes it that many times smaller."""
-    image = cv2.imread(str(frame.image_path), getattr(cv2, _REDUCED_COLOUR[reduction]))
+    image = read_image(frame.image_path, getattr(cv2, _REDUCED_COLOUR[reduction]))
     if image is None:
         raise ScanFormatError(frame.image_path, "image is missing or unreadable")
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)

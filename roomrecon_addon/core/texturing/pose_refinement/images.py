@@ -7,6 +7,7 @@ import numpy as np
 from ...errors import ScanFormatError
 from ...pipeline.lazy_import import lazy_module
 from ...scan import Frame
+from ...formats.images import read_image
 
 cv2 = lazy_module("cv2", "opencv-python-headless")
 
@@ -23,7 +24,7 @@ def grey_image(frame: Frame, long_side: int, rgb: np.ndarray | None = None
             image = cv2.convertScaleAbs(image, alpha=255)
     else:
         reduction = _decode_reduction(max(frame.image_size), long_side)
-        image = cv2.imread(str(frame.image_path), _REDUCED_GREY[reduction])
+        image = read_image(frame.image_path, _REDUCED_GREY[reduction])
     if image is None:
         raise ScanFormatError(frame.image_path, "image is missing or unreadable")
     scale = min(1.0, long_side / max(frame.image_size))
