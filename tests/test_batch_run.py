@@ -277,3 +277,35 @@ def test_a_scan_folder_whose_name_is_not_utf8_runs(tmp_path, small_sample_scan):
                        "--stop-after", "capture_plan")
     assert result.returncode == 0, result.stderr
     assert json.loads((tmp_path / "out" / "capture_plan.json").read_text())["subplanes"]
+
+
+def _damaged_copy(source: Path, folder: Path, frames: int | None = None,
+                  far_depth: bool = False) -> Path:
+    """A copy of a scan with only its first `frames` frames, or with every depth map beyond
+    any fused range (a depth scale 1000 times too large)."""
+    import shutil
+
+    shutil.copytree(source, folder)
+    document = json.loads((folder / "scan.json").read_text())
+    if frames is not None:
+        document["frames"] = document["frames"][:frames]
+    if far_depth:
+        for frame in document["frames"]:
+            frame["depth"]["scale"] *= 1000.0
+    (folder / "scan.json").write_text(json.dumps(document))
+    return folder
+
+
+@pytest.mark.parametrize("damage, message", [
+    ({"far_depth": True}, "TSDF fusion: no frame has depth within 4 m (mesh.depth_max)"),
+    ({"frames": 1}, "TSDF fusion produced no surface"),
+])
+def test_a_scan_that_fuses_to_nothing_exits_2_with_one_line(tmp_path, small_sample_scan,
+                                                            damage, message):
+    """Open3D raised ("No block is touched") before the pipeline's own check, and the last
+    line on stderr was an ANSI reset."""
+    scan = _damaged_copy(small_sample_scan, tmp_path / "scan", **damage)
+    result = run_batch("--scan", str(scan), "--out", str(tmp_path / "out"),
+                       "--stop-after", "capture_plan")
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr.strip().splitlines()[-1]

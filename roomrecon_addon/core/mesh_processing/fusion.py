@@ -50,9 +50,13 @@ def fuse_depth(frames: list[Frame], settings: FusionSettings = FusionSettings(),
         attr_names=("tsdf", "weight"), attr_dtypes=(o3d.core.float32, o3d.core.float32),
         attr_channels=((1), (1)), voxel_size=settings.voxel_size, block_resolution=16,
         block_count=settings.block_count, device=device)
+    fused = 0
     for number, frame in enumerate(with_depth):
         progress(number / len(with_depth), f"Fusing {frame.name}")
-        depth = o3d.t.geometry.Image(o3d.core.Tensor(frame.load_depth(), device=device))
+        values = frame.load_depth()
+        if not np.any((values > 0) & (values <= settings.depth_max)):
+            continue  # Open3D refuses a depth map that touches no voxel block
+        depth = o3d.t.geometry.Image(o3d.core.Tensor(values, device=device))
         k = frame.depth_camera()
         intrinsic = o3d.core.Tensor(k.matrix, o3d.core.float64)
         extrinsic = o3d.core.Tensor(np.linalg.inv(frame.camera_to_world), o3d.core.float64)
@@ -61,7 +65,15 @@ def fuse_depth(frames: list[Frame], settings: FusionSettings = FusionSettings(),
                                                        settings.truncation_voxels)
         grid.integrate(blocks, depth, intrinsic, extrinsic, 1.0, settings.depth_max,
                        settings.truncation_voxels)
-    mesh = grid.extract_triangle_mesh().to_legacy()
+        fused += 1
+    if not fused:
+        raise RoomReconError(f"TSDF fusion: no frame has depth within {settings.depth_max:g} "
+                             "m (mesh.depth_max): check the depth maps")
+    try:
+        mesh = grid.extract_triangle_mesh().to_legacy()
+    except RuntimeError:  # Open3D fails on a grid with too little surface to extract
+        raise RoomReconError("TSDF fusion produced no surface: check the depth maps and "
+                             "poses (one or two frames are too few)") from None
     return canonical_order(TriangleMesh(np.asarray(mesh.vertices, dtype=np.float64),
                                         np.asarray(mesh.triangles, dtype=np.int64)))
 
