@@ -23,6 +23,10 @@ DUPLICATE_TOLERANCE = 0.05
 #: Below this angle between neighbours, a corner is the mean of the endpoints, not the
 #: intersection of the two wall lines.
 MIN_CORNER_ANGLE_DEG = 10.0
+#: Limits no real room reaches: a layout beyond them is refused before any work on it
+#: (merging duplicates is quadratic in the walls).
+MAX_WALLS = 500
+MAX_EXTENT_M = 500.0
 
 
 @dataclass
@@ -65,6 +69,7 @@ def assemble_layout(segments: list[WallSegment], openings: list[OpeningBox],
     segments = [s for s in segments if s.length >= 1e-3]
     if len(segments) < 3:
         raise LayoutError(source, f"a room needs at least 3 walls, found {len(segments)}")
+    check_room_limits(segments, source)
     floor = float(np.median([s.floor_height for s in segments])) if floor_height is None \
         else float(floor_height)
     ceiling = float(np.median([s.ceiling_height for s in segments])) if ceiling_height is None \
@@ -86,6 +91,17 @@ def assemble_layout(segments: list[WallSegment], openings: list[OpeningBox],
     _attach_openings(layout, openings, warnings)
     validate_layout(layout, source)
     return layout, warnings
+
+
+def check_room_limits(segments: list[WallSegment], source: str | Path) -> None:
+    """LayoutError when the walls are more, or reach farther, than any real room's."""
+    if len(segments) > MAX_WALLS:
+        raise LayoutError(source, f"holds {len(segments)} walls; a room has at most "
+                                  f"{MAX_WALLS} (is it one room?)")
+    reach = max(float(np.abs(np.concatenate([s.start, s.end])).max()) for s in segments)
+    if not np.isfinite(reach) or reach > MAX_EXTENT_M:
+        raise LayoutError(source, f"a wall reaches {reach:g} m from the origin; a room lies "
+                                  f"within {MAX_EXTENT_M:g} m (wrong units?)")
 
 
 def _point_segment_distance(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:

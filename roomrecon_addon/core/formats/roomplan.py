@@ -21,7 +21,7 @@ from ..errors import MissingDependencyError, ScanFormatError
 from ..layout import Layout, LayoutObject
 from ..scan import Scan
 from .jsondoc import load_json, malformed_as_format_error, require
-from .layout_assembly import OpeningBox, WallSegment, assemble_layout
+from .layout_assembly import MAX_WALLS, OpeningBox, WallSegment, assemble_layout
 
 NAME = "roomplan"
 SURFACE_KINDS = {"doors": "door", "windows": "window", "openings": "opening"}
@@ -116,6 +116,9 @@ def _category(item) -> str:
 def layout_from_captured_room(document, path: Path, story: int | None) -> tuple[Layout, list[str]]:
     """Walls, openings, objects and the floor of one story of a CapturedRoom document."""
     walls = require(document, "walls", path, list)
+    if len(walls) > MAX_WALLS:  # before any per-wall work
+        raise ScanFormatError(path, f"holds {len(walls)} walls; a room has at most "
+                                    f"{MAX_WALLS} (is it one room?)")
     stories = sorted({_story_of(w) for w in walls})
     if not stories:
         raise ScanFormatError(path, "a room needs at least 3 walls, found 0")

@@ -1,0 +1,33 @@
+"""Layouts no real room has are refused up front, with one line naming the file: thousands of
+walls (merging duplicates is quadratic in them) and walls a kilometre away (a room built on
+them would not fit in memory)."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import pytest
+
+from conftest import realdata_path
+from roomrecon_addon.core.errors import RoomReconError, ScanFormatError
+from roomrecon_addon.core.formats import load_scan
+from roomrecon_addon.core.formats.layout_assembly import WallSegment, assemble_layout
+
+
+def test_a_roomplan_file_of_4000_walls_is_refused_before_any_work(tmp_path):
+    """Measured: refused in 0.13 s (1.6 MB); it took over two minutes to assemble."""
+    room = json.loads(realdata_path("roomplan", "libroom", "Room.json").read_text())
+    room["walls"] = [copy.deepcopy(wall) for wall in room["walls"] * 450][:4000]
+    path = tmp_path / "Room.json"
+    path.write_text(json.dumps(room))
+    with pytest.raises(ScanFormatError, match="holds 4000 walls; a room has at most 500"):
+        load_scan(path)
+
+
+def test_walls_a_million_metres_away_are_refused():
+    corners = np.array([[0.0, 0.0], [1e6, 0.0], [1e6, 1e6], [0.0, 1e6]])
+    segments = [WallSegment(corners[i], corners[(i + 1) % 4], 0.0, 2.5) for i in range(4)]
+    with pytest.raises(RoomReconError, match="a wall reaches 1e\\+06 m from the origin"):
+        assemble_layout(segments, [], "far.json")
