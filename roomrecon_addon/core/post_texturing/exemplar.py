@@ -7,7 +7,7 @@ scale, so a repeating material repeats under translations of the image: the peak
 photographed pixels' autocorrelation. A periodic pattern's peaks form a lattice whose two
 shortest vectors are its tile size and angle (`find_lattice`); a material without a period
 (paint, gravel, carpet) still has translations that keep its look, and the strongest
-autocorrelation peaks away from the origin are used (`dominant_offsets`). Holes are filled
+autocorrelation peaks away from the origin are used (`repetitions`). Holes are filled
 from their borders inwards, one translation at a time (the most repetitive first), each
 copying from photographed or already filled pixels (after "Statistics of patch offsets for
 image completion", He and Sun, 2012, without its graph cut). Photographed pixels are never
@@ -98,14 +98,6 @@ def find_lattice(grey: np.ndarray, known: np.ndarray, pixels_per_metre: float
     """The lattice of a periodic pattern in the known pixels, or None when nothing repeats
     well enough (PERIODIC_STRENGTH)."""
     return repetitions(grey, known, pixels_per_metre)[0]
-
-
-def dominant_offsets(grey: np.ndarray, known: np.ndarray, pixels_per_metre: float
-                     ) -> list[np.ndarray]:
-    """The translations (pixels, both signs) under which the known pixels look most like
-    themselves, strongest first: for a material without a period, any of them keeps its
-    look."""
-    return repetitions(grey, known, pixels_per_metre)[1]
 
 
 def repetitions(grey: np.ndarray, known: np.ndarray, pixels_per_metre: float,
