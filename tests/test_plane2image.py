@@ -278,8 +278,9 @@ def test_plane_images_are_stored_and_written_and_the_scene_is_left_as_it_was(roo
         sorted(f"{frame.name}.png" for frame in frames)
 
 
-def test_operator_cancels_and_reports_without_a_textured_mesh(addon):
-    with pytest.raises(RuntimeError, match="no textured mesh"):
+def test_operator_is_greyed_out_without_a_textured_mesh_and_says_why(addon, small_sample_scan):
+    addon.context.scene.roomrecon.scan_path = str(small_sample_scan)
+    with pytest.raises(RuntimeError, match="Run Texture first"):
         addon.ops.roomrecon.plane_to_image(engine="WORKBENCH")
     assert not [i for i in addon.data.images if i.name.startswith("RR plane")]
 
