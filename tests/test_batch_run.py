@@ -252,7 +252,7 @@ def test_ctrl_c_ends_a_run_with_one_line_and_exit_130(tmp_path, small_sample_sca
              "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
             cwd=REPO)
         for line in process.stdout:
-            if "mesh_processing done" in line:  # well into the run
+            if "fusion done" in line:  # well into the run
                 break
         time.sleep(0.5)
         process.send_signal(sent)

@@ -212,15 +212,22 @@ def _shifted(camera_to_world: np.ndarray, metres: float) -> np.ndarray:
     return moved
 
 
-def test_a_pose_that_does_not_look_like_the_scan_there_is_told_apart(recaptured):  # noqa: F811
+@pytest.fixture(scope="module")
+def references(recaptured):  # noqa: F811
+    """The small scan's frames as localisation's references (features and depth samples)."""
+    scan, _, _ = recaptured
+    return reference_features(scan.frames, LocalisationSettings())
+
+
+def test_a_pose_that_does_not_look_like_the_scan_there_is_told_apart(recaptured,  # noqa: F811
+                                                                      references):
     """Through the scan frames' depth, each photo at its true pose correlates with their
     pictures; 0.4 m to its side it does not, however many matches a repeated pattern lends
     it. Measured: these photos 0.79-0.92 at their true poses, 0.21-0.62 0.4 m aside; placed
     photos of the demo and L-shaped rooms 0.75-0.92 (2-6 cm off), one of a tiled gravel wall
     placed 0.8 m off 0.47; held-out real keyframes 0.81-0.92."""
-    scan, photos, truth = recaptured
+    _, photos, truth = recaptured
     settings = LocalisationSettings()
-    references = reference_features(scan.frames, settings)
     for photo, true in zip(photos, truth):
         image = photo_image(photo.image_path, max(photo.image_size), settings)
         right = photometric_agreement(image, photo.intrinsics, np.array(true), references,
@@ -232,7 +239,8 @@ def test_a_pose_that_does_not_look_like_the_scan_there_is_told_apart(recaptured)
 
 
 
-def test_of_two_far_apart_poses_the_one_that_looks_like_the_scan_is_taken(recaptured):  # noqa: F811
+def test_of_two_far_apart_poses_the_one_that_looks_like_the_scan_is_taken(
+        recaptured, references):  # noqa: F811
     """A repeated pattern can lend a wrong pose as many matches as the right one: the
     pictures decide; a wrong pose alone is left out."""
     from roomrecon_addon.core.capture_plan.photo_localisation import _pictured, _Pose
@@ -243,9 +251,8 @@ def test_of_two_far_apart_poses_the_one_that_looks_like_the_scan_is_taken(recapt
         return _Pose(cv2.Rodrigues(rotation)[0], translation.reshape(3, 1),
                      np.arange(400) < inliers)
 
-    scan, photos, truth = recaptured
+    _, photos, truth = recaptured
     settings = LocalisationSettings()
-    references = reference_features(scan.frames, settings)
     photo, true = photos[0], np.array(truth[0])
     image = photo_image(photo.image_path, max(photo.image_size), settings)
     wrong, right = candidate(_shifted(true, 0.5), 300), candidate(true, 280)
