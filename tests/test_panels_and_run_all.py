@@ -3,6 +3,8 @@ make later steps stale; and Run All, which runs the remaining steps through thei
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 bpy = pytest.importorskip("bpy")
@@ -158,6 +160,11 @@ def test_steps_that_need_a_scan_are_greyed_out_with_the_reason_before_import(add
             operator()
 
 
+#: Between timer ticks, as Run All's timer waits in the UI: a loop of ticks without a pause
+#: holds the interpreter and starves the step's worker thread.
+TICK_S = 0.05
+
+
 class _UIContext:
     """bpy.context with a stand-in status bar: background Blender has no window, so the
     modal loop's progress and status text are recorded here."""
@@ -206,6 +213,7 @@ def test_run_all_in_the_ui_runs_each_long_step_in_a_worker_thread(addon, small_s
     cls, timer = bpy.types.ROOMRECON_OT_run_all, type("Event", (), {"type": "TIMER"})()
     in_threads, outcome = set(), {"RUNNING_MODAL"}
     while outcome == {"RUNNING_MODAL"}:
+        time.sleep(TICK_S)
         outcome = cls.modal(operator, context, timer)
         job = operator._job._job
         if isinstance(job, BackgroundWork) and not job.done:
@@ -228,11 +236,13 @@ def test_esc_during_a_step_of_run_all_cancels_it_and_leaves_the_scene_unchanged(
     cls = bpy.types.ROOMRECON_OT_run_all
     timer, esc = (type("Event", (), {"type": kind})() for kind in ("TIMER", "ESC"))
     while operator._job.step != "texturing" or operator._job._job is None:
+        time.sleep(TICK_S)
         assert cls.modal(operator, context, timer) == {"RUNNING_MODAL"}, reports
     objects = sorted(bpy.data.objects.keys())
     assert cls.modal(operator, context, esc) == {"PASS_THROUGH"}
     outcome = {"RUNNING_MODAL"}
     while outcome == {"RUNNING_MODAL"}:
+        time.sleep(TICK_S)
         outcome = cls.modal(operator, context, timer)
     assert outcome == {"CANCELLED"}
     assert reports == ["Run All cancelled: the step that was running changed nothing"]
