@@ -89,9 +89,10 @@ def ground_truth_metrics(scan: Path, out: Path, pixels_per_metre: float) -> dict
 
 
 def refuse_output_inside_inputs(out: Path, scan: Path, photos: Path | None) -> None:
-    """ValueError when OUT is, or lies inside, a folder the run reads: the scan's folder
-    (a file given as the scan, metadata.json or a RoomPlan Room.json, is read with the
-    folder around it) or the photos' folder. Paths are compared resolved (links followed)."""
+    """ValueError when OUT is, lies inside, or holds a folder the run reads: the scan's
+    folder (a file given as the scan, metadata.json or a RoomPlan Room.json, is read with the
+    folder around it) or the photos' folder. A run replaces OUT's contents, so an input inside
+    it would be deleted. Paths are compared resolved (links followed)."""
     out = out.resolve()
     inputs = [(scan.resolve().parent if scan.is_file() else scan.resolve(), "the scan folder")]
     if photos is not None:
@@ -99,6 +100,8 @@ def refuse_output_inside_inputs(out: Path, scan: Path, photos: Path | None) -> N
     for folder, what in inputs:
         if out == folder or folder in out.parents:
             raise ValueError(f"{out}: the output folder must lie outside {what} {folder}")
+        if out in folder.parents:
+            raise ValueError(f"{out}: the output folder must not hold {what} {folder}")
 
 
 def steps_for(scan, stop_after: str) -> list[str]:
@@ -115,8 +118,8 @@ def steps_for(scan, stop_after: str) -> list[str]:
     return names if scan.frames else [name for name in names if name in ("mesh", "capture")]
 
 
-def run(args: argparse.Namespace) -> dict:
-    """Run every step on a fresh scene and return the report."""
+def run(args: argparse.Namespace, out: Path) -> dict:
+    """Run every step on a fresh scene, writing into the folder `out`, and return the report."""
     import bpy
 
     from roomrecon_addon.blender.pipeline import PipelineState, RunOptions, run_steps
@@ -128,16 +131,14 @@ def run(args: argparse.Namespace) -> dict:
     from roomrecon_addon.core.texturing.texture_sources import source_lines
     from roomrecon_addon.core.pipeline.timing import StepClock
 
-    refuse_output_inside_inputs(args.out, args.scan, args.recaptured)
     settings = load_settings(args.config)
     if args.method:
         settings.texturing.method = args.method
     if args.layout:
         settings.import_.layout_path = str(args.layout)
-    args.out.mkdir(parents=True, exist_ok=True)
     empty_scene(bpy)
     clock, state = StepClock(progress_line), PipelineState()
-    options = RunOptions(args.scan, args.recaptured, args.out)
+    options = RunOptions(args.scan, args.recaptured, out)
     run_steps(["import"], bpy.context.scene, state, settings, clock, options)
     state.report["settings"] = settings.to_document()
     steps = steps_for(state.scan, args.stop_after)
@@ -145,11 +146,11 @@ def run(args: argparse.Namespace) -> dict:
     run_steps(planning, bpy.context.scene, state, settings, clock, options)
     outputs = state.report.setdefault("outputs", {})
     if state.mesh is not None:  # the layout the room is built on, and the plan, come first
-        write_layout_file(state.layout, args.out / "layout.json")
-        outputs["layout"] = str(args.out / "layout.json")
+        write_layout_file(state.layout, out / "layout.json")
+        outputs["layout"] = str(out / "layout.json")
     if state.acquisition is not None:
-        write_plan(state.acquisition.plan, args.out / "capture_plan.json")
-        outputs["capture_plan"] = str(args.out / "capture_plan.json")
+        write_plan(state.acquisition.plan, out / "capture_plan.json")
+        outputs["capture_plan"] = str(out / "capture_plan.json")
     run_steps([name for name in steps if name not in planning], bpy.context.scene, state,
               settings, clock, options)
     for warning in state.exported.warnings if state.exported else []:
@@ -163,11 +164,11 @@ def run(args: argparse.Namespace) -> dict:
     if state.textured is not None:
         for line in source_lines(state.textured.sources):
             print(f"texture sources: {line}", flush=True)
-        write_json_atomically(args.out / "refined_transforms.json",
+        write_json_atomically(out / "refined_transforms.json",
                               state.textured.registration())
-        outputs["refined_transforms"] = str(args.out / "refined_transforms.json")
+        outputs["refined_transforms"] = str(out / "refined_transforms.json")
     if state.exported and (state.scan.root / "gt" / "planes").is_dir():
-        report["metrics"] = ground_truth_metrics(state.scan.root, args.out,
+        report["metrics"] = ground_truth_metrics(state.scan.root, out,
                                                  settings.plane2image.pixels_per_metre)
     report["counts"] = {"frames": len(state.scan.frames),
                         "sampled": report.get("capture", {}).get("sampled", 0),
@@ -175,7 +176,7 @@ def run(args: argparse.Namespace) -> dict:
                         "faces": report.get("mesh", {}).get("combined_faces", 0)}
     report["timings_ms"] = dict(clock.timings_ms, total=round(sum(clock.timings_ms.values()), 3))
     if args.save_blend:
-        blend = args.out / "room.blend"
+        blend = out / "room.blend"
         bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True, compress=True)
         report.setdefault("outputs", {})["blend"] = str(blend)
     return report
@@ -199,35 +200,93 @@ def worker_command(argv: list[str], scan: Path, out: Path) -> list[str]:
 
 def run_many(args: argparse.Namespace, argv: list[str]) -> int:
     """Process every scan of --scans in parallel worker processes; a line per finished scan,
-    OUT/summary.json, and a non-zero exit code when any scan failed."""
-    import subprocess
-    from concurrent.futures import ThreadPoolExecutor
+    OUT/summary.json (also when interrupted: the scans that finished, the others marked
+    interrupted), and a non-zero exit code when any scan failed."""
+    from concurrent.futures import ThreadPoolExecutor, as_completed
 
     names = [scan.resolve().name for scan in args.scans]
     if len(set(names)) != len(names):
         print("error: --scans needs scans with distinct folder names", file=sys.stderr)
         return 2
-
-    commands = [worker_command(argv, scan, args.out / name)
-                for scan, name in zip(args.scans, names)]
-
-    def one(scan: Path, name: str, command: list[str]) -> dict:
-        result = subprocess.run(command, capture_output=True, text=True)
-        lines = result.stderr.strip().splitlines()
-        error = ((lines[-1] if lines else f"exit code {result.returncode}, nothing on stderr")
-                 if result.returncode else "")
-        print(f"{name}: {'done' if result.returncode == 0 else 'FAILED: ' + error}",
-              flush=True)
-        return {"scan": str(scan), "out": str(args.out / name), "exit_code": result.returncode,
-                "error": error}
-
+    workers = WorkerProcesses()
+    results: dict[int, dict] = {}
     with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-        results = list(pool.map(one, args.scans, names, commands))
-    write_json_atomically(args.out / "summary.json", {"scans": results})
-    failed = [r for r in results if r["exit_code"]]
+        futures = {pool.submit(workers.run, worker_command(argv, scan, args.out / name)): index
+                   for index, (scan, name) in enumerate(zip(args.scans, names))}
+        try:
+            for future in as_completed(futures):
+                index = futures[future]
+                results[index] = scan_result(args.scans[index], args.out / names[index],
+                                             *future.result())
+                print(f"{names[index]}: " + (f"FAILED: {results[index]['error']}"
+                                             if results[index]["exit_code"] else "done"),
+                      flush=True)
+        except KeyboardInterrupt:
+            pool.shutdown(wait=False, cancel_futures=True)
+            workers.stop()
+            write_summary(args, names, results)
+            raise
+    failed = write_summary(args, names, results)
     print(f"{len(results) - len(failed)} of {len(results)} scans done; "
           f"summary: {args.out / 'summary.json'}", flush=True)
     return max((r["exit_code"] for r in failed), default=0)
+
+
+class WorkerProcesses:
+    """The worker processes of a --scans batch, so that an interrupted batch stops them all
+    (SIGTERM reaches only this process; Ctrl-C reaches them too, and they end as it asks)."""
+
+    def __init__(self) -> None:
+        self.running: set = set()
+        self.stopping = False
+
+    def run(self, command: list[str]) -> tuple[int, str]:
+        """Run one worker to its end: its exit code and its stderr."""
+        import subprocess
+
+        if self.stopping:
+            return INTERRUPTED, "interrupted"
+        process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                   text=True)
+        self.running.add(process)
+        if self.stopping:  # stop() ran between the check above and the start
+            process.terminate()
+        try:
+            _, stderr = process.communicate()
+        finally:
+            self.running.discard(process)
+        if process.returncode < 0:  # ended by a signal: the shell's 128 + N, and say which
+            signal_name = signal.Signals(-process.returncode).name
+            return 128 - process.returncode, f"{stderr}\nthe worker was ended by {signal_name}"
+        return process.returncode, stderr
+
+    def stop(self) -> None:
+        """Ask every running worker to end (it exits 130 and leaves its OUT unchanged), and
+        wait for them."""
+        self.stopping = True
+        for process in list(self.running):
+            process.terminate()
+        for process in list(self.running):
+            process.wait()
+
+
+def scan_result(scan: Path, out: Path, exit_code: int, stderr: str) -> dict:
+    """One scan's line of summary.json: its last stderr line is its error."""
+    lines = stderr.strip().splitlines()
+    error = ((lines[-1] if lines else f"exit code {exit_code}, nothing on stderr")
+             if exit_code else "")
+    return {"scan": str(scan), "out": str(out), "exit_code": exit_code, "error": error}
+
+
+def write_summary(args: argparse.Namespace, names: list[str], results: dict[int, dict]) -> list:
+    """OUT/summary.json in the order of --scans, a scan that did not finish marked
+    interrupted; returns the failed scans' lines."""
+    lines = [results.get(index) or {"scan": str(scan), "out": str(args.out / name),
+                                    "exit_code": INTERRUPTED, "error": "interrupted"}
+             for index, (scan, name) in enumerate(zip(args.scans, names))]
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_json_atomically(args.out / "summary.json", {"scans": lines})
+    return [line for line in lines if line["exit_code"]]
 
 
 #: The exit code of a run that Ctrl-C or SIGTERM stopped (128 + SIGINT, as shells report).
@@ -250,24 +309,35 @@ def main(argv: list[str]) -> int:
 
 
 def run_one(args: argparse.Namespace) -> int:
-    """One scan: the run, its report, and the exit code (2 for bad input, 1 for a bug)."""
+    """One scan: the run, its report, and the exit code (2 for bad input, 1 for a bug). The
+    run is written beside OUT and replaces OUT's contents only when it succeeds."""
     from roomrecon_addon.core.errors import RoomReconError
+    from roomrecon_addon.core.output_folder import publish, relocated, staged
 
     try:
-        report = run(args)
+        refuse_output_inside_inputs(args.out, args.scan, args.recaptured)
+        with staged(args.out) as staging:
+            report = relocated(run(args, staging), staging, args.out)
+            write_json_atomically(staging / "report.json", report)
+            publish(staging, args.out)
     except (RoomReconError, ValueError, OSError) as error:
         if args.debug:
             traceback.print_exc()
-        print(f"error: {error}", file=sys.stderr, flush=True)
+        print(f"error: {one_line(error)}", file=sys.stderr, flush=True)
         return 2
     except Exception as error:  # noqa: BLE001 - batch must end with one line and a code
         if args.debug:
             traceback.print_exc()
-        print(f"error: unexpected {type(error).__name__}: {error}", file=sys.stderr, flush=True)
+        print(f"error: unexpected {type(error).__name__}: {one_line(error)}", file=sys.stderr,
+              flush=True)
         return 1
-    write_json_atomically(args.out / "report.json", report)
     print(f"report: {args.out / 'report.json'}", flush=True)
     return 0
+
+
+def one_line(error: BaseException) -> str:
+    """An error's message on one line (a library's may span several), as --scans records it."""
+    return "; ".join(line.strip() for line in str(error).splitlines() if line.strip())
 
 
 if __name__ == "__main__":

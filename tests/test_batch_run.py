@@ -240,8 +240,8 @@ def test_a_simulated_scan_reports_its_metrics_against_the_ground_truth(tmp_path,
 
 
 def test_ctrl_c_ends_a_run_with_one_line_and_exit_130(tmp_path, small_sample_scan):
-    """SIGINT (Ctrl-C) and SIGTERM: one line, "interrupted", exit 130, no traceback; what was
-    written before is whole (JSON is written to a temporary name, then renamed)."""
+    """SIGINT (Ctrl-C) and SIGTERM: one line, "interrupted", exit 130, no traceback, and OUT
+    as it was: the run was written into a staging folder, which is removed."""
     import signal
     import time
 
@@ -260,9 +260,9 @@ def test_ctrl_c_ends_a_run_with_one_line_and_exit_130(tmp_path, small_sample_sca
         assert process.returncode == 130, stderr
         assert stderr.strip().splitlines()[-1] == "interrupted"
         assert "Traceback" not in stderr
-        for written in out.rglob("*.json"):
-            json.loads(written.read_text())
-        assert not list(out.rglob("*.partial"))
+        assert not out.exists(), "an interrupted run must leave OUT as it was (absent)"
+        assert [path.name for path in tmp_path.iterdir()
+                if path.name.startswith(f".{out.name}.")] == [], "staging folder left behind"
 
 
 def test_a_scan_folder_whose_name_is_not_utf8_runs(tmp_path, small_sample_scan):
@@ -309,3 +309,96 @@ def test_a_scan_that_fuses_to_nothing_exits_2_with_one_line(tmp_path, small_samp
                        "--stop-after", "capture_plan")
     assert result.returncode == 2, result.stderr
     assert message in result.stderr.strip().splitlines()[-1]
+
+
+def test_interrupted_scans_write_the_summary_of_what_finished(tmp_path, small_sample_scan):
+    """SIGTERM to a --scans batch: its workers are stopped, summary.json names the scan that
+    finished and marks the other interrupted, whose OUT was never published."""
+    import signal
+
+    room = realdata_path("roomplan", "libroom", "Room.json")
+    out = tmp_path / "out"
+    process = subprocess.Popen(
+        [sys.executable, str(REPO / "batch" / "run.py"), "--scans", str(room),
+         str(small_sample_scan), "--jobs", "2", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    for line in process.stdout:
+        if line.startswith("Room.json: "):
+            break
+    process.send_signal(signal.SIGTERM)
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 130, stderr
+    assert stderr.strip().splitlines()[-1] == "interrupted"
+    summary = json.loads((out / "summary.json").read_text())["scans"]
+    assert [(s["exit_code"], s["error"]) for s in summary] == [(0, ""), (130, "interrupted")]
+    assert (out / "Room.json" / "report.json").is_file()
+    assert not (out / small_sample_scan.name).exists()
+
+
+@pytest.mark.parametrize("content", [b"", b"PK\x03\x04 not a zip", "cut"])
+def test_a_corrupt_usdz_exits_2_with_one_line_naming_it(tmp_path, content):
+    room = realdata_path("roomplan", "libroom", "Room.usdz")
+    if content == "cut":
+        content = room.read_bytes()[:3000]
+    usdz = tmp_path / "scan" / "Room.usdz"
+    usdz.parent.mkdir()
+    usdz.write_bytes(content)
+    result = run_batch("--scan", str(usdz), "--out", str(tmp_path / "out"),
+                       "--stop-after", "capture_plan")
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {usdz}: "), lines
+    assert not (tmp_path / "out").exists()
+
+
+def _layout_run(out: Path, *options: str) -> subprocess.CompletedProcess:
+    """The RoomPlan file's quick run (no frames: import, layout and plan)."""
+    return run_batch("--scan", str(realdata_path("roomplan", "libroom", "Room.json")),
+                     "--out", str(out), *options)
+
+
+def test_a_failed_rerun_leaves_the_earlier_run_exactly_as_it_was(tmp_path):
+    out = tmp_path / "out"
+    assert _layout_run(out, "--save-blend").returncode == 0
+    before = _tree(out)
+    broken = tmp_path / "broken.json"
+    broken.write_text('{"format": "roomrecon-layout", "corners": [[0, 0]')
+    result = _layout_run(out, "--layout", str(broken))
+    assert result.returncode == 2 and "broken.json" in result.stderr
+    assert _tree(out) == before
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["broken.json", "out"]
+
+
+def test_a_successful_rerun_replaces_the_earlier_run_whole(tmp_path):
+    out = tmp_path / "out"
+    assert _layout_run(out, "--save-blend").returncode == 0
+    assert (out / "room.blend").is_file()
+    result = _layout_run(out)
+    assert result.returncode == 0, result.stderr
+    assert not (out / "room.blend").exists(), "the earlier run's files must not linger"
+    report = json.loads((out / "report.json").read_text())
+    assert "blend" not in report["outputs"] and report["outputs"]
+    assert all(str(out) in path for path in report["outputs"].values()), report["outputs"]
+
+
+def test_an_output_folder_of_other_files_is_refused_and_untouched(tmp_path):
+    out = tmp_path / "Desktop"
+    out.mkdir()
+    (out / "holiday.jpg").write_bytes(b"a photo")
+    result = _layout_run(out)
+    assert result.returncode == 2
+    assert "holds files that are not a RoomRecon run's" in result.stderr
+    assert _tree(out) == {out / "holiday.jpg": b"a photo"}
+
+
+def test_an_output_folder_holding_the_scan_is_refused(tmp_path, small_sample_scan):
+    import shutil
+
+    scan = tmp_path / "work" / "scan"
+    shutil.copytree(small_sample_scan, scan)
+    (tmp_path / "work" / "report.json").write_text("{}")  # even an earlier run's folder
+    before = _tree(scan)
+    result = run_batch("--scan", str(scan), "--out", str(tmp_path / "work"))
+    assert result.returncode == 2
+    assert "must not hold the scan folder" in result.stderr
+    assert _tree(scan) == before

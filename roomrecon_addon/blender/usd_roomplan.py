@@ -24,8 +24,12 @@ def read_usdz_meshes(path: Path) -> list[UsdMesh]:
     scene = bpy.data.scenes.new("RoomRecon USD import")
     try:
         with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
-            result = bpy.ops.wm.usd_import(filepath=str(path), import_cameras=False,
-                                           import_lights=False, import_materials=False)
+            try:
+                result = bpy.ops.wm.usd_import(filepath=str(path), import_cameras=False,
+                                               import_lights=False, import_materials=False)
+            except RuntimeError as error:  # an empty, cut or foreign file: no stage opens
+                raise ScanFormatError(path, "Blender's USD importer cannot open it as USD "
+                                            "(empty, cut short, or not a USDZ)") from error
         if "FINISHED" not in result:
             raise ScanFormatError(path, "Blender's USD importer could not read the file")
         return [_mesh_record(obj) for obj in scene.objects if obj.type == "MESH"]

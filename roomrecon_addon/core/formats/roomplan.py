@@ -11,6 +11,7 @@ A RoomPlan file alone imports as a layout-only scan with 0 frames.
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -83,10 +84,35 @@ def read_layout(path: Path, options) -> tuple[Layout, list[str]]:
         if options.usdz_reader is None:
             raise MissingDependencyError(f"{path}: reading USDZ needs Blender's USD importer; "
                                          "run inside Blender or with the bpy module")
+        check_usdz_archive(path)
         return layout_from_usd_meshes(options.usdz_reader(path), path)
     document = load_json(path)
     with malformed_as_format_error(path, "RoomPlan CapturedRoom"):
         return layout_from_captured_room(document, path, options.story)
+
+
+def check_usdz_archive(path: Path) -> None:
+    """ScanFormatError unless the file is a whole USDZ: an uncompressed zip archive whose first
+    entry is a USD layer and whose entries pass their checksums. USD's own reader would print
+    several lines of C++ errors for an empty, cut or foreign file."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            entries = archive.infolist()
+            if not entries or Path(entries[0].filename).suffix.lower() not in USD_LAYERS:
+                raise ScanFormatError(path, "USDZ archive does not begin with a USD layer")
+            if any(entry.compress_type != zipfile.ZIP_STORED for entry in entries):
+                raise ScanFormatError(path, "USDZ archive has compressed entries (USDZ "
+                                            "stores them uncompressed)")
+            damaged = archive.testzip()
+    except (zipfile.BadZipFile, EOFError, ValueError) as error:
+        raise ScanFormatError(path, "not a whole USDZ archive (empty, cut short or another "
+                                    f"kind of file: {error})") from error
+    if damaged is not None:
+        raise ScanFormatError(path, f"USDZ archive is damaged ({damaged} fails its checksum)")
+
+
+#: The file types of a USD layer, the first entry of a USDZ archive.
+USD_LAYERS = (".usda", ".usdc", ".usd")
 
 
 def _surface_frame(surface, path: Path) -> tuple[np.ndarray, np.ndarray]:
