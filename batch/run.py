@@ -141,6 +141,8 @@ def run(args: argparse.Namespace, out: Path) -> dict:
     options = RunOptions(args.scan, args.recaptured, out)
     run_steps(["import"], bpy.context.scene, state, settings, clock, options)
     state.report["settings"] = settings.to_document()
+    for warning in state.scan.warnings:
+        print(f"warning: {warning}", file=sys.stderr, flush=True)
     steps = steps_for(state.scan, args.stop_after)
     planning = [name for name in steps if name in ("mesh", "capture")]
     run_steps(planning, bpy.context.scene, state, settings, clock, options)
@@ -154,7 +156,7 @@ def run(args: argparse.Namespace, out: Path) -> dict:
     run_steps([name for name in steps if name not in planning], bpy.context.scene, state,
               settings, clock, options)
     for warning in state.exported.warnings if state.exported else []:
-        print(f"warning: {warning}", flush=True)
+        print(f"warning: {warning}", file=sys.stderr, flush=True)
     report = state.report
     if state.acquisition is not None and args.recaptured:
         for line in localisation_lines(state.acquisition.localisations):

@@ -22,6 +22,7 @@ import numpy as np
 
 from ..camera import NEAR_M, pose_change, project, to_world, unproject
 from ..formats.plain_photos import PlainPhoto
+from ..formats.plausibility import cut_short
 from ..pipeline.lazy_import import lazy_module
 from ..pipeline.parallel import parallel_map
 from ..pipeline.progress import Progress, no_progress
@@ -271,9 +272,12 @@ def localise_photo(photo: PlainPhoto, references: list[ReferenceFeatures],
     """One photo's pose (and focal length) from its matches to the references' features,
     checked against their pictures."""
     reduction = _reduction(max(photo.width, photo.height), settings)
-    grey = _read_grey(photo.image_path, reduction)
     exif_focal = photo.focal_pixels()
     focal_source = exif_focal[1] if exif_focal else "estimated"
+    if cut_short(photo.image_path):
+        return Localisation(photo, None, 0, 0, focal_source,
+                            "its file is cut short (copy it again)")
+    grey = _read_grey(photo.image_path, reduction)
     if grey is None:
         return Localisation(photo, None, 0, 0, focal_source, "image is missing or unreadable")
     keypoints, descriptors = _sift(settings).detectAndCompute(grey, None)

@@ -13,6 +13,7 @@ from typing import Callable
 
 from ..errors import ScanFormatError
 from ..scan import Scan
+from .plausibility import check_camera_positions, drop_cut_short_frames
 
 
 @dataclass(frozen=True)
@@ -56,5 +57,8 @@ def load_scan(path: str | Path, options: ImportOptions | None = None) -> Scan:
     name = detect_format(path)
     for module in _format_modules():
         if module.detect(path) == name:
-            return module.read(path, options)
+            scan = module.read(path, options)
+            check_camera_positions(scan)
+            scan.warnings.extend(drop_cut_short_frames(scan))
+            return scan
     raise AssertionError(name)
