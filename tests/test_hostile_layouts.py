@@ -31,3 +31,17 @@ def test_walls_a_million_metres_away_are_refused():
     segments = [WallSegment(corners[i], corners[(i + 1) % 4], 0.0, 2.5) for i in range(4)]
     with pytest.raises(RoomReconError, match="a wall reaches 1e\\+06 m from the origin"):
         assemble_layout(segments, [], "far.json")
+
+
+def test_a_roomplan_file_is_parsed_once_per_import(tmp_path, monkeypatch):
+    """Detecting the format and reading the layout share one parse (it was three)."""
+    path = tmp_path / "Room.json"
+    path.write_bytes(realdata_path("roomplan", "libroom", "Room.json").read_bytes())
+    parsed = []
+    real_loads = json.loads
+    monkeypatch.setattr(json, "loads", lambda text, **kw: parsed.append(1) or real_loads(text))
+    assert len(load_scan(path).layout.walls) == 7
+    assert len(parsed) == 1
+    path.write_text(path.read_text().replace('"walls":[', '"walls":[', 1) + " ")  # changed
+    load_scan(path)
+    assert len(parsed) == 2, "a changed file is parsed again"

@@ -38,13 +38,17 @@ def _format_modules():
 
 def detect_format(path: Path) -> str:
     """Name of the format of the scan at `path` (a folder, or a layout file)."""
-    path = Path(path)
+    return _detected(Path(path))[1]
+
+
+def _detected(path: Path):
+    """The format module that reads the scan at `path`, and the format's name."""
     if not path.exists():
         raise ScanFormatError(path, "scan path does not exist")
     for module in _format_modules():
         name = module.detect(path)
         if name:
-            return name
+            return module, name
     raise ScanFormatError(path, "not a recognised scan: expected scan.json, an ARKit keyframe "
                                 "export (metadata.json + poses/), transforms.json, a ScanNet "
                                 "or 7-Scenes folder, or a RoomPlan .json/.usdz")
@@ -54,11 +58,8 @@ def load_scan(path: str | Path, options: ImportOptions | None = None) -> Scan:
     """Read the scan at `path` in whatever supported format it is in."""
     path = Path(path)
     options = options or ImportOptions()
-    name = detect_format(path)
-    for module in _format_modules():
-        if module.detect(path) == name:
-            scan = module.read(path, options)
-            check_camera_positions(scan)
-            scan.warnings.extend(drop_cut_short_frames(scan))
-            return scan
-    raise AssertionError(name)
+    module, _ = _detected(path)
+    scan = module.read(path, options)
+    check_camera_positions(scan)
+    scan.warnings.extend(drop_cut_short_frames(scan))
+    return scan

@@ -10,10 +10,11 @@ A RoomPlan file alone imports as a layout-only scan with 0 frames.
 
 from __future__ import annotations
 
-import json
+import functools
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -44,12 +45,24 @@ OTHER_FORMATS_FILES = ("scan.json", "transforms.json", "metadata.json", "layout.
 def _looks_like_roomplan_json(path: Path) -> bool:
     """A CapturedRoom document: a `walls` list whose surfaces carry a transform."""
     try:
-        document = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        document = parsed_json(path)
+    except (OSError, ScanFormatError):
         return False
     walls = document.get("walls") if isinstance(document, dict) else None
     return isinstance(walls, list) and all(isinstance(w, dict) and "transform" in w
                                            for w in walls)
+
+
+def parsed_json(path: Path) -> Any:
+    """The JSON document of a file, parsed once for detecting the format and reading it
+    (a RoomPlan file may be megabytes); parsed again when the file changes."""
+    status = path.stat()
+    return _parsed_json(path.resolve(), status.st_mtime_ns, status.st_size)
+
+
+@functools.lru_cache(maxsize=1)
+def _parsed_json(path: Path, modified_ns: int, size: int) -> Any:
+    return load_json(path)
 
 
 def find_roomplan_file(folder: Path) -> Path | None:
@@ -86,7 +99,9 @@ def read_layout(path: Path, options) -> tuple[Layout, list[str]]:
                                          "run inside Blender or with the bpy module")
         check_usdz_archive(path)
         return layout_from_usd_meshes(options.usdz_reader(path), path)
-    document = load_json(path)
+    if not path.is_file():
+        raise ScanFormatError(path, "file is missing")
+    document = parsed_json(path)
     with malformed_as_format_error(path, "RoomPlan CapturedRoom"):
         return layout_from_captured_room(document, path, options.story)
 
