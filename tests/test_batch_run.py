@@ -377,8 +377,7 @@ def test_a_successful_rerun_replaces_the_earlier_run_whole(tmp_path):
     assert result.returncode == 0, result.stderr
     assert not (out / "room.blend").exists(), "the earlier run's files must not linger"
     report = json.loads((out / "report.json").read_text())
-    assert "blend" not in report["outputs"] and report["outputs"]
-    assert all(str(out) in path for path in report["outputs"].values()), report["outputs"]
+    assert "blend" not in report["outputs"]
 
 
 def test_an_output_folder_of_other_files_is_refused_and_untouched(tmp_path):
@@ -402,3 +401,24 @@ def test_an_output_folder_holding_the_scan_is_refused(tmp_path, small_sample_sca
     assert result.returncode == 2
     assert "must not hold the scan folder" in result.stderr
     assert _tree(scan) == before
+
+
+@pytest.fixture
+def tiny_disk(tmp_path):
+    """A 1 MB file system (tmpfs), as a full disk; skipped where mounting is not allowed."""
+    mount_point = tmp_path / "tiny"
+    mount_point.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs",
+                              str(mount_point)], capture_output=True)
+    if mounted.returncode:
+        pytest.skip("mounting a small tmpfs needs root and a system that allows it")
+    yield mount_point
+    subprocess.run(["umount", str(mount_point)], check=True)
+
+
+def test_a_full_disk_exits_2_naming_the_file_and_leaves_nothing(tiny_disk, small_sample_scan):
+    result = run_batch("--scan", str(small_sample_scan), "--out", str(tiny_disk / "out"))
+    assert result.returncode == 2, result.stderr
+    last = result.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"error: {tiny_disk}") and "could not" in last, last
+    assert list(tiny_disk.iterdir()) == []

@@ -5,6 +5,7 @@ finished artefact). A failed, interrupted or killed run leaves OUT as it was."""
 from __future__ import annotations
 
 import os
+import secrets
 import shutil
 import tempfile
 from contextlib import contextmanager
@@ -33,8 +34,8 @@ def staged(out: Path) -> Iterator[Path]:
     write a run into; it is removed on leaving unless `publish` has moved it to OUT."""
     check_replaceable(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-{os.getpid()}-",
-                                    dir=out.parent))
+    staging = out.parent / f".{out.name}.partial-{os.getpid()}-{secrets.token_hex(4)}"
+    staging.mkdir()  # with the user's umask, which the published OUT keeps (mkdtemp: 0700)
     try:
         yield staging
     finally:
