@@ -38,8 +38,8 @@ def test_every_number_has_a_unit_and_a_range_that_holds_its_default():
 
 
 @pytest.mark.parametrize("section, key, value, message", [
-    ("mesh", "voxel_size", -1, "mesh.voxel_size must be between 0.002 and 0.2 m, got -1.0"),
-    ("mesh", "simplify_ratio", 7, "mesh.simplify_ratio must be between 0.01 and 1, got 7.0"),
+    ("mesh", "voxel_size", -1, "mesh.voxel_size must be between 0.002 and 0.2 m, got -1"),
+    ("mesh", "simplify_ratio", 7, "mesh.simplify_ratio must be between 0.01 and 1, got 7"),
     ("mesh", "floor_grid", -3, "mesh.floor_grid must be between 2 and 200, got -3"),
     ("capture", "max_distance", 0, "capture.max_distance must be between 0.3 and 50 m"),
     ("texturing", "max_angle_deg", 120.0, "between 1 and 89 degrees, got 120.0"),
@@ -98,5 +98,61 @@ def test_batch_mode_exits_2_with_one_line_naming_the_setting(tmp_path, small_sam
                             cwd=REPO, timeout=300)
     assert result.returncode == 2
     assert result.stderr.strip().splitlines()[-1] == (
-        f"error: {config}: setting mesh.voxel_size must be between 0.002 and 0.2 m, got -1.0")
+        f"error: {config}: setting mesh.voxel_size must be between 0.002 and 0.2 m, got -1")
     assert not (tmp_path / "out").exists()
+
+
+def _setting_values():
+    """Any JSON value a settings.json may hold for one setting, the awkward ones included."""
+    from hypothesis import strategies as st
+
+    scalars = st.one_of(st.none(), st.booleans(), st.integers(), st.integers(-10**400, 10**400),
+                        st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8))
+    return st.recursive(scalars, lambda inner: st.lists(inner, max_size=3) |
+                        st.dictionaries(st.text(max_size=4), inner, max_size=3), max_leaves=5)
+
+
+def _settings_documents():
+    """settings.json documents over the real sections and keys (and some unknown ones)."""
+    from hypothesis import strategies as st
+
+    known = [(section, field.name) for section, attribute in Settings.SECTIONS.items()
+             for field in dataclasses.fields(getattr(Settings(), attribute))]
+    keys = st.one_of(st.sampled_from(known), st.tuples(st.text(max_size=6), st.text(max_size=6)))
+    return st.lists(st.tuples(keys, _setting_values()), max_size=4).map(_nested)
+
+
+def _nested(pairs) -> dict:
+    document: dict = {}
+    for (section, key), value in pairs:
+        document.setdefault(section, {})[key] = value
+    return document
+
+
+def test_any_settings_document_is_taken_within_range_or_refused_naming_the_setting(tmp_path):
+    """Fuzzed: a settings.json either loads, every number within its limits, or is refused
+    with ScanFormatError naming settings.json and the section or setting; nothing else."""
+    from hypothesis import HealthCheck, given, settings as fuzz_settings
+
+    path = tmp_path / "settings.json"
+
+    @fuzz_settings(max_examples=300, derandomize=True, deadline=None,
+                   suppress_health_check=[HealthCheck.too_slow])
+    @given(_settings_documents())
+    def loads_or_refuses(document):
+        path.write_text(json.dumps(document, allow_nan=True))
+        try:
+            loaded = load_settings(path)
+        except ScanFormatError as error:
+            message = str(error)
+            assert message.startswith(f"{path}: ") and "\n" not in message
+            assert "section" in message or "setting" in message, message
+            return
+        for section, attribute in Settings.SECTIONS.items():
+            for field in dataclasses.fields(getattr(loaded, attribute)):
+                value = getattr(getattr(loaded, attribute), field.name)
+                limits = field.metadata.get("limits")
+                if limits is not None:
+                    assert limits[0] <= value <= limits[1], (section, field.name, value)
+
+    loads_or_refuses()

@@ -308,6 +308,9 @@ def _apply(section, values, path: Path, name: str) -> None:
     for key, value in values.items():
         if key not in fields:
             raise ScanFormatError(path, f"unknown setting {name}.{key}; known: {sorted(fields)}")
+        problem = out_of_range(fields[key], value)  # first: exact for an int of any size
+        if problem:
+            raise ScanFormatError(path, f"setting {name}.{key} {problem}")
         expected = type(getattr(section, key))
         if expected is float and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
@@ -316,9 +319,6 @@ def _apply(section, values, path: Path, name: str) -> None:
         choices = fields[key].metadata.get("choices")
         if choices and value not in choices:
             raise ScanFormatError(path, f"setting {name}.{key} must be one of {list(choices)}")
-        problem = out_of_range(fields[key], value)
-        if problem:
-            raise ScanFormatError(path, f"setting {name}.{key} {problem}")
         setattr(section, key, value)
 
 
@@ -331,6 +331,7 @@ def out_of_range(settings_field: dataclasses.Field, value) -> str:
     unit = {"m": " m", "deg": " degrees", "px": " pixels"}.get(
         settings_field.metadata.get("unit", ""), "")
     low, high = limits
-    if not math.isfinite(value) or not low <= value <= high:
-        return f"must be between {low:g} and {high:g}{unit}, got {value!r}"
+    if (isinstance(value, float) and not math.isfinite(value)) or not low <= value <= high:
+        shown = f"{value!r}" if len(repr(value)) <= 20 else f"{value:.3g}"
+        return f"must be between {low:g} and {high:g}{unit}, got {shown}"
     return ""
