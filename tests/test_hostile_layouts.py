@@ -45,3 +45,27 @@ def test_a_roomplan_file_is_parsed_once_per_import(tmp_path, monkeypatch):
     path.write_text(path.read_text().replace('"walls":[', '"walls":[', 1) + " ")  # changed
     load_scan(path)
     assert len(parsed) == 2, "a changed file is parsed again"
+
+
+def test_a_room_of_the_most_walls_allowed_assembles_exactly():
+    """500 walls (the limit) around a 40 m circle: each wall kept, each corner where it was.
+    Measured: 0.16 s (the pairwise loops took 4.1 s)."""
+    angles = np.linspace(0, 2 * np.pi, 500, endpoint=False)
+    points = np.c_[np.cos(angles), np.sin(angles)] * 40
+    segments = [WallSegment(points[i], points[(i + 1) % 500], 0.0, 2.5) for i in range(500)]
+    layout, warnings = assemble_layout(segments, [], "round.json")
+    assert len(layout.walls) == 500 and warnings == []
+    starts = np.array([wall.start for wall in layout.walls])
+    assert np.abs(np.sort(starts, axis=0) - np.sort(points, axis=0)).max() < 1e-9
+
+
+def test_a_roomplan_file_in_millimetres_is_refused_as_wrong_units(tmp_path):
+    """A room a thousand times too large (metres read as millimetres)."""
+    room = json.loads(realdata_path("roomplan", "libroom", "Room.json").read_text())
+    for wall in room["walls"]:
+        wall["transform"][12:15] = [value * 1000 for value in wall["transform"][12:15]]
+        wall["dimensions"] = [value * 1000 for value in wall["dimensions"]]
+    path = tmp_path / "Room.json"
+    path.write_text(json.dumps(room))
+    with pytest.raises(ScanFormatError, match="a room lies within 500 m \\(wrong units\\?\\)"):
+        load_scan(path)

@@ -113,3 +113,20 @@ def test_a_cut_photo_is_left_out_with_its_reason(tmp_path):
     photo, = read_plain_photos(tmp_path)
     placed = localise_photo(photo, [])
     assert placed.frame is None and "cut short" in placed.reason
+
+
+def test_scans_beyond_the_limits_no_room_reaches_are_refused_up_front(tmp_path):
+    from types import SimpleNamespace
+
+    from roomrecon_addon.core.formats.plain_photos import read_plain_photos
+    from roomrecon_addon.core.formats.plausibility import MAX_FRAMES, check_scan_limits
+
+    frame = SimpleNamespace(image_path=tmp_path / "a.png", image_size=(640, 480), depth=None)
+    check_scan_limits(SimpleNamespace(root=tmp_path, frames=[frame] * MAX_FRAMES))
+    with pytest.raises(ScanFormatError, match=f"holds {MAX_FRAMES + 1} frames"):
+        check_scan_limits(SimpleNamespace(root=tmp_path, frames=[frame] * (MAX_FRAMES + 1)))
+    wide = tmp_path / "photos" / "panorama.png"
+    wide.parent.mkdir()
+    cv2.imwrite(str(wide), np.zeros((2, 20000), np.uint8))
+    with pytest.raises(ScanFormatError, match="panorama.png: image is 20000x2 pixels"):
+        read_plain_photos(wide.parent)

@@ -13,7 +13,7 @@ from typing import Callable
 
 from ..errors import ScanFormatError
 from ..scan import Scan
-from .plausibility import check_camera_positions, drop_cut_short_frames
+from .plausibility import check_camera_positions, check_scan_limits, drop_cut_short_frames
 
 
 @dataclass(frozen=True)
@@ -60,6 +60,7 @@ def load_scan(path: str | Path, options: ImportOptions | None = None) -> Scan:
     options = options or ImportOptions()
     module, _ = _detected(path)
     scan = module.read(path, options)
+    check_scan_limits(scan)
     check_camera_positions(scan)
     scan.warnings.extend(drop_cut_short_frames(scan))
     return scan

@@ -12,6 +12,7 @@ from pathlib import Path
 from ..errors import ScanFormatError
 from .exif import ExifCamera, read_exif_camera
 from .images import IMAGE_SUFFIXES, image_size
+from .plausibility import check_image_side
 
 
 @dataclass(frozen=True)
@@ -55,6 +56,7 @@ def read_plain_photos(folder: Path) -> list[PlainPhoto]:
     for path in image_files(folder):
         exif = read_exif_camera(path)
         width, height = image_size(path)
+        check_image_side(path, width, height)
         if exif.swaps_axes:
             width, height = height, width
         photos.append(PlainPhoto(path.stem, path, width, height, exif))

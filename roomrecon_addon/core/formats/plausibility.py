@@ -37,6 +37,31 @@ def cut_short(path: Path) -> bool:
     return False
 
 
+#: Limits no room scan reaches: frames (a 10-minute walk at 30 fps is 18000), and an image's
+#: side in pixels (a 100 Mpx camera is 11648 px wide; one 16384 px square RGB image is 0.8 GB).
+MAX_FRAMES = 20000
+MAX_IMAGE_SIDE_PX = 16384
+
+
+def check_scan_limits(scan) -> None:
+    """ScanFormatError for a scan beyond the limits no room scan reaches (frames, image
+    sides), before any work is spent on it."""
+    if len(scan.frames) > MAX_FRAMES:
+        raise ScanFormatError(scan.root, f"holds {len(scan.frames)} frames; a room scan has at "
+                                         f"most {MAX_FRAMES}")
+    for frame in scan.frames:
+        check_image_side(frame.image_path, *frame.image_size)
+        if frame.depth is not None:
+            check_image_side(frame.depth.path, frame.depth.width, frame.depth.height)
+
+
+def check_image_side(path: Path, width: int, height: int) -> None:
+    """ScanFormatError when an image is larger than MAX_IMAGE_SIDE_PX on a side, or empty."""
+    if not (0 < width <= MAX_IMAGE_SIDE_PX and 0 < height <= MAX_IMAGE_SIDE_PX):
+        raise ScanFormatError(path, f"image is {width}x{height} pixels; RoomRecon takes images "
+                                    f"of 1 to {MAX_IMAGE_SIDE_PX} pixels a side")
+
+
 def check_camera_positions(scan) -> None:
     """ScanFormatError when a camera lies farther from the scan's median camera than any room
     reaches (a pose in other units, or damaged)."""
