@@ -14,6 +14,7 @@ from conftest import realdata_path
 from roomrecon_addon.core.errors import RoomReconError, ScanFormatError
 from roomrecon_addon.core.formats import load_scan
 from roomrecon_addon.core.formats.layout_assembly import WallSegment, assemble_layout
+from roomrecon_addon.core.formats.layout_file import read_layout_file
 
 
 def test_a_roomplan_file_of_4000_walls_is_refused_before_any_work(tmp_path):
@@ -69,3 +70,16 @@ def test_a_roomplan_file_in_millimetres_is_refused_as_wrong_units(tmp_path):
     path.write_text(json.dumps(room))
     with pytest.raises(ScanFormatError, match="a room lies within 500 m \\(wrong units\\?\\)"):
         load_scan(path)
+
+
+@pytest.mark.parametrize("corners, message", [
+    ([[np.cos(a) * 5, np.sin(a) * 5] for a in np.linspace(0, 6.28, 100000, endpoint=False)],
+     "holds 100000 corners; a room has at most 500 walls"),
+    ([[0, 0], [1e7, 0], [1e7, 1e7]], "a wall reaches 1e\\+07 m from the origin"),
+])
+def test_a_layout_json_no_room_has_is_refused(tmp_path, corners, message):
+    path = tmp_path / "layout.json"
+    path.write_text(json.dumps({"format": "roomrecon-layout", "version": 1, "floor_height": 0.0,
+                                "ceiling_height": 2.5, "closed": True, "corners": corners}))
+    with pytest.raises(ScanFormatError, match=message):
+        read_layout_file(path)

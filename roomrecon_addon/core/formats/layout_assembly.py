@@ -98,7 +98,12 @@ def check_room_limits(segments: list[WallSegment], source: str | Path) -> None:
     if len(segments) > MAX_WALLS:
         raise LayoutError(source, f"holds {len(segments)} walls; a room has at most "
                                   f"{MAX_WALLS} (is it one room?)")
-    reach = max(float(np.abs(np.concatenate([s.start, s.end])).max()) for s in segments)
+    check_room_extent(np.array([p for s in segments for p in (s.start, s.end)]), source)
+
+
+def check_room_extent(points: np.ndarray, source: str | Path) -> None:
+    """LayoutError when a wall's end (x, y) lies farther from the origin than any room's."""
+    reach = float(np.abs(points).max()) if len(points) else 0.0
     if not np.isfinite(reach) or reach > MAX_EXTENT_M:
         raise LayoutError(source, f"a wall reaches {reach:g} m from the origin; a room lies "
                                   f"within {MAX_EXTENT_M:g} m (wrong units?)")

@@ -17,6 +17,7 @@ import numpy as np
 from ..errors import LayoutError, ScanFormatError
 from ..layout import OPENING_KINDS, Layout, Opening, layout_from_corners, signed_area
 from .jsondoc import load_json, malformed_as_format_error, require
+from .layout_assembly import MAX_WALLS, check_room_extent
 from .jsondoc import write_json
 
 LAYOUT_FILE = "layout.json"
@@ -36,7 +37,11 @@ def layout_from_document(document, path: Path) -> Layout:
         floor = float(require(document, "floor_height", path, float))
         ceiling = float(require(document, "ceiling_height", path, float))
         corners = require(document, "corners", path, list)
+        if len(corners) > MAX_WALLS + 1:
+            raise LayoutError(path, f"holds {len(corners)} corners; a room has at most "
+                                    f"{MAX_WALLS} walls (is it one room?)")
         layout = layout_from_corners(corners, floor, ceiling, source=path, closed=closed)
+        check_room_extent(np.array([wall.start for wall in layout.walls]), path)
         reversed_loop = closed and signed_area(np.asarray(corners, dtype=float)) > 0
         for entry in document.get("openings", []):
             _add_opening(layout, entry, path, reversed_loop, len(corners))
