@@ -34,7 +34,7 @@ def read_depth(source) -> np.ndarray:
     elif source.encoding == "npy":
         try:
             depth = np.load(path, allow_pickle=False).astype(np.float32) * np.float32(source.scale)
-        except ValueError as exc:
+        except Exception as exc:  # noqa: BLE001 - np.load's header parsing raises any kind
             raise ScanFormatError(path, f"depth is not a readable .npy array ({exc})") from None
     else:
         raise ScanFormatError(path, f"unknown depth encoding {source.encoding!r}")

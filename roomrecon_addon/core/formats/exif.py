@@ -59,7 +59,7 @@ def read_exif_camera(path: Path) -> ExifCamera:
         with open(path, "rb") as handle:
             block = _app1_exif(handle)
         return _parse(block) if block else ExifCamera()
-    except (OSError, struct.error, ValueError, IndexError):
+    except (OSError, struct.error, ValueError, IndexError, KeyError, OverflowError):
         return ExifCamera()
 
 
