@@ -335,11 +335,24 @@ def test_interrupted_scans_write_the_summary_of_what_finished(tmp_path, small_sa
     assert not (out / small_sample_scan.name).exists()
 
 
-@pytest.mark.parametrize("content", [b"", b"PK\x03\x04 not a zip", "cut"])
+def _usdz_of_a_damaged_layer() -> bytes:
+    """A whole USDZ archive whose one layer is not valid USD."""
+    import io
+    import zipfile
+
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_STORED) as archive:
+        archive.writestr("Room.usda", "#usda 1.0\n(((garbage\n")
+    return buffer.getvalue()
+
+
+@pytest.mark.parametrize("content", [b"", b"PK\x03\x04 not a zip", "cut", "damaged layer"])
 def test_a_corrupt_usdz_exits_2_with_one_line_naming_it(tmp_path, content):
     room = realdata_path("roomplan", "libroom", "Room.usdz")
     if content == "cut":
         content = room.read_bytes()[:3000]
+    if content == "damaged layer":
+        content = _usdz_of_a_damaged_layer()
     usdz = tmp_path / "scan" / "Room.usdz"
     usdz.parent.mkdir()
     usdz.write_bytes(content)
