@@ -2,7 +2,8 @@
 
     python batch/run.py --scan DIR --out DIR [--method M] [--recaptured DIR] [--layout FILE]
                         [--config settings.json] [--save-blend]
-    python batch/run.py --scans DIR DIR ... --out DIR [--jobs N] [same options]
+    python batch/run.py --scans DIR DIR ... --out DIR [--jobs N | --cluster tcp://HOST:8786]
+                        [same options]
     blender -b -P batch/run.py -- --scan DIR --out DIR
 
 Writes OUT/report.json (and refined_transforms.json: the texture photos' refined poses, in
@@ -20,6 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # Blender's -P does not add it
 from cli_common import empty_scene, script_arguments  # noqa: E402  (repository on sys.path)
+from scan_workers import INTERRUPTED  # noqa: E402
 from roomrecon_addon.core.settings import TEXTURING_METHODS  # noqa: E402
 
 
@@ -36,6 +38,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                        help="several scans, each in its own worker process; results go to "
                             "OUT/<scan name>/")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes for --scans")
+    parser.add_argument("--cluster", metavar="ADDRESS",
+                        help="run --scans on a Dask distributed cluster, one task per scan: "
+                             "its scheduler's address, e.g. tcp://10.0.0.5:8786")
     parser.add_argument("--save-blend", action="store_true",
                         help="also keep the Blender scene as OUT/room.blend")
     parser.add_argument("--out", required=True, type=Path, help="output folder")
@@ -52,7 +57,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         help="end the run after this step, e.g. capture_plan to take photos "
                              "along the plan before texturing (default: run every step)")
     parser.add_argument("--debug", action="store_true", help="print tracebacks of failures")
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    if args.cluster and not args.scans:
+        parser.error("--cluster runs the scans of --scans")
+    return args
 
 
 def write_json_atomically(path: Path, document: dict) -> None:
@@ -191,7 +199,7 @@ def worker_command(argv: list[str], scan: Path, out: Path) -> list[str]:
     for argument in script_arguments(argv):
         if skip and not argument.startswith("--"):
             continue
-        skip = argument.split("=", 1)[0] in ("--scans", "--out", "--jobs")
+        skip = argument.split("=", 1)[0] in ("--scans", "--out", "--jobs", "--cluster")
         if not skip:
             own.append(argument)
     bpy = sys.modules.get("bpy")  # preloaded when Blender runs this script, never imported here
@@ -201,75 +209,41 @@ def worker_command(argv: list[str], scan: Path, out: Path) -> list[str]:
 
 
 def run_many(args: argparse.Namespace, argv: list[str]) -> int:
-    """Process every scan of --scans in parallel worker processes; a line per finished scan,
-    OUT/summary.json (also when interrupted: the scans that finished, the others marked
-    interrupted), and a non-zero exit code when any scan failed."""
-    from concurrent.futures import ThreadPoolExecutor, as_completed
+    """Process every scan of --scans in its own process, on this machine or on a Dask
+    cluster; a line per finished scan, OUT/summary.json (also when interrupted: the scans
+    that finished, the others marked interrupted), and a non-zero exit code when any scan
+    failed."""
+    from contextlib import closing
+
+    from scan_workers import scan_workers
 
     names = [scan.resolve().name for scan in args.scans]
     if len(set(names)) != len(names):
         print("error: --scans needs scans with distinct folder names", file=sys.stderr)
         return 2
-    workers = WorkerProcesses()
+    try:
+        workers = scan_workers(args.cluster, args.jobs)
+    except OSError as error:
+        print(f"error: --cluster {args.cluster}: cannot reach the scheduler ({one_line(error)})",
+              file=sys.stderr)
+        return 2
+    commands = [worker_command(argv, scan, args.out / name)
+                for scan, name in zip(args.scans, names)]
     results: dict[int, dict] = {}
-    with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-        futures = {pool.submit(workers.run, worker_command(argv, scan, args.out / name)): index
-                   for index, (scan, name) in enumerate(zip(args.scans, names))}
-        try:
-            for future in as_completed(futures):
-                index = futures[future]
+    try:
+        with closing(workers.completed(commands)) as completed:
+            for index, exit_code, stderr in completed:
                 results[index] = scan_result(args.scans[index], args.out / names[index],
-                                             *future.result())
+                                             exit_code, stderr)
                 print(f"{names[index]}: " + (f"FAILED: {results[index]['error']}"
-                                             if results[index]["exit_code"] else "done"),
-                      flush=True)
-        except KeyboardInterrupt:
-            pool.shutdown(wait=False, cancel_futures=True)
-            workers.stop()
-            write_summary(args, names, results)
-            raise
+                                             if exit_code else "done"), flush=True)
+    except KeyboardInterrupt:
+        write_summary(args, names, results)
+        raise
     failed = write_summary(args, names, results)
     print(f"{len(results) - len(failed)} of {len(results)} scans done; "
           f"summary: {args.out / 'summary.json'}", flush=True)
     return max((r["exit_code"] for r in failed), default=0)
-
-
-class WorkerProcesses:
-    """The worker processes of a --scans batch, so that an interrupted batch stops them all
-    (SIGTERM reaches only this process; Ctrl-C reaches them too, and they end as it asks)."""
-
-    def __init__(self) -> None:
-        self.running: set = set()
-        self.stopping = False
-
-    def run(self, command: list[str]) -> tuple[int, str]:
-        """Run one worker to its end: its exit code and its stderr."""
-        import subprocess
-
-        if self.stopping:
-            return INTERRUPTED, "interrupted"
-        process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                   text=True)
-        self.running.add(process)
-        if self.stopping:  # stop() ran between the check above and the start
-            process.terminate()
-        try:
-            _, stderr = process.communicate()
-        finally:
-            self.running.discard(process)
-        if process.returncode < 0:  # ended by a signal: the shell's 128 + N, and say which
-            signal_name = signal.Signals(-process.returncode).name
-            return 128 - process.returncode, f"{stderr}\nthe worker was ended by {signal_name}"
-        return process.returncode, stderr
-
-    def stop(self) -> None:
-        """Ask every running worker to end (it exits 130 and leaves its OUT unchanged), and
-        wait for them."""
-        self.stopping = True
-        for process in list(self.running):
-            process.terminate()
-        for process in list(self.running):
-            process.wait()
 
 
 def scan_result(scan: Path, out: Path, exit_code: int, stderr: str) -> dict:
@@ -291,18 +265,24 @@ def write_summary(args: argparse.Namespace, names: list[str], results: dict[int,
     return [line for line in lines if line["exit_code"]]
 
 
-#: The exit code of a run that Ctrl-C or SIGTERM stopped (128 + SIGINT, as shells report).
-INTERRUPTED = 130
+class _Interruption:
+    """Whether Ctrl-C or SIGTERM has arrived. The signal raises KeyboardInterrupt where the
+    program happens to be, and a library may wrap it (an operator's exception becomes
+    RuntimeError in bpy): the run then still ends as interrupted."""
 
+    received = False
 
-def _terminated(signal_number, frame) -> None:
-    raise KeyboardInterrupt
+    @classmethod
+    def handle(cls, signal_number, frame) -> None:
+        cls.received = True
+        raise KeyboardInterrupt
 
 
 def main(argv: list[str]) -> int:
     """Entry point; returns the process exit code."""
     args = parse_args(argv)
-    signal.signal(signal.SIGTERM, _terminated)
+    signal.signal(signal.SIGINT, _Interruption.handle)
+    signal.signal(signal.SIGTERM, _Interruption.handle)
     try:
         return run_many(args, argv) if args.scans else run_one(args)
     except KeyboardInterrupt:
@@ -322,14 +302,14 @@ def run_one(args: argparse.Namespace) -> int:
             report = relocated(run(args, staging), staging, args.out)
             write_json_atomically(staging / "report.json", report)
             publish(staging, args.out)
-    except (RoomReconError, ValueError, OSError) as error:
-        if args.debug:
-            traceback.print_exc()
-        print(f"error: {one_line(error)}", file=sys.stderr, flush=True)
-        return 2
     except Exception as error:  # noqa: BLE001 - batch must end with one line and a code
+        if _Interruption.received:
+            raise KeyboardInterrupt from error
         if args.debug:
             traceback.print_exc()
+        if isinstance(error, (RoomReconError, ValueError, OSError)):
+            print(f"error: {one_line(error)}", file=sys.stderr, flush=True)
+            return 2
         print(f"error: unexpected {type(error).__name__}: {one_line(error)}", file=sys.stderr,
               flush=True)
         return 1
