@@ -3,6 +3,8 @@
 `roomrecon_post_texturing` (ImageMode and SampleMode, whose parameters re-tile a plane live)."""
 
 import dataclasses
+from pathlib import Path
+from typing import Callable
 
 import bpy
 
@@ -12,15 +14,14 @@ from .blender.step_status import mark_settings_changed
 from .core.errors import RoomReconError
 from .core.pipeline.steps import STATES, STEPS
 from .core.post_texturing.sample_mode import SampleSettings
-from .core.settings import (AcquisitionSettings, ImportSettings, MeshSettings,
+from .core.settings import (FILE_FORMAT_EXTENSIONS, INPAINT_METHOD_CHOICES,
+                            AcquisitionSettings, ExportSettings, ImportSettings, MeshSettings,
                             Plane2ImageSettings, TexturingSettings)
 
 
-def enum_items(choices) -> list[tuple[str, str, str]]:
-    """Blender enum items of a setting's choices: ids, or ids with (label, description)."""
-    if isinstance(choices, dict):
-        return [(name, label, description) for name, (label, description) in choices.items()]
-    return [(choice, choice, "") for choice in choices]
+def enum_items(choices: dict[str, tuple[str, str]]) -> list[tuple[str, str, str]]:
+    """Blender enum items of a setting's choices: (id, label, description) each."""
+    return [(name, label, description) for name, (label, description) in choices.items()]
 
 
 #: How a settings unit shows in the N-panel: the property's unit or subtype, and a suffix of
@@ -39,11 +40,12 @@ def property_label(name: str) -> str:
 
 
 def _blender_property(field: dataclasses.Field, update):
-    """A bpy property mirroring one settings field: its type, default, help, unit and the
-    limits batch mode enforces too."""
+    """A bpy property mirroring one settings field: its type, default, label, help, unit and
+    the limits batch mode enforces too."""
     unit = field.metadata.get("unit", "")
     options, suffix = _UNIT_DISPLAY[unit]
-    common = {"name": property_label(field.name) + suffix, "default": field.default,
+    label = field.metadata.get("label") or property_label(field.name)
+    common = {"name": label + suffix, "default": field.default,
               "description": field.metadata.get("help", ""), "update": update}
     if field.metadata.get("choices"):
         return bpy.props.EnumProperty(items=enum_items(field.metadata["choices"]), **common)
@@ -59,13 +61,24 @@ def _blender_property(field: dataclasses.Field, update):
     return bpy.props.FloatProperty(precision=3, **common, **options)
 
 
-def settings_group(settings_type: type, name: str, step: str) -> type:
+def settings_group(settings_type: type, name: str, step: str,
+                   also: dict[str, Callable] | None = None) -> type:
     """A PropertyGroup with one property per field of a core settings dataclass; changing
-    one makes `step` and the later steps stale."""
+    one makes `step` and the later steps stale, and runs its callback in `also`, if any."""
     fields = dataclasses.fields(settings_type)
 
     def changed(self, context) -> None:
         mark_settings_changed(context.scene, step)
+
+    def update(f: dataclasses.Field):
+        extra = (also or {}).get(f.name)
+        if extra is None:
+            return changed
+
+        def both(self, context) -> None:
+            changed(self, context)
+            extra(self, context)
+        return both
 
     def to_settings(self):
         return settings_type(**{f.name: getattr(self, f.name) for f in fields})
@@ -75,7 +88,7 @@ def settings_group(settings_type: type, name: str, step: str) -> type:
             setattr(self, f.name, getattr(settings, f.name))
 
     return type(name, (bpy.types.PropertyGroup,), {
-        "__annotations__": {f.name: _blender_property(f, changed) for f in fields},
+        "__annotations__": {f.name: _blender_property(f, update(f)) for f in fields},
         "__doc__": settings_type.__doc__, "to_settings": to_settings,
         "from_settings": from_settings})
 
@@ -87,7 +100,38 @@ RoomReconTexturingSettings = settings_group(TexturingSettings, "RoomReconTexturi
                                             "texturing")
 RoomReconPlane2ImageSettings = settings_group(Plane2ImageSettings,
                                               "RoomReconPlane2ImageSettings", "plane2image")
-_STATE_ITEMS = [(state, state.title(), "") for state in STATES]
+
+
+def with_format_extension(path: str, file_format: str) -> str:
+    """`path` with the extension of the export format (.glb or .gltf)."""
+    return str(Path(path).with_suffix(FILE_FORMAT_EXTENSIONS[file_format]))
+
+
+def export_file_path(scene: bpy.types.Scene) -> Path:
+    """Where Run All and Export Room write the room: the Export To path, or when it is empty
+    <scan>_roomrecon/room.glb (.gltf) beside the scan, never inside it."""
+    props = scene.roomrecon
+    if props.export_path:
+        return Path(bpy.path.abspath(props.export_path))
+    scan = Path(bpy.path.abspath(props.scan_path))
+    folder = scan if scan.is_dir() else scan.parent
+    return Path(with_format_extension(str(folder.parent / f"{folder.name}_roomrecon" / "room"),
+                                      props.export.file_format))
+
+
+def _export_format_changed(self, context) -> None:
+    """A new export format rewrites the Export To path's extension."""
+    props = self.id_data.roomrecon
+    if props.export_path:
+        props.export_path = with_format_extension(props.export_path, self.file_format)
+
+
+RoomReconExportSettings = settings_group(ExportSettings, "RoomReconExportSettings", "export",
+                                         {"file_format": _export_format_changed})
+_STATE_DESCRIPTIONS = {"NONE": "The step has not run yet", "DONE": "The step ran and is up to "
+                       "date", "STALE": "The step ran, but an earlier step or one of its "
+                       "settings changed since", "FAILED": "The step failed on its last run"}
+_STATE_ITEMS = [(state, state.title(), _STATE_DESCRIPTIONS[state]) for state in STATES]
 RoomReconStepStates = type("RoomReconStepStates", (bpy.types.PropertyGroup,), {
     "__doc__": "Each pipeline step's state: not run, done, stale or failed.",
     "__annotations__": {
@@ -143,10 +187,15 @@ class RoomReconSceneProperties(ImportSettingsProperties, bpy.types.PropertyGroup
     wall_count: bpy.props.IntProperty(name="Walls", description="Walls of the room's layout")
     closed: bpy.props.BoolProperty(name="Closed",
                                    description="Whether the walls close into a loop")
+    scan_has_mesh: bpy.props.BoolProperty(
+        name="Scan Has a Mesh", description="Whether the imported scan brings its own mesh "
+                                            "(then Process Mesh fuses no depth maps)")
     floor_height: bpy.props.FloatProperty(name="Floor", unit="LENGTH",
-                                          description="Height of the layout's floor")
+                                          description="Height of the layout's floor, as "
+                                                      "imported (shown, not set)")
     ceiling_height: bpy.props.FloatProperty(name="Ceiling", unit="LENGTH",
-                                            description="Height of the layout's ceiling")
+                                            description="Height of the layout's ceiling, as "
+                                                        "imported (shown, not set)")
     import_status: bpy.props.StringProperty(name="Status",
                                             description="What Import found in the scan")
     mesh: bpy.props.PointerProperty(type=RoomReconMeshSettings)
@@ -171,20 +220,17 @@ class RoomReconSceneProperties(ImportSettingsProperties, bpy.types.PropertyGroup
     steps: bpy.props.PointerProperty(type=RoomReconStepStates)
     export_status: bpy.props.StringProperty(name="Export Status",
                                             description="What Export wrote")
+    export: bpy.props.PointerProperty(type=RoomReconExportSettings)
     export_path: bpy.props.StringProperty(
         name="Export To", subtype="FILE_PATH",
-        description="The .glb Run All exports to; empty: <scan>_roomrecon/room.glb beside the "
-                    "scan")
+        description="The file Run All and Export Room write (its extension follows the "
+                    "format); empty: <scan>_roomrecon/room.glb beside the scan")
     texturing_status: bpy.props.StringProperty(name="Texturing Status",
                                                description="What Texture did")
 
 
-INPAINT_METHODS = [("exemplar", "Exemplar", "Copy the plane's own photographed pixels along "
-                    "the translations its material repeats under: tiles, planks and bricks "
-                    "continue across the hole"),
-                   ("telea", "Telea", "OpenCV fast marching (Telea 2004)"),
-                   ("ns", "Navier-Stokes", "OpenCV Navier-Stokes (Bertalmio 2001)"),
-                   ("onnx", "ONNX Model", "The LaMa-style model set in the add-on preferences")]
+#: The inpainting methods of the post-texturing operators (batch's "none" is not one).
+INPAINT_METHODS = [item for item in enum_items(INPAINT_METHOD_CHOICES) if item[0] != "none"]
 
 SAMPLE_SOURCES = [("FILE", "File", "An image file"),
                   ("PLANE", "Plane Rectangle", "A rectangle cut out of a plane image")]
@@ -205,12 +251,12 @@ class SampleParameters:
                                       description="Spacing between consecutive samples")
     angle_deg: bpy.props.FloatProperty(name="Angle", default=SampleSettings.angle_deg,
                                        description="Counter-clockwise turn of the samples "
-                                                   "from MBB_align, about the plane normal "
-                                                   "(degrees)")
-    gap_colour: bpy.props.FloatVectorProperty(name="Gap Colour", subtype="COLOR", size=3,
+                                                   "from the room's main axis, about the "
+                                                   "plane normal (degrees)")
+    gap_colour: bpy.props.FloatVectorProperty(name="Gap Color", subtype="COLOR", size=3,
                                               min=0.0, max=1.0,
                                               default=SampleSettings.gap_colour,
-                                              description="Colour between the samples")
+                                              description="Color between the samples")
     cut_left_m: bpy.props.FloatProperty(name="Left", default=0.0, min=0.0, unit="LENGTH",
                                         description="Rectangle's left edge, from the image's")
     cut_top_m: bpy.props.FloatProperty(name="Top", default=0.0, min=0.0, unit="LENGTH",
@@ -265,7 +311,9 @@ _annotations.update({
     "sample_path": bpy.props.StringProperty(name="Sample File", subtype="FILE_PATH",
                                             description="The image SampleMode tiles"),
     "sample_plane": bpy.props.PointerProperty(type=bpy.types.Image, name="Sample Plane",
-                                              poll=_plane_poll),
+                                              poll=_plane_poll,
+                                              description="The plane image to cut the sample "
+                                                          "from"),
     "live_preview": bpy.props.BoolProperty(
         name="Live Preview", default=True,
         description="Re-tile the plane (at preview resolution) whenever a parameter changes; "
@@ -279,7 +327,7 @@ RoomReconSampleModeSettings = type("RoomReconSampleModeSettings",
 
 
 classes = (RoomReconMeshSettings, RoomReconCaptureSettings, RoomReconTexturingSettings,
-           RoomReconPlane2ImageSettings, RoomReconStepStates, RoomReconSceneProperties,
+           RoomReconPlane2ImageSettings, RoomReconExportSettings, RoomReconStepStates, RoomReconSceneProperties,
            RoomReconSampleModeSettings)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
 

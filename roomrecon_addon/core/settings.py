@@ -20,17 +20,32 @@ UNITS = ("m", "deg", "share", "px", "")
 
 
 def setting(default, help_text: str, choices: tuple[str, ...] | dict[str, tuple[str, str]] = (),
-            limits: tuple[float, float] | None = None, unit: str = ""):
+            limits: tuple[float, float] | None = None, unit: str = "", label: str = ""):
     """A settings field with the one-line help that the UI shows as its tooltip; for text
-    fields the values it may take (a menu in the UI); for numbers the range batch mode
-    accepts and the N-panel allows (inclusive), and its unit."""
+    fields the values it may take (a menu in the UI: ids, or ids with a label and a
+    description each); for numbers the range batch mode accepts and the N-panel allows
+    (inclusive), and its unit; and the N-panel's label where the field's name reads poorly."""
     return field(default=default, metadata={"help": help_text, "choices": choices,
-                                            "limits": limits, "unit": unit})
+                                            "limits": limits, "unit": unit, "label": label})
 
 
-#: The texturing methods of the paper's tables; `ours-*` texture from C_recaptured.
-TEXTURING_METHODS = ("colormapopt", "planeopt", "mvstex", "seamlesstex", "ours-mvstex",
-                     "ours-seamlesstex")
+#: The texturing methods of the paper's tables (ids kept), each with its N-panel label and
+#: what it does; `ours-*` texture from the photos taken along the capture plan.
+TEXTURING_METHOD_CHOICES = {
+    "colormapopt": ("Color Map Optimization", "Zhou and Koltun's color map optimization "
+                                              "(Open3D) on the sharpest scan frames"),
+    "planeopt": ("Plane Optimization", "Texel colors on the layout planes and the frames' "
+                                       "poses optimized in turn, from the sharpest scan frames"),
+    "mvstex": ("MVS-Texturing", "One scan frame per face (MVS-Texturing's view selection), "
+                                "from the sharpest scan frames"),
+    "seamlesstex": ("Seamless Texturing", "MVS-Texturing plus a shift and color correction "
+                                          "per chart, from the sharpest scan frames"),
+    "ours-mvstex": ("Recaptured, MVS-Texturing", "The paper's method: MVS-Texturing from the "
+                                                 "photos taken along the capture plan"),
+    "ours-seamlesstex": ("Recaptured, Seamless", "Seamless Texturing from the photos taken "
+                                                 "along the capture plan"),
+}
+TEXTURING_METHODS = tuple(TEXTURING_METHOD_CHOICES)
 
 
 @dataclass
@@ -52,32 +67,35 @@ class MeshSettings:
                                            "and ceiling even when the scan has one (a scan "
                                            "without a layout always gets an estimated one)")
     fit_layout: bool = setting(True, "Move each layout plane onto the scanned surface near "
-                                     "it before filtering (a layout is never exact)")
+                                     "it before filtering (a layout is never exact)",
+                               label="Fit Layout to Scan")
     fit_max_offset: float = setting(0.5, "Layout fitting: how far a plane may move (m)",
-                                    limits=(0.0, 3.0), unit="m")
+                                    limits=(0.0, 3.0), unit="m", label="Max Plane Move")
     fit_max_turn_deg: float = setting(10.0, "Layout fitting: how far a wall may turn about "
                                             "the vertical (degrees)",
-                                      limits=(0.0, 45.0), unit="deg")
+                                      limits=(0.0, 45.0), unit="deg", label="Max Wall Turn")
     voxel_size: float = setting(0.02, "TSDF voxel size (m)", limits=(0.002, 0.2), unit="m")
     truncation_voxels: float = setting(4.0, "TSDF truncation distance, in voxels",
-                                       limits=(1.0, 20.0))
+                                       limits=(1.0, 20.0), label="Truncation in Voxels")
     depth_max: float = setting(4.0, "Depth beyond this is not fused (m)",
-                               limits=(0.3, 20.0), unit="m")
+                               limits=(0.3, 20.0), unit="m", label="Max Depth")
     simplify_ratio: float = setting(0.5, "QEM simplification keeps this share of the faces",
-                                    limits=(0.01, 1.0), unit="share")
+                                    limits=(0.01, 1.0), unit="share", label="Faces Kept")
     filter_distance: float = setting(0.05, "Faces this close to a layout plane are removed (m)",
-                                     limits=(0.0, 1.0), unit="m")
+                                     limits=(0.0, 1.0), unit="m", label="Remove Within")
     normal_band: float = setting(0.10, "Faces up to this far from a plane are removed when "
                                        "their normal is aligned with it (m)",
-                                 limits=(0.0, 1.0), unit="m")
+                                 limits=(0.0, 1.0), unit="m", label="Remove Aligned Within")
     normal_angle_deg: float = setting(10.0, "Aligned: the face normal within this angle of "
-                                            "the plane's (degrees)", limits=(0.0, 90.0), unit="deg")
+                                            "the plane's (degrees)", limits=(0.0, 90.0),
+                                      unit="deg", label="Alignment Angle")
     loop_filter: bool = setting(True, "Remove faces outside the wall loop (or hull) and "
-                                      "outside the floor-to-ceiling range")
-    wall_points_per_metre: float = setting(5.0, "Remeshing grid density on walls (per metre)",
-                                           limits=(0.5, 100.0))
+                                      "outside the floor-to-ceiling range",
+                                label="Remove Outside the Room")
+    wall_points_per_metre: float = setting(5.0, "Remeshing grid density on walls (per meter)",
+                                           limits=(0.5, 100.0), label="Wall Points per Meter")
     floor_grid: int = setting(15, "Floor and ceiling grid points per side of the bounding box",
-                              limits=(2, 200))
+                              limits=(2, 200), label="Floor Grid Points")
     separate_objects: bool = setting(False, "Also make one object per semantic group")
 
     def processing(self):
@@ -102,31 +120,37 @@ class MeshSettings:
 class AcquisitionSettings:
     """Texture image acquisition: C_sampled, the capture plan and C_recaptured (section 3.5)."""
 
-    sample_window: int = setting(4, "C_sampled keeps the sharpest frame of this many",
-                                 limits=(1, 100))
+    sample_window: int = setting(4, "Of each run of this many scan frames, the sharpest is "
+                                    "kept for texturing", limits=(1, 100),
+                                 label="Sharpest of Every")
     sample_min_translation_m: float = setting(0.3, "...and any other that moved this far (m)",
-                                              limits=(0.0, 10.0), unit="m")
+                                              limits=(0.0, 10.0), unit="m",
+                                              label="Also Keep When Moved")
     sample_min_rotation_deg: float = setting(20.0, "...or turned this much (degrees)",
-                                             limits=(0.0, 180.0), unit="deg")
+                                             limits=(0.0, 180.0), unit="deg",
+                                             label="Also Keep When Turned")
     margin: float = setting(0.1, "Extra distance so that a photo covers its sub-plane with room",
                             limits=(0.0, 2.0), unit="m")
     max_distance: float = setting(5.0, "Farthest allowed camera distance to a sub-plane (m)",
-                                  limits=(0.3, 50.0), unit="m")
+                                  limits=(0.3, 50.0), unit="m", label="Max Camera Distance")
     min_subplane_m: float = setting(0.3, "Sub-planes are not split below this size (m)",
-                                    limits=(0.05, 20.0), unit="m")
+                                    limits=(0.05, 20.0), unit="m", label="Smallest Sub-Plane")
     wall_clearance_m: float = setting(0.2, "A camera position keeps this far from the walls (m)",
                                       limits=(0.0, 5.0), unit="m")
     eye_height_m: float = setting(1.5, "Standing camera height above the floor (m)",
-                                  limits=(0.2, 5.0), unit="m")
+                                  limits=(0.2, 5.0), unit="m", label="Camera Height")
     full_floor_ceiling: bool = setting(False, "Cover floor and ceiling fully, not by one "
-                                              "sample photo each")
+                                              "sample photo each",
+                                       label="Cover Floor and Ceiling Fully")
     max_blocked: float = setting(0.1, "Share of blocked sight lines that makes a position "
-                                      "infeasible", limits=(0.0, 1.0), unit="share")
+                                      "infeasible", limits=(0.0, 1.0), unit="share",
+                                 label="Max Blocked Share")
     cover_share: float = setting(0.5, "A photo covers a sub-plane when it sees this share of "
                                       "it (coverage report only: every photo textures)",
-                                 limits=(0.01, 1.0), unit="share")
+                                 limits=(0.01, 1.0), unit="share", label="Coverage Share")
     cover_angle_deg: float = setting(60.0, "...looking within this angle of the planned view "
-                                           "(degrees)", limits=(1.0, 90.0), unit="deg")
+                                           "(degrees)", limits=(1.0, 90.0), unit="deg",
+                                     label="Coverage Angle")
 
     def plan(self):
         """The core PlanSettings."""
@@ -154,43 +178,59 @@ class AcquisitionSettings:
 class TexturingSettings:
     """Texturing (section 3.6): the method, view selection, seam leveling and pose refinement."""
 
-    method: str = setting("ours-mvstex", "colormapopt, planeopt, mvstex or seamlesstex "
-                                         "texture from C_sampled; ours-* from C_recaptured",
-                          TEXTURING_METHODS)
-    data_term: str = setting("gmi", "View quality: gradient magnitude integral, or area",
-                             ("gmi", "area"))
+    method: str = setting("ours-mvstex", "Texture from the sharpest scan frames, or "
+                                         "(Recaptured) from the photos taken along the "
+                                         "capture plan", TEXTURING_METHOD_CHOICES)
+    data_term: str = setting("gmi", "How a view's quality for a face is judged", {
+        "gmi": ("Gradient Magnitude", "The sharpness the face shows in the view: the "
+                                      "integral of the gradient magnitude over it"),
+        "area": ("Projected Area", "How large the face shows in the view")},
+                             label="View Quality")
     max_angle_deg: float = setting(45.0, "A view textures faces it sees within this angle "
                                          "of their normal (degrees)",
-                                   limits=(1.0, 89.0), unit="deg")
+                                   limits=(1.0, 89.0), unit="deg", label="Max View Angle")
     smoothness: float = setting(0.3, "Potts weight on a change of view between neighbours",
                                 limits=(0.0, 100.0))
-    outlier_removal: bool = setting(False, "Drop views whose colour of a face disagrees "
-                                           "with the others")
-    fill_from_scan: bool = setting(True, "ours-*: faces no photo sees are textured from the "
-                                         "sharp scan frames that see them")
+    outlier_removal: bool = setting(False, "Drop views whose color of a face disagrees "
+                                           "with the others", label="Remove Outlier Views")
+    fill_from_scan: bool = setting(True, "Recaptured methods: faces no photo sees are "
+                                         "textured from the sharp scan frames that see them",
+                                   label="Fill Gaps From Scan")
     exposure_compensation: bool = setting(True, "Even out the photos' exposure and white "
                                                 "balance (a gain per photo and channel, from "
-                                                "where they overlap) before choosing views")
-    global_leveling: bool = setting(True, "Even out colour between patches (per-vertex "
-                                          "least squares)")
-    local_leveling: bool = setting(True, "Poisson-blend a strip along each patch border")
+                                                "where they overlap) before choosing views",
+                                          label="Even Out Exposure")
+    global_leveling: bool = setting(True, "Even out color between patches (per-vertex "
+                                          "least squares)", label="Global Seam Leveling")
+    local_leveling: bool = setting(True, "Poisson-blend a strip along each patch border",
+                                   label="Local Seam Leveling")
     seam_strip_px: int = setting(20, "Width of the Poisson-blended strip along each seam "
-                                     "(pixels)", limits=(1, 200), unit="px")
-    seam_smoothness: float = setting(0.1, "Global leveling: how smooth the colour correction "
-                                          "is inside a patch", limits=(0.0, 100.0))
+                                     "(pixels)", limits=(1, 200), unit="px",
+                                 label="Seam Blend Width")
+    seam_smoothness: float = setting(0.1, "Global leveling: how smooth the color correction "
+                                          "is inside a patch", limits=(0.0, 100.0),
+                                     label="Leveling Smoothness")
     pose_refinement: str = setting("auto", "Refine the texture photos' poses against the "
-                                           "layout: auto is on for ours-* methods",
-                                   ("auto", "on", "off"))
-    chart_search_px: int = setting(3, "seamlesstex: how far a chart may shift to line up "
-                                      "with its neighbours (pixels)", limits=(0, 50), unit="px")
-    colormap_iterations: int = setting(300, "colormapopt: optimiser iterations", limits=(1, 10000))
-    planeopt_texel_m: float = setting(0.005, "planeopt: spacing of the texels on the "
-                                             "layout planes (m)", limits=(0.001, 0.1), unit="m")
-    planeopt_iterations: int = setting(5, "planeopt: rounds of texel colours and camera "
-                                          "poses optimised in turn", limits=(1, 100))
-    colormap_edge_m: float = setting(0.03, "colormapopt: layout faces are subdivided to "
-                                           "about this edge length (m)",
-                                     limits=(0.005, 1.0), unit="m")
+                                           "layout before texturing", {
+        "auto": ("Auto", "On for the Recaptured methods, off for the others"),
+        "on": ("On", "Always refine the poses"),
+        "off": ("Off", "Use the poses as the scan or the photo placement gives them")},
+                                   label="Refine Photo Poses")
+    chart_search_px: int = setting(3, "Seamless Texturing: how far a chart may shift to line "
+                                      "up with its neighbors (pixels)", limits=(0, 50),
+                                   unit="px", label="Chart Shift Search")
+    colormap_iterations: int = setting(300, "Color Map Optimization: optimizer iterations",
+                                       limits=(1, 10000), label="Optimizer Iterations")
+    planeopt_texel_m: float = setting(0.005, "Plane Optimization: spacing of the texels on "
+                                             "the layout planes (m)", limits=(0.001, 0.1),
+                                      unit="m", label="Texel Spacing")
+    planeopt_iterations: int = setting(5, "Plane Optimization: rounds of texel colors and "
+                                          "camera poses optimized in turn", limits=(1, 100),
+                                       label="Optimization Rounds")
+    colormap_edge_m: float = setting(0.03, "Color Map Optimization: layout faces are "
+                                           "subdivided to about this edge length (m)",
+                                     limits=(0.005, 1.0), unit="m",
+                                     label="Subdivision Edge Length")
 
     @property
     def uses_recaptured(self) -> bool:
@@ -209,6 +249,26 @@ class TexturingSettings:
                                                 and self.uses_recaptured)
 
 
+#: How untextured pixels of a plane image can be filled, each with its label and what it does.
+INPAINT_METHOD_CHOICES = {
+    "exemplar": ("Exemplar", "Copy the plane's own photographed pixels along the translations "
+                             "its material repeats under: tiles, planks and bricks continue "
+                             "across the hole"),
+    "telea": ("Telea", "OpenCV fast marching (Telea 2004)"),
+    "ns": ("Navier-Stokes", "OpenCV Navier-Stokes (Bertalmio 2001)"),
+    "onnx": ("ONNX Model", "The LaMa-style model set in the add-on preferences"),
+    "none": ("None", "Leave untextured pixels as they are"),
+}
+
+#: The glTF files Export can write, each with its label and what it writes.
+FILE_FORMAT_CHOICES = {
+    "GLB": ("glTF Binary (.glb)", "One file with the images embedded"),
+    "GLTF_SEPARATE": ("glTF Separate (.gltf + .bin)", "JSON and binary files that reference "
+                                                      "the images in planes/"),
+}
+#: The file extension of each export format.
+FILE_FORMAT_EXTENSIONS = {"GLB": ".glb", "GLTF_SEPARATE": ".gltf"}
+
 #: The engines Plane2Image can use, each with its label and what it does.
 PLANE2IMAGE_ENGINES = {
     "WORKBENCH": ("Workbench", "Orthographic Workbench render: flat light, texture colour"),
@@ -224,29 +284,28 @@ class Plane2ImageSettings:
 
     engine: str = setting("WORKBENCH", "Orthographic Workbench render, Cycles EMIT bake or "
                                        "EEVEE render", PLANE2IMAGE_ENGINES)
-    pixels_per_metre: float = setting(500.0, "Plane image resolution (pixels per metre)",
-                                      limits=(10.0, 2000.0))
+    pixels_per_metre: float = setting(500.0, "Plane image resolution (pixels per meter)",
+                                      limits=(10.0, 2000.0), label="Pixels per Meter")
 
 
 @dataclass
 class PostTexturingSettings:
     """Post-texturing (section 3.8): inpainting and SampleMode."""
 
-    inpaint_method: str = setting("exemplar", "Fill untextured pixels: exemplar (the plane's "
-                                              "own photographed pixels, along the shifts "
-                                              "its material repeats under), OpenCV Telea "
-                                              "or NS, a LaMa-style ONNX model, or none",
-                                  ("exemplar", "telea", "ns", "onnx", "none"))
+    inpaint_method: str = setting("exemplar", "How untextured pixels are filled",
+                                  INPAINT_METHOD_CHOICES, label="Inpainting Method")
     inpaint_radius: float = setting(3.0, "OpenCV inpainting radius (pixels)",
                                     limits=(1.0, 50.0), unit="px")
-    onnx_model_path: str = setting("", "LaMa-style ONNX model for the onnx method")
+    onnx_model_path: str = setting("", "LaMa-style ONNX model for the onnx method",
+                                   label="ONNX Model")
     floor_sample: str = setting("", "Image tiled over the floor (SampleMode); empty keeps it")
     ceiling_sample: str = setting("", "Image tiled over the ceiling; empty keeps it")
     sample_width_m: float = setting(0.5, "Sample width (m)", limits=(0.01, 20.0), unit="m")
     sample_height_m: float = setting(0.5, "Sample height (m)", limits=(0.01, 20.0), unit="m")
     sample_offset_m: float = setting(0.0, "Spacing between samples (m)",
                                      limits=(0.0, 5.0), unit="m")
-    sample_angle_deg: float = setting(0.0, "Sample angle from MBB_align (degrees)",
+    sample_angle_deg: float = setting(0.0, "Sample angle from the room's main axis "
+                                           "(degrees)",
                                       limits=(-360.0, 360.0), unit="deg")
 
 
@@ -255,8 +314,10 @@ class ExportSettings:
     """Export: the glTF file and its textures."""
 
     file_format: str = setting("GLB", "One .glb, or a .gltf with separate files",
-                               ("GLB", "GLTF_SEPARATE"))
-    image_format: str = setting("PNG", "Texture image format", ("PNG", "JPEG"))
+                               FILE_FORMAT_CHOICES)
+    image_format: str = setting("PNG", "Format of the plane images", {
+        "PNG": ("PNG", "Lossless"), "JPEG": ("JPEG", "Smaller files, no alpha")},
+                                label="Images")
     include_objects: bool = setting(False, "Also export the object mesh (furniture)")
 
 
