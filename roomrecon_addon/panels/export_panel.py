@@ -1,18 +1,25 @@
-"""The Export sub-panel: revert the layout planes, then export them as glTF."""
+"""The Export sub-panel: the format and the one export path, revert the layout planes, then
+export them as glTF."""
 
 import bpy
 
 from ..blender.revert import PLANES_COLLECTION, plane_image_node
-from .main_panel import StepPanel, draw_step_status
+from .main_panel import StepPanel, draw_export_path, draw_settings, draw_step_status, \
+    property_split
 
 
 class ROOMRECON_PT_export(StepPanel, bpy.types.Panel):
-    """Export: the reverted planes, how many carry their image, and the export button."""
+    """Export: format and path, the reverted planes, how many carry their image, and the
+    export button."""
 
+    bl_options = {"DEFAULT_CLOSED"}
     step = "export"
 
     def draw(self, context):
-        layout = self.layout
+        layout = property_split(self.layout)
+        props = context.scene.roomrecon
+        draw_settings(layout, props.export, ("file_format", "image_format", "include_objects"))
+        draw_export_path(layout, context)
         layout.operator("roomrecon.revert_planes", icon="MESH_PLANE")
         collection = bpy.data.collections.get(PLANES_COLLECTION)
         planes = list(collection.objects) if collection else []
@@ -22,7 +29,7 @@ class ROOMRECON_PT_export(StepPanel, bpy.types.Panel):
         row = layout.row()
         row.enabled = bool(planes)
         row.operator("roomrecon.export_room", icon="EXPORT")
-        draw_step_status(layout, context, "export", context.scene.roomrecon.export_status)
+        draw_step_status(layout, context, "export", props.export_status)
 
 
 classes = (ROOMRECON_PT_export,)

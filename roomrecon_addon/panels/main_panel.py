@@ -1,4 +1,6 @@
-"""The RoomRecon N-panel: one sub-panel per pipeline step, in pipeline order."""
+"""The RoomRecon N-panel: one sub-panel per pipeline step, in pipeline order. Each shows its
+essential settings open and folds the advanced groups (Blender's `layout.panel`, as the glTF
+exporter folds its options); settings that do not apply now are greyed with the reason."""
 
 import textwrap
 
@@ -6,6 +8,7 @@ import bpy
 
 from ..blender.step_status import step_failure, step_states
 from ..core.pipeline.steps import DONE, FAILED, STALE, STEPS, to_run
+from ..properties import export_file_path
 
 #: A failure's reason is wrapped to lines this long: the sidebar is narrow.
 FAILURE_LINE_CHARS = 42
@@ -15,21 +18,50 @@ _STATE_LOOK = {DONE: ("Done", "CHECKMARK"), STALE: ("Stale: an earlier step or a
                FAILED: ("Failed", "CANCEL")}
 
 
-def draw_settings(layout, owner, names: tuple[str, ...], title: str = ""):
-    """A column of `owner`'s properties `names`, under `title` when there is one."""
-    column = layout.column(align=True)
-    if title:
-        column.label(text=title)
+def property_split(layout):
+    """`layout` set up for settings as Blender's own panels show them: labels in a column on
+    the left, values on the right, no animation dots."""
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    return layout
+
+
+def draw_settings(layout, owner, names: tuple[str, ...], greyed: tuple[str, ...] = ()):
+    """A column of `owner`'s properties `names`; those in `greyed` are shown inactive (they
+    do not apply with the other settings as they are)."""
+    column = layout.column()
     for name in names:
-        column.prop(owner, name)
+        row = column.row()
+        row.active = name not in greyed
+        row.prop(owner, name)
     return column
+
+
+def settings_section(layout, idname: str, title: str, owner, names: tuple[str, ...],
+                     greyed: tuple[str, ...] = (), inactive_reason: str = ""):
+    """A folded group of advanced settings: closed until the user opens it (Blender keeps
+    its state per file). With `inactive_reason` every setting in it is greyed under that
+    reason. Returns the body, or None while it is closed."""
+    header, body = layout.panel(idname, default_closed=True)
+    header.label(text=title)
+    if body is None:
+        return None
+    if inactive_reason:
+        body.label(text=inactive_reason, icon="INFO")
+    draw_settings(body, owner, names, names if inactive_reason else greyed)
+    return body
+
+
+def next_to_run(context, step: str) -> bool:
+    """Whether `step` is the next one Run All would run."""
+    return to_run(step_states(context.scene))[:1] == [step]
 
 
 def draw_step_status(layout, context, step: str, figures: str = "") -> None:
     """A step's state: when it failed, why; when it has run, its result figures; and
     whether it is the next step Run All would run."""
     state = getattr(context.scene.roomrecon.steps, step)
-    if to_run(step_states(context.scene))[:1] == [step] and state != FAILED:
+    if next_to_run(context, step) and state != FAILED:
         layout.label(text="Next to run", icon="TRIA_RIGHT")
     if state not in _STATE_LOOK:
         layout.label(text="Not run yet", icon="DOT")
@@ -53,6 +85,19 @@ def draw_lines(layout, text: str, heading: str, icon: str) -> None:
         box.label(text=line)
 
 
+def length_text(context, metres: float) -> str:
+    """A length as the scene's unit settings show lengths (2.44 m, 8' 0\")."""
+    return bpy.utils.units.to_string(context.scene.unit_settings.system, "LENGTH", metres,
+                                     precision=3)
+
+
+def draw_export_path(layout, context) -> None:
+    """The one export path, labelled, with where an empty one exports."""
+    props = context.scene.roomrecon
+    placeholder = str(export_file_path(context.scene)) if props.scan_path else ""
+    layout.prop(props, "export_path", placeholder=placeholder)
+
+
 class RoomReconSidebar:
     """Where every RoomRecon panel lives: the 3D Viewport's sidebar, tab RoomRecon."""
 
@@ -63,7 +108,8 @@ class RoomReconSidebar:
 
 class StepPanel(RoomReconSidebar):
     """A pipeline step's sub-panel under the main one, labelled as the step list names the
-    step (`step`); its id is its class name."""
+    step (`step`); its id is its class name. Its header shows the step's state, which stays
+    in sight while the panel is folded."""
 
     bl_parent_id = "ROOMRECON_PT_main"
     step = ""
@@ -72,80 +118,95 @@ class StepPanel(RoomReconSidebar):
         super().__init_subclass__(**kwargs)
         cls.bl_idname, cls.bl_label = cls.__name__, STEPS[cls.step]
 
+    def draw_header(self, context):
+        state = getattr(context.scene.roomrecon.steps, self.step)
+        icon = _STATE_LOOK[state][1] if state in _STATE_LOOK else \
+            "TRIA_RIGHT" if next_to_run(context, self.step) else "DOT"
+        self.layout.label(icon=icon)
+
 
 class ROOMRECON_PT_main(RoomReconSidebar, bpy.types.Panel):
-    """The sidebar tab that holds every step."""
+    """The sidebar tab that holds every step: the scan, Run All and where it exports."""
 
     bl_label = "RoomRecon"
     bl_idname = "ROOMRECON_PT_main"
 
     def draw(self, context):
         props = context.scene.roomrecon
-        layout = self.layout
+        layout = property_split(self.layout)
         layout.label(text=props.scan_path or "No scan imported", icon="FILE_FOLDER")
-        row = layout.row(align=True)
-        row.operator("roomrecon.run_all", icon="PLAY")
-        row.prop(props, "export_path", text="")
+        layout.operator("roomrecon.run_all", icon="PLAY")
+        draw_export_path(layout, context)
 
 
 class ROOMRECON_PT_import(StepPanel, bpy.types.Panel):
-    """Import: the scan, its format and what it holds."""
+    """Import: the scan, its format and what it holds; the import options folded."""
 
     step = "import"
 
     def draw(self, context):
         props = context.scene.roomrecon
-        layout = self.layout
+        layout = property_split(self.layout)
         row = layout.row(align=True)
         row.operator("roomrecon.import_scan", icon="IMPORT")
         row.operator("roomrecon.generate_sample_room", text="Sample Room", icon="HOME")
-        layout.prop(props, "layout_path")
+        settings_section(layout, "ROOMRECON_import_options", "Options", props,
+                         ("layout_path", "story", "import_mesh", "create_cameras"))
         draw_step_status(layout, context, "import", props.import_status)
-        if not props.scan_format:
-            return
-        column = layout.column(align=True)
-        if props.wall_count:
-            row = column.row(align=True)
-            row.prop(props, "floor_height", emboss=False)
-            row.prop(props, "ceiling_height", emboss=False)
+        if props.scan_format and props.wall_count:
+            layout.label(text=f"Floor {length_text(context, props.floor_height)}, ceiling "
+                              f"{length_text(context, props.ceiling_height)}")
 
 
 class ROOMRECON_PT_mesh_processing(StepPanel, bpy.types.Panel):
-    """Mesh Processing: fusion, filtering and remeshing settings, and the run button."""
+    """Mesh Processing: the layout and the run button open; fusion, filtering and remeshing
+    folded, fusion greyed when the scan brings its own mesh."""
 
+    bl_options = {"DEFAULT_CLOSED"}
     step = "mesh"
 
     def draw(self, context):
         props = context.scene.roomrecon
-        layout = self.layout
         settings = props.mesh
-        draw_settings(layout, settings, ("estimate_layout", "fit_layout", "fit_max_offset",
-                                         "fit_max_turn_deg"), "Layout")
+        layout = property_split(self.layout)
+        draw_settings(layout, settings, ("estimate_layout", "fit_layout"))
+        settings_section(layout, "ROOMRECON_mesh_fitting", "Layout Fitting", settings,
+                         ("fit_max_offset", "fit_max_turn_deg"),
+                         inactive_reason="" if settings.fit_layout else
+                         "Fit Layout to Scan is off")
+        settings_section(layout, "ROOMRECON_mesh_fusion", "Fusion", settings,
+                         ("voxel_size", "truncation_voxels", "depth_max", "simplify_ratio"),
+                         inactive_reason="The scan brings its own mesh"
+                         if props.scan_has_mesh else "")
+        settings_section(layout, "ROOMRECON_mesh_filtering", "Filtering", settings,
+                         ("filter_distance", "normal_band", "normal_angle_deg",
+                          "loop_filter"))
+        settings_section(layout, "ROOMRECON_mesh_remeshing", "Remeshing", settings,
+                         ("wall_points_per_metre", "floor_grid", "separate_objects"))
         layout.operator("roomrecon.apply_layout_edits", icon="MOD_LATTICE")
-        draw_settings(layout, settings, ("voxel_size", "truncation_voxels", "depth_max",
-                                         "simplify_ratio"), "Fusion (when the scan has no mesh)")
-        draw_settings(layout, settings, ("filter_distance", "normal_band", "normal_angle_deg",
-                                         "loop_filter"), "Filtering")
-        draw_settings(layout, settings, ("wall_points_per_metre", "floor_grid",
-                                         "separate_objects"), "Remeshing")
         layout.operator("roomrecon.process_mesh", icon="MOD_REMESH")
         draw_step_status(layout, context, "mesh", props.mesh_status)
 
 
 class ROOMRECON_PT_capture_plan(StepPanel, bpy.types.Panel):
-    """Capture Plan: divide and conquer settings, the plan, its guides and the photos."""
+    """Capture Plan: where to stand open; sub-plane division, the sharp scan frames and the
+    coverage report folded; the plan, its guides and the photos."""
 
+    bl_options = {"DEFAULT_CLOSED"}
     step = "capture"
 
     def draw(self, context):
         props = context.scene.roomrecon
-        layout = self.layout
-        draw_settings(layout, props.capture, ("margin", "max_distance", "min_subplane_m",
-                                              "wall_clearance_m", "eye_height_m",
-                                              "full_floor_ceiling"))
-        draw_settings(layout, props.capture, ("sample_window", "sample_min_translation_m",
-                                              "sample_min_rotation_deg"),
-                      "Sharp frames (C_sampled)")
+        settings = props.capture
+        layout = property_split(self.layout)
+        draw_settings(layout, settings, ("eye_height_m", "max_distance", "full_floor_ceiling"))
+        settings_section(layout, "ROOMRECON_capture_subplanes", "Sub-Planes", settings,
+                         ("margin", "min_subplane_m", "wall_clearance_m", "max_blocked"))
+        settings_section(layout, "ROOMRECON_capture_frames", "Sharp Scan Frames", settings,
+                         ("sample_window", "sample_min_translation_m",
+                          "sample_min_rotation_deg"))
+        settings_section(layout, "ROOMRECON_capture_coverage", "Coverage Report", settings,
+                         ("cover_share", "cover_angle_deg"))
         layout.operator("roomrecon.plan_capture", icon="VIEW_CAMERA")
         row = layout.row(align=True)
         row.operator("roomrecon.toggle_capture_guides", icon="HIDE_OFF")
@@ -156,25 +217,34 @@ class ROOMRECON_PT_capture_plan(StepPanel, bpy.types.Panel):
 
 
 class ROOMRECON_PT_texturing(StepPanel, bpy.types.Panel):
-    """Texturing: the method, view selection, seam leveling and pose refinement."""
+    """Texturing: the method and what it uses open; view selection and seams folded, with
+    the settings the method ignores greyed."""
 
+    bl_options = {"DEFAULT_CLOSED"}
     step = "texturing"
 
     def draw(self, context):
         props = context.scene.roomrecon
-        layout = self.layout
         settings = props.texturing
-        layout.prop(settings, "method")
-        draw_settings(layout, settings, ("data_term", "max_angle_deg", "smoothness",
-                                         "outlier_removal", "fill_from_scan",
-                                         "exposure_compensation"), "View selection")
-        draw_settings(layout, settings, ("global_leveling", "local_leveling", "seam_strip_px",
-                                         "seam_smoothness", "pose_refinement",
-                                         "chart_search_px"), "Seams and poses")
+        layout = property_split(self.layout)
+        recaptured = settings.method.startswith("ours-")
+        draw_settings(layout, settings, ("method", "pose_refinement", "fill_from_scan"),
+                      greyed=() if recaptured else ("fill_from_scan",))
         if settings.method == "colormapopt":
             draw_settings(layout, settings, ("colormap_iterations", "colormap_edge_m"))
         if settings.method == "planeopt":
             draw_settings(layout, settings, ("planeopt_texel_m", "planeopt_iterations"))
+        settings_section(layout, "ROOMRECON_texturing_views", "View Selection", settings,
+                         ("data_term", "max_angle_deg", "smoothness", "outlier_removal",
+                          "exposure_compensation"))
+        seamless = settings.method.endswith("seamlesstex")
+        settings_section(layout, "ROOMRECON_texturing_seams", "Seams", settings,
+                         ("global_leveling", "seam_smoothness", "local_leveling",
+                          "seam_strip_px", "chart_search_px"),
+                         greyed=tuple(name for name, applies in (
+                             ("seam_smoothness", settings.global_leveling),
+                             ("seam_strip_px", settings.local_leveling),
+                             ("chart_search_px", seamless)) if not applies))
         layout.operator("roomrecon.texture", icon="TEXTURE")
         draw_step_status(layout, context, "texturing", props.texturing_status)
         draw_lines(layout, props.texture_sources, "Texture sources", "IMAGE_DATA")

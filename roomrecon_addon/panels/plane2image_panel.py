@@ -3,20 +3,19 @@
 import bpy
 
 from ..blender.plane_images import plane_images
-from .main_panel import StepPanel, draw_step_status
+from .main_panel import StepPanel, draw_settings, draw_step_status, property_split
 
 
 class ROOMRECON_PT_plane2image(StepPanel, bpy.types.Panel):
     """Plane2Image: one orthographic image per wall, floor and ceiling of M_textured."""
 
+    bl_options = {"DEFAULT_CLOSED"}
     step = "plane2image"
 
     def draw(self, context):
-        layout = self.layout
+        layout = property_split(self.layout)
         props = context.scene.roomrecon
-        column = layout.column(align=True)
-        column.prop(props.plane2image, "engine")
-        column.prop(props.plane2image, "pixels_per_metre")
+        draw_settings(layout, props.plane2image, ("engine", "pixels_per_metre"))
         layout.operator("roomrecon.plane_to_image", icon="RENDER_STILL")
         draw_step_status(layout, context, "plane2image", props.plane2image_status)
         images = plane_images()

@@ -11,12 +11,14 @@ from .main_panel import StepPanel, draw_step_status
 class ROOMRECON_PT_post_texturing(StepPanel, bpy.types.Panel):
     """Post-Texturing: ImageMode edits and SampleMode tiling of the plane images."""
 
+    bl_options = {"DEFAULT_CLOSED"}
     step = "post_texturing"
 
     def draw(self, context):
         settings = context.scene.roomrecon_post_texturing
         layout = self.layout
         row = layout.row(align=True)
+        row.prop(settings, "inpaint_method", text="")
         row.operator("roomrecon.inpaint_all_planes", icon="BRUSH_DATA").method = \
             settings.inpaint_method
         draw_step_status(layout, context, "post_texturing")
@@ -36,9 +38,7 @@ def _draw_image_mode(box, settings, plane: str) -> None:
     row.operator("roomrecon.replace_plane_image", icon="FILEBROWSER").plane = plane
     row.operator("roomrecon.edit_plane_image", icon="TPAINT_HLT").plane = plane
     row.operator("roomrecon.reload_plane_image", icon="FILE_REFRESH").plane = plane
-    row = box.row(align=True)
-    row.prop(settings, "inpaint_method", text="")
-    inpaint = row.operator("roomrecon.inpaint_plane", icon="BRUSH_DATA")
+    inpaint = box.operator("roomrecon.inpaint_plane", icon="BRUSH_DATA")
     inpaint.plane, inpaint.method = plane, settings.inpaint_method
 
 
