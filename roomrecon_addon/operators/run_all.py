@@ -6,7 +6,6 @@ in the status bar, and Esc cancels the running step, which changes nothing. In b
 mode it runs straight through."""
 
 import types
-from pathlib import Path
 from types import SimpleNamespace
 
 import bpy
@@ -25,13 +24,6 @@ POLL_HINTS = {"plane_to_image": "switch the 3D Viewport to Object Mode",
               "export_room": "there are no reverted planes"}
 
 
-def default_export_path(scan_path: str) -> Path:
-    """Where Run All exports when no path is set: beside the scan, never inside it."""
-    scan = Path(bpy.path.abspath(scan_path))
-    folder = scan if scan.is_dir() else scan.parent
-    return folder.parent / f"{folder.name}_roomrecon" / "room.glb"
-
-
 def run_step_operators(context, step: str) -> str:
     """Run one step's operators; why one of them did not finish, or "" when all did."""
     for name in pipeline_step(step).operators:
@@ -46,11 +38,8 @@ def run_operator(context, name: str) -> str:
     props = context.scene.roomrecon
     operator = getattr(bpy.ops.roomrecon, name)
     arguments = {}
-    if name == "import_scan":
+    if name == "import_scan":  # export_room writes to the panel's path in its format
         arguments["filepath"] = bpy.path.abspath(props.scan_path)
-    elif name == "export_room":
-        arguments["filepath"] = bpy.path.abspath(props.export_path) if props.export_path \
-            else str(default_export_path(props.scan_path))
     if not operator.poll():
         return f"roomrecon.{name} cannot run now: {POLL_HINTS.get(name, 'see its panel')}"
     try:
@@ -188,6 +177,8 @@ class ROOMRECON_OT_run_all(NeedsScan, bpy.types.Operator):
 
     bl_idname = "roomrecon.run_all"
     bl_label = "Run All"
+    # One undo step for the whole run: the operators it runs push none of their own.
+    bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
         steps = to_run(step_states(context.scene))
