@@ -13,7 +13,7 @@ import tempfile
 from contextlib import contextmanager
 from dataclasses import asdict
 from pathlib import Path
-from typing import Iterator
+from typing import Generator, Iterator
 
 import numpy as np
 
@@ -106,6 +106,26 @@ def generate_scan(room: str | Path | Room, out: Path, seed: int = 0,
                   pixels_per_metre: float = PIXELS_PER_METRE, overwrite: bool = False,
                   progress: Progress = no_progress) -> Path:
     """Simulate a handheld scan of `room` into `out` (a RoomRecon scan folder plus gt/)."""
+    capture = capture or CaptureSettings()
+    steps = scan_generation(room, out, seed, capture, pixels_per_metre, overwrite)
+    count = generation_step_count(capture)
+    progress(0.0, "Computing plane appearances")
+    for done, text in enumerate(steps, start=1):
+        progress(min(1.0, done / count), text)
+    return Path(out)
+
+
+def generation_step_count(capture: CaptureSettings) -> int:
+    """How many pieces scan_generation yields: one per frame, and three more."""
+    return capture.frames + 3
+
+
+def scan_generation(room: str | Path | Room, out: Path, seed: int = 0,
+                    capture: CaptureSettings | None = None,
+                    pixels_per_metre: float = PIXELS_PER_METRE, overwrite: bool = False
+                    ) -> Generator[str, None, Path]:
+    """generate_scan a piece at a time (the UI runs one per timer tick): yields the text of
+    each piece done, returns `out`. Closed before its end, it leaves `out` as it was."""
     room = room if isinstance(room, Room) else load_room(room)
     capture = capture or CaptureSettings()
     rng = np.random.default_rng(seed)
@@ -113,7 +133,6 @@ def generate_scan(room: str | Path | Room, out: Path, seed: int = 0,
     layout = room.layout()
     with written_whole(Path(out), overwrite) as staging, \
             tempfile.TemporaryDirectory() as texture_dir:
-        progress(0.0, "Computing plane appearances")
         appearances = [plane_appearance(geometry, frame, pixels_per_metre)
                        for frame in layout_plane_frames(layout)]
         write_ground_truth_planes(appearances, staging / "gt" / "planes")
@@ -122,15 +141,16 @@ def generate_scan(room: str | Path | Room, out: Path, seed: int = 0,
         gains = auto_exposure(np.array([f.timestamp for f in frames]), capture.duration_s,
                               capture.exposure_variation, capture.white_balance_variation,
                               np.random.default_rng([seed, 2]))
+        yield "Plane appearances computed"
         with simulation.RenderSession(geometry, appearances, Path(texture_dir),
                                       pixels_per_metre) as scene:
             scan_frames = []
             for number, frame in enumerate(frames):
-                progress(0.1 + 0.75 * number / len(frames), f"Rendering {frame.name}")
                 scan_frames.append(_capture_frame(scene, geometry, frame, capture, rng, staging,
                                                   gains[number]))
-            progress(0.87, "Rendering ground-truth close-ups")
+                yield f"Rendered {frame.name} ({number + 1} of {len(frames)})"
             _write_local_views(scene, geometry, layout, capture, staging / "gt" / "local")
+            yield "Rendered the ground-truth close-ups"
         write_document(scan_frames, staging, layout)
         _write_json(staging / "gt" / "frames.json", {
             "seed": seed, "capture": asdict(capture),
@@ -139,7 +159,7 @@ def generate_scan(room: str | Path | Room, out: Path, seed: int = 0,
                         "blur_px": f.blur_px.tolist(), "colour_gain_rgb": gain.tolist()}
                        for f, gain in zip(frames, gains)]})
         _write_json(staging / ROOM_FILE, room_document(room))
-    progress(1.0, "Scan written")
+    yield "Scan written"
     return Path(out)
 
 

@@ -1,30 +1,20 @@
-"""Texture image acquisition operators: plan the capture, show or hide its guides, mark
-targets as captured, and assign a folder of photos taken along the plan."""
+"""Texture image acquisition operators: plan the capture (in the UI in a worker thread, see
+modal_step), show or hide its guides, mark targets as captured, and assign a folder of
+photos taken along the plan."""
 
 import bpy
 
 from ..blender.capture_plan import guides_collection, mark_captured, set_guides_visible
-from ..blender.pipeline import prepare_scene_step
 from ..core.capture_plan.photo_assignment import uncovered_lines
 from ..core.capture_plan.photo_localisation import localisation_lines
-from ..core.pipeline.timing import StepClock
-from .progress import NeedsScan, run_step
+from .modal_step import ModalStep
+from .progress import NeedsScan
 
 
-def _acquire(operator, context) -> set:
-    """The pipeline's capture step for the imported scan (with the assigned photos, if any);
-    report what came of it."""
+def report_acquisition(operator, context, result) -> None:
+    """Show what image acquisition made of the plan and the photos: the panel's status, and
+    per plane what is still to take."""
     props = context.scene.roomrecon
-
-    def work(progress):
-        prepared = prepare_scene_step("capture", context.scene, StepClock())
-        result = prepared.work(progress)
-        prepared.apply(result)
-        return result
-
-    result = run_step(operator, context, work)
-    if result is None:
-        return {"CANCELLED"}
     covered = sum(a.frame is not None for a in result.assignments)
     flagged = sum(bool(s.flags) and s.flags != ["sample"] for s in result.plan.subplanes)
     props.capture_todo = "\n".join(localisation_lines(result.localisations)
@@ -34,22 +24,22 @@ def _acquire(operator, context) -> set:
                             f"({result.source}), {flagged} flagged; walk "
                             f"{result.plan.walk_length_m:.1f} m")
     operator.report({"INFO"}, props.capture_status)
-    return {"FINISHED"}
 
 
-class ROOMRECON_OT_plan_capture(NeedsScan, bpy.types.Operator):
-    """Divide the walls into sub-planes and show where to stand for each photo"""
+class ROOMRECON_OT_plan_capture(NeedsScan, ModalStep, bpy.types.Operator):
+    """Divide the walls into sub-planes and show where to stand for each photo (Esc
+    cancels)"""
 
     bl_idname = "roomrecon.plan_capture"
     bl_label = "Plan Capture"
     step = "capture"
     bl_options = {"REGISTER", "UNDO"}
 
-    def execute(self, context):
-        return _acquire(self, context)
+    def report_result(self, context, result) -> None:
+        report_acquisition(self, context, result)
 
 
-class ROOMRECON_OT_assign_photos(NeedsScan, bpy.types.Operator):
+class ROOMRECON_OT_assign_photos(NeedsScan, ModalStep, bpy.types.Operator):
     """Assign photos of the room (a scan folder of any format, or plain images without poses,
     placed against the scan) and report the sub-planes they cover"""
 
@@ -58,7 +48,8 @@ class ROOMRECON_OT_assign_photos(NeedsScan, bpy.types.Operator):
     step = "capture"
     bl_options = {"REGISTER", "UNDO"}
 
-    directory: bpy.props.StringProperty(subtype="DIR_PATH")
+    directory: bpy.props.StringProperty(subtype="DIR_PATH",
+                                        description="The folder of photos of the room")
 
     def invoke(self, context, event):
         context.window_manager.fileselect_add(self)
@@ -66,7 +57,10 @@ class ROOMRECON_OT_assign_photos(NeedsScan, bpy.types.Operator):
 
     def execute(self, context):
         context.scene.roomrecon.recaptured_path = self.directory
-        return _acquire(self, context)
+        return ModalStep.execute(self, context)
+
+    def report_result(self, context, result) -> None:
+        report_acquisition(self, context, result)
 
 
 class ROOMRECON_OT_toggle_capture_guides(bpy.types.Operator):
@@ -74,10 +68,14 @@ class ROOMRECON_OT_toggle_capture_guides(bpy.types.Operator):
 
     bl_idname = "roomrecon.toggle_capture_guides"
     bl_label = "Show/Hide Guides"
+    bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
     def poll(cls, context):
-        return guides_collection() is not None
+        if guides_collection() is not None:
+            return True
+        cls.poll_message_set("Run Plan Capture first: it places the guides")
+        return False
 
     def execute(self, context):
         set_guides_visible(guides_collection().hide_viewport)

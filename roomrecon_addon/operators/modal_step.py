@@ -98,6 +98,18 @@ def modal_wanted(context) -> bool:
     return not bpy.app.background and context.window is not None
 
 
+def start_step(operator, context) -> set:
+    """Start a ModalStep's job and the modal loop (the UI), unless another RoomRecon operator
+    is running."""
+    if refused_while_busy(operator):
+        return {"CANCELLED"}
+    try:
+        operator._job = operator.start_job(context)
+    except (RoomReconError, OSError) as error:
+        return operator._failed(context, error)
+    return start_modal(operator, context, 0.05 if operator.blocks_edits else 0.2)
+
+
 class ModalStep:
     """Mixin for an Operator of a pipeline step (`step`, a name of core.pipeline.steps):
     `prepare(context, progress)` (main thread: returns the work, a callable of progress that
@@ -137,13 +149,7 @@ class ModalStep:
     def invoke(self, context, event):
         if not modal_wanted(context):
             return self.execute(context)
-        if refused_while_busy(self):
-            return {"CANCELLED"}
-        try:
-            self._job = self.start_job(context)
-        except (RoomReconError, OSError) as error:
-            return self._failed(context, error)
-        return start_modal(self, context, 0.05 if self.blocks_edits else 0.2)
+        return start_step(self, context)
 
     def modal(self, context, event):
         outcome = modal_tick(self, context, event, self._job)

@@ -30,25 +30,15 @@ class ROOMRECON_OT_import_scan(ImportSettingsProperties, bpy.types.Operator, Imp
     def execute(self, context):
         self._take_scene_settings(context.scene.roomrecon)
         settings = self.import_settings()
-        scan = run_step(self, context, lambda progress: self._import(context.scene, settings,
-                                                                     progress))
+        scan = run_step(self, context, lambda progress: pipeline_import(
+            context.scene, settings, Path(self.filepath), progress))
         if scan is None:
             return {"CANCELLED"}
-        self._store(context.scene.roomrecon, scan, settings)
+        store_import(context.scene.roomrecon, scan, settings, self.filepath)
         for warning in scan.warnings:
             self.report({"WARNING"}, warning)
         self.report({"INFO"}, context.scene.roomrecon.import_status)
         return {"FINISHED"}
-
-    def _import(self, scene, settings: ImportSettings, progress):
-        """The pipeline's import step: the scene's earlier results are forgotten."""
-        everything = scene_settings(scene)
-        everything.import_ = settings
-        prepared = prepare_step("import", scene, scene_state(scene), everything, StepClock(),
-                                RunOptions(Path(self.filepath)))
-        scan = prepared.work(progress)
-        prepared.apply(scan)
-        return scan
 
     def _take_scene_settings(self, props) -> None:
         """Import settings not given to the operator come from the scene (the panel's)."""
@@ -56,21 +46,36 @@ class ROOMRECON_OT_import_scan(ImportSettingsProperties, bpy.types.Operator, Imp
             if not self.properties.is_property_set(name):
                 setattr(self, name, getattr(props, name))
 
-    def _store(self, props, scan, settings: ImportSettings) -> None:
-        """Remember the scan and its figures on the scene for the panel and later steps."""
-        props.scan_path = str(scan.root if scan.frames else self.filepath)
-        props.scan_format = scan.format
-        props.set_import_settings(settings)
-        props.frame_count = len(scan.frames)
-        layout = scan.layout
-        props.wall_count = len(layout.walls) if layout else 0
-        props.closed = bool(layout and layout.closed)
-        if layout is not None:
-            props.floor_height, props.ceiling_height = layout.floor_height, layout.ceiling_height
-        props.import_status = (f"{scan.format}: {len(scan.frames)} frames, "
-                               f"{props.wall_count} walls"
-                               + (" (closed)" if props.closed else " (open)" if layout else
-                                  ": Process Mesh estimates the layout"))
+
+def pipeline_import(scene, settings: ImportSettings, path: Path, progress):
+    """The pipeline's import step on the scene (main thread): the scan read and shown, the
+    scene's earlier results forgotten. Returns the scan."""
+    everything = scene_settings(scene)
+    everything.import_ = settings
+    prepared = prepare_step("import", scene, scene_state(scene), everything, StepClock(),
+                            RunOptions(path))
+    scan = prepared.work(progress)
+    prepared.apply(scan)
+    return scan
+
+
+def store_import(props, scan, settings: ImportSettings, filepath: str) -> None:
+    """Remember the imported scan and its figures on the scene for the panel and the later
+    steps."""
+    props.scan_path = str(scan.root if scan.frames else filepath)
+    props.scan_format = scan.format
+    props.set_import_settings(settings)
+    props.frame_count = len(scan.frames)
+    props.scan_has_mesh = scan.mesh_path is not None
+    layout = scan.layout
+    props.wall_count = len(layout.walls) if layout else 0
+    props.closed = bool(layout and layout.closed)
+    if layout is not None:
+        props.floor_height, props.ceiling_height = layout.floor_height, layout.ceiling_height
+    props.import_status = (f"{scan.format}: {len(scan.frames)} frames, "
+                           f"{props.wall_count} walls"
+                           + (" (closed)" if props.closed else " (open)" if layout else
+                              ": Process Mesh estimates the layout"))
 
 
 classes = (ROOMRECON_OT_import_scan,)
