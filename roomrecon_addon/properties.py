@@ -198,10 +198,10 @@ class RoomReconSceneProperties(ImportSettingsProperties, bpy.types.PropertyGroup
                                                         "imported (shown, not set)")
     import_status: bpy.props.StringProperty(name="Status",
                                             description="What Import found in the scan")
-    mesh: bpy.props.PointerProperty(type=RoomReconMeshSettings)
+    mesh: bpy.props.PointerProperty(type=RoomReconMeshSettings, name="Mesh Processing")
     mesh_status: bpy.props.StringProperty(name="Mesh Status",
                                           description="What Process Mesh made")
-    capture: bpy.props.PointerProperty(type=RoomReconCaptureSettings)
+    capture: bpy.props.PointerProperty(type=RoomReconCaptureSettings, name="Capture Plan")
     capture_status: bpy.props.StringProperty(name="Capture Status",
                                              description="What Plan Capture planned")
     capture_todo: bpy.props.StringProperty(
@@ -213,14 +213,15 @@ class RoomReconSceneProperties(ImportSettingsProperties, bpy.types.PropertyGroup
     recaptured_path: bpy.props.StringProperty(
         name="Photos", subtype="DIR_PATH",
         description="Folder of photos of the room: a scan folder, or plain images without poses")
-    texturing: bpy.props.PointerProperty(type=RoomReconTexturingSettings)
-    plane2image: bpy.props.PointerProperty(type=RoomReconPlane2ImageSettings)
+    texturing: bpy.props.PointerProperty(type=RoomReconTexturingSettings, name="Texturing")
+    plane2image: bpy.props.PointerProperty(type=RoomReconPlane2ImageSettings,
+                                           name="Plane2Image")
     plane2image_status: bpy.props.StringProperty(name="Plane2Image Status",
                                                  description="What Plane2Image rendered")
-    steps: bpy.props.PointerProperty(type=RoomReconStepStates)
+    steps: bpy.props.PointerProperty(type=RoomReconStepStates, name="Step States")
     export_status: bpy.props.StringProperty(name="Export Status",
                                             description="What Export wrote")
-    export: bpy.props.PointerProperty(type=RoomReconExportSettings)
+    export: bpy.props.PointerProperty(type=RoomReconExportSettings, name="Export")
     export_path: bpy.props.StringProperty(
         name="Export To", subtype="FILE_PATH",
         description="The file Run All and Export Room write (its extension follows the "

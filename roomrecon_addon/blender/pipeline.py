@@ -125,7 +125,8 @@ def _combined(state: PipelineState):
     if state.combined is None:
         obj = bpy.data.objects.get("M_combined")
         if obj is None:
-            raise RoomReconError("Texturing needs M_combined: run Process Mesh first")
+            raise RoomReconError("Texturing needs the processed mesh: run Process Mesh "
+                                 "first")
         state.combined = object_triangles(obj)
         state.obstacles = object_faces(state.combined)
     return state.combined

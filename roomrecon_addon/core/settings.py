@@ -189,7 +189,7 @@ class TexturingSettings:
     max_angle_deg: float = setting(45.0, "A view textures faces it sees within this angle "
                                          "of their normal (degrees)",
                                    limits=(1.0, 89.0), unit="deg", label="Max View Angle")
-    smoothness: float = setting(0.3, "Potts weight on a change of view between neighbours",
+    smoothness: float = setting(0.3, "Potts weight on a change of view between neighbors",
                                 limits=(0.0, 100.0))
     outlier_removal: bool = setting(False, "Drop views whose color of a face disagrees "
                                            "with the others", label="Remove Outlier Views")
@@ -271,7 +271,7 @@ FILE_FORMAT_EXTENSIONS = {"GLB": ".glb", "GLTF_SEPARATE": ".gltf"}
 
 #: The engines Plane2Image can use, each with its label and what it does.
 PLANE2IMAGE_ENGINES = {
-    "WORKBENCH": ("Workbench", "Orthographic Workbench render: flat light, texture colour"),
+    "WORKBENCH": ("Workbench", "Orthographic Workbench render: flat light, texture color"),
     "CYCLES_BAKE": ("Cycles Bake", "Cycles emission bake, selected to active, onto a quad per "
                                    "plane"),
     "EEVEE": ("EEVEE", "Orthographic EEVEE render (slow without a GPU)"),

@@ -7,6 +7,7 @@ import bpy
 from ..blender.capture_plan import guides_collection, mark_captured, set_guides_visible
 from ..core.capture_plan.photo_assignment import uncovered_lines
 from ..core.capture_plan.photo_localisation import localisation_lines
+from . import register_classes_factory
 from .modal_step import ModalStep
 from .progress import NeedsScan
 
@@ -48,7 +49,7 @@ class ROOMRECON_OT_assign_photos(NeedsScan, ModalStep, bpy.types.Operator):
     step = "capture"
     bl_options = {"REGISTER", "UNDO"}
 
-    directory: bpy.props.StringProperty(subtype="DIR_PATH",
+    directory: bpy.props.StringProperty(name="Photos Folder", subtype="DIR_PATH",
                                         description="The folder of photos of the room")
 
     def invoke(self, context, event):
@@ -112,4 +113,4 @@ class ROOMRECON_OT_mark_captured(bpy.types.Operator):
 
 classes = (ROOMRECON_OT_plan_capture, ROOMRECON_OT_assign_photos,
            ROOMRECON_OT_toggle_capture_guides, ROOMRECON_OT_mark_captured)
-register, unregister = bpy.utils.register_classes_factory(classes)
+register, unregister = register_classes_factory(classes)

@@ -13,6 +13,7 @@ from ..blender.revert import PLANES_COLLECTION, revert_layout, scene_plane_image
 from ..core.errors import RoomReconError
 from ..core.settings import ExportSettings
 from ..properties import enum_items, export_file_path, with_format_extension
+from . import register_classes_factory
 from .progress import NeedsScan, run_step
 
 _EXPORT_FIELDS = {f.name: f for f in dataclasses.fields(ExportSettings)}
@@ -130,4 +131,4 @@ class ROOMRECON_OT_export_room(bpy.types.Operator, ExportHelper):
 
 classes = (ROOMRECON_OT_revert_planes, ROOMRECON_OT_export_room)
 
-register, unregister = bpy.utils.register_classes_factory(classes)
+register, unregister = register_classes_factory(classes)

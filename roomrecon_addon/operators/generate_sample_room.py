@@ -12,6 +12,7 @@ from ..core.pipeline.background_work import SteppedWork
 from ..core.pipeline.progress import no_progress
 from ..core.simulation.capture import CaptureSettings
 from ..core.simulation.room import BUILTIN_ROOMS
+from . import register_classes_factory
 from .modal_step import ModalStep, modal_wanted, start_step
 from .progress import run_step
 from .scan_import import pipeline_import, store_import
@@ -108,4 +109,4 @@ class ROOMRECON_OT_generate_sample_room(ModalStep, bpy.types.Operator):
 
 
 classes = (ROOMRECON_OT_generate_sample_room,)
-register, unregister = bpy.utils.register_classes_factory(classes)
+register, unregister = register_classes_factory(classes)

@@ -11,6 +11,7 @@ from ..core.pipeline.background_work import SteppedWork
 from ..core.plane_frames import PIXELS_PER_METRE, layout_plane_frames
 from ..core.settings import PLANE2IMAGE_ENGINES
 from ..properties import enum_items
+from . import register_classes_factory
 from .modal_step import ModalStep
 from .progress import run_step
 
@@ -26,8 +27,9 @@ class ROOMRECON_OT_plane_to_image(ModalStep, bpy.types.Operator):
     blocks_edits = True  # its renders add and remove datablocks as they go
 
     engine: bpy.props.EnumProperty(name="Engine", items=enum_items(PLANE2IMAGE_ENGINES),
-                                   default="WORKBENCH")
-    pixels_per_metre: bpy.props.FloatProperty(name="Pixels per Metre",
+                                   default="WORKBENCH",
+                                   description="How each plane becomes its image")
+    pixels_per_metre: bpy.props.FloatProperty(name="Pixels per Meter",
                                               description="Resolution of the plane images",
                                               default=PIXELS_PER_METRE, min=10.0, max=2000.0)
 
@@ -84,9 +86,10 @@ class ROOMRECON_OT_plane_to_image(ModalStep, bpy.types.Operator):
     def report_result(self, context, images) -> None:
         props = context.scene.roomrecon
         props.plane2image_status = (f"{len(images)} plane images at "
-                                    f"{self.pixels_per_metre:g} px/m ({self.engine})")
+                                    f"{self.pixels_per_metre:g} px/m "
+                                    f"({PLANE2IMAGE_ENGINES[self.engine][0]})")
         self.report({"INFO"}, props.plane2image_status)
 
 
 classes = (ROOMRECON_OT_plane_to_image,)
-register, unregister = bpy.utils.register_classes_factory(classes)
+register, unregister = register_classes_factory(classes)

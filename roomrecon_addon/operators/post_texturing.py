@@ -15,6 +15,7 @@ from ..blender.post_texturing import (apply_sample, estimated_tile, inpaint_plan
 from ..core.errors import RoomReconError
 from ..preferences import onnx_model_path
 from ..properties import INPAINT_METHODS, SAMPLE_SOURCES, SampleParameters
+from . import register_classes_factory
 from .modal_step import ModalStep
 from .progress import run_step
 
@@ -82,9 +83,10 @@ class ROOMRECON_OT_inpaint_plane(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     plane: _plane_property()
-    method: bpy.props.EnumProperty(name="Method", default="exemplar", items=INPAINT_METHODS)
+    method: bpy.props.EnumProperty(name="Method", default="exemplar", items=INPAINT_METHODS,
+                                   description="How the untextured pixels are filled")
     radius: bpy.props.FloatProperty(name="Radius", default=3.0, min=1.0, max=50.0,
-                                    description="OpenCV's neighbourhood radius (pixels)")
+                                    description="OpenCV's neighborhood radius (pixels)")
     model_path: bpy.props.StringProperty(
         name="Model", subtype="FILE_PATH",
         description="ONNX model file; empty takes the one in the add-on preferences")
@@ -110,9 +112,10 @@ class ROOMRECON_OT_inpaint_all_planes(ModalStep, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
     step = "post_texturing"
 
-    method: bpy.props.EnumProperty(name="Method", default="exemplar", items=INPAINT_METHODS)
+    method: bpy.props.EnumProperty(name="Method", default="exemplar", items=INPAINT_METHODS,
+                                   description="How the untextured pixels are filled")
     radius: bpy.props.FloatProperty(name="Radius", default=3.0, min=1.0, max=50.0,
-                                    description="Neighbourhood of each filled pixel, in pixels "
+                                    description="Neighborhood of each filled pixel, in pixels "
                                                 "(Telea and Navier-Stokes)")
 
     @classmethod
@@ -202,8 +205,10 @@ class ROOMRECON_OT_apply_sample_mode(SampleParameters, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     plane: _plane_property()
-    source: bpy.props.EnumProperty(name="Sample From", items=SAMPLE_SOURCES, default="FILE")
-    filepath: bpy.props.StringProperty(name="Sample File", subtype="FILE_PATH")
+    source: bpy.props.EnumProperty(name="Sample From", items=SAMPLE_SOURCES, default="FILE",
+                                   description="Where the sample comes from")
+    filepath: bpy.props.StringProperty(name="Sample File", subtype="FILE_PATH",
+                                       description="The image to tile (Sample From: File)")
     source_plane: _plane_property("Sample Plane")
 
     def execute(self, context):
@@ -258,7 +263,7 @@ class ROOMRECON_OT_use_estimated_tile(bpy.types.Operator):
 classes = (ROOMRECON_OT_replace_plane_image, ROOMRECON_OT_inpaint_plane,
            ROOMRECON_OT_inpaint_all_planes, ROOMRECON_OT_edit_plane_image, ROOMRECON_OT_reload_plane_image,
            ROOMRECON_OT_apply_sample_mode, ROOMRECON_OT_use_estimated_tile)
-_register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
+_register_classes, _unregister_classes = register_classes_factory(classes)
 _UNDO_HANDLERS = (bpy.app.handlers.undo_post, bpy.app.handlers.redo_post)
 
 

@@ -6,6 +6,7 @@ import bpy
 
 from ..blender.pipeline import apply_layout_edits
 from ..core.errors import RoomReconError
+from . import register_classes_factory
 from .modal_step import ModalStep
 from .progress import NeedsScan
 
@@ -50,4 +51,4 @@ class ROOMRECON_OT_apply_layout_edits(NeedsScan, bpy.types.Operator):
 
 
 classes = (ROOMRECON_OT_process_mesh, ROOMRECON_OT_apply_layout_edits)
-register, unregister = bpy.utils.register_classes_factory(classes)
+register, unregister = register_classes_factory(classes)

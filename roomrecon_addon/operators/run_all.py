@@ -14,6 +14,7 @@ from ..blender.step_status import mark_failed, mark_finished, step_states
 from ..core.errors import RoomReconError
 from ..core.pipeline.background_work import Cancelled, SteppedWork
 from ..core.pipeline.steps import STEPS, pipeline_step, to_run
+from . import register_classes_factory
 from .modal_step import ModalStep, modal_tick, modal_wanted, refused_while_busy, start_modal
 from .progress import NeedsScan
 
@@ -221,4 +222,4 @@ def step_runs(context, steps: list[str]):
 
 
 classes = (ROOMRECON_OT_run_all,)
-register, unregister = bpy.utils.register_classes_factory(classes)
+register, unregister = register_classes_factory(classes)

@@ -9,6 +9,7 @@ from ..blender.pipeline import RunOptions, prepare_step, scene_settings, scene_s
 from ..core.pipeline.timing import StepClock
 from ..core.settings import ImportSettings
 from ..properties import ImportSettingsProperties
+from . import register_classes_factory
 from .progress import run_step
 
 
@@ -80,4 +81,4 @@ def store_import(props, scan, settings: ImportSettings, filepath: str) -> None:
 
 classes = (ROOMRECON_OT_import_scan,)
 
-register, unregister = bpy.utils.register_classes_factory(classes)
+register, unregister = register_classes_factory(classes)

@@ -5,12 +5,13 @@ import bpy
 
 from ..blender.texturing import show_textures
 from ..core.texturing.texture_sources import source_lines
+from . import register_classes_factory
 from .modal_step import ModalStep
 from .progress import NeedsScan
 
 
 class ROOMRECON_OT_texture(NeedsScan, ModalStep, bpy.types.Operator):
-    """Choose a view per face, level the seams and pack the atlases of M_textured (Esc
+    """Choose a view per face, level the seams and pack the textured room's atlases (Esc
     cancels)"""
 
     bl_idname = "roomrecon.texture"
@@ -23,7 +24,7 @@ class ROOMRECON_OT_texture(NeedsScan, ModalStep, bpy.types.Operator):
         if not NeedsScan.poll.__func__(cls, context):
             return False
         if bpy.data.objects.get("M_combined") is None:
-            cls.poll_message_set("Run Process Mesh first: Texture textures its M_combined")
+            cls.poll_message_set("Run Process Mesh first: Texture textures the mesh it makes")
             return False
         return True
 
@@ -37,11 +38,10 @@ class ROOMRECON_OT_texture(NeedsScan, ModalStep, bpy.types.Operator):
                                   f"{photos} photos" + (f" and {filled} scan frames" if filled
                                                         else "") + ", "
                                   f"{100 * result.textured_share:.0f}% of faces textured "
-                                  f"{100 * result.textured_share:.0f}% of faces textured "
                                   f"({self._clock.timings_ms['texturing']:.0f} ms)")
         props.texture_sources = "\n".join(source_lines(result.sources))
         self.report({"INFO"}, props.texturing_status)
 
 
 classes = (ROOMRECON_OT_texture,)
-register, unregister = bpy.utils.register_classes_factory(classes)
+register, unregister = register_classes_factory(classes)
