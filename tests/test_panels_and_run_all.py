@@ -171,7 +171,8 @@ class _UIContext:
 
     def __init__(self, shown: list):
         self.window_manager = type("WindowManager", (), {
-            "progress_update": staticmethod(lambda value: None)})()
+            "progress_update": staticmethod(lambda value: None),
+            "invoke_props_dialog": staticmethod(lambda operator: {"RUNNING_MODAL"})})()
         self.workspace = type("Workspace", (), {
             "status_text_set": staticmethod(lambda text: shown.append(text))})()
 
@@ -280,8 +281,8 @@ def test_each_step_whose_prerequisite_is_missing_is_greyed_out_and_says_why(
     for name in ("process_mesh", "texture", "plane_to_image", "plan_capture", "run_all"):
         assert refused(name).endswith("Import a scan first (Import Scan, or Sample Room)"), name
     assert bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan)) == {"FINISHED"}
-    assert refused("texture").endswith("Run Process Mesh first: Texture textures its "
-                                       "M_combined")
+    assert refused("texture").endswith("Run Process Mesh first: Texture textures the mesh "
+                                       "it makes")
     assert refused("plane_to_image").endswith("Run Texture first: Plane2Image renders the "
                                               "textured room")
     assert refused("mark_captured").endswith("Run Plan Capture first: it places the capture "
@@ -306,3 +307,108 @@ def test_a_failed_step_shows_why_under_its_state_until_it_runs_again(addon, smal
     assert "Failed" not in drawn and "does not exist" not in " ".join(drawn)
     assert "Next to run" in draw(bpy.types.ROOMRECON_PT_mesh_processing, bpy.context)
     assert "Next to run" not in draw(bpy.types.ROOMRECON_PT_texturing, bpy.context)
+
+
+def _step_in_the_ui(monkeypatch, name: str):
+    """A long step's operator clicked in the UI: its class's invoke, execute and modal methods
+    on a StepRunner (its properties at their defaults, its reports recorded), with the modal
+    loop's timer and status bar stood in for. (operator class, operator, context, status)."""
+    from roomrecon_addon.operators import generate_sample_room, modal_step
+    from roomrecon_addon.operators.run_all import StepRunner
+
+    for module in (modal_step, generate_sample_room):
+        monkeypatch.setattr(module, "modal_wanted", lambda context: True)
+    monkeypatch.setattr(modal_step, "start_modal", lambda op, context, interval:
+                        {"RUNNING_MODAL"})
+    monkeypatch.setattr(modal_step, "stop_modal", lambda op, context: None)
+    shown = []
+    return getattr(bpy.types, f"ROOMRECON_OT_{name}"), StepRunner(name), _UIContext(shown), \
+        shown
+
+
+def _ticks(cls, operator, context, event_type: str = "TIMER") -> set:
+    """Timer ticks (a pause before each, as Blender's timer waits) until the loop ends."""
+    event, outcome = type("Event", (), {"type": event_type})(), {"RUNNING_MODAL"}
+    while outcome in ({"RUNNING_MODAL"}, {"PASS_THROUGH"}):
+        time.sleep(TICK_S)
+        outcome = cls.modal(operator, context, event)
+        event = type("Event", (), {"type": "TIMER"})()
+    return outcome
+
+
+def test_plan_capture_in_the_ui_runs_in_a_worker_thread_and_esc_cancels_it(
+        addon, small_sample_scan, monkeypatch):
+    """Plan Capture keeps Blender live: its work runs in a worker thread while the timer
+    ticks, its guides reach the scene when it ends; Esc while it runs changes nothing."""
+    import threading
+
+    from roomrecon_addon.core.pipeline.background_work import BackgroundWork
+
+    props = bpy.context.scene.roomrecon
+    assert bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan)) == {"FINISHED"}
+    props.mesh.voxel_size = 0.04
+    assert bpy.ops.roomrecon.process_mesh() == {"FINISHED"}
+    cls, operator, context, shown = _step_in_the_ui(monkeypatch, "plan_capture")
+    release, real_prepare = threading.Event(), operator.prepare
+
+    def held_prepare(context, progress):
+        """The step's work, held until the test releases it: Esc comes while it runs."""
+        work = real_prepare(context, progress)
+
+        def held(report):
+            release.wait(30)
+            report(0.0, "Released")
+            return work(report)
+        return held
+
+    operator.prepare = held_prepare
+    objects = sorted(bpy.data.objects.keys())
+    assert cls.invoke(operator, context, None) == {"RUNNING_MODAL"}
+    assert isinstance(operator._job, BackgroundWork) and not operator._job.done
+    assert cls.modal(operator, context, type("Event", (), {"type": "ESC"})()) == \
+        {"PASS_THROUGH"}
+    release.set()
+    assert _ticks(cls, operator, context) == {"CANCELLED"}
+    assert operator.reports == [({"WARNING"}, "Plan Capture cancelled: the step that was "
+                                              "running changed nothing")]
+    assert sorted(bpy.data.objects.keys()) == objects and props.steps.capture == "NONE"
+
+    operator.prepare = real_prepare
+    assert cls.invoke(operator, context, None) == {"RUNNING_MODAL"}
+    assert not operator._job.done  # invoke returned while the worker plans
+    assert _ticks(cls, operator, context) == {"FINISHED"}
+    assert props.steps.capture == "DONE" and "sub-planes" in props.capture_status
+    assert any(name.startswith("Target_") for name in bpy.data.objects.keys())
+
+
+def test_generate_sample_room_in_the_ui_renders_a_frame_per_tick_and_esc_cancels_it(
+        addon, tmp_path, monkeypatch):
+    """Generate Sample Room's dialog OK starts the modal loop: one piece of the simulation
+    per timer tick (a frame rendered), shown in the status bar, then the import. Esc leaves
+    no scan folder and the scene as it was."""
+    from roomrecon_addon.core.pipeline.background_work import SteppedWork
+
+    cls, operator, context, shown = _step_in_the_ui(monkeypatch, "generate_sample_room")
+    operator.frames, operator.pixels_per_metre = 3, 50.0
+    operator.folder = str(tmp_path / "cancelled")
+    objects = sorted(bpy.data.objects.keys())
+    assert cls.invoke(operator, context, None) == {"RUNNING_MODAL"}  # the dialog
+    assert cls.execute(operator, context) == {"RUNNING_MODAL"}  # its OK
+    assert isinstance(operator._job, SteppedWork)
+    for _ in range(2):
+        assert cls.modal(operator, context, type("Event", (), {"type": "TIMER"})()) == \
+            {"RUNNING_MODAL"}
+    assert shown[-1] == "RoomRecon Generate Sample Room: Rendered frame_0000 (1 of 3) " \
+                        "(Esc cancels)"
+    assert _ticks(cls, operator, context, "ESC") == {"CANCELLED"}
+    assert not (tmp_path / "cancelled").exists() and list(tmp_path.iterdir()) == []
+    assert sorted(bpy.data.objects.keys()) == objects
+    assert not bpy.context.scene.roomrecon.scan_path
+
+    operator.folder = str(tmp_path / "sample")
+    assert cls.execute(operator, context) == {"RUNNING_MODAL"}
+    assert _ticks(cls, operator, context) == {"FINISHED"}
+    props = bpy.context.scene.roomrecon
+    assert props.scan_path == str(tmp_path / "sample") and props.frame_count == 3
+    assert getattr(props.steps, "import") == "DONE" and props.wall_count == 4
+    assert any("Rendered frame_0002 (3 of 3)" in text for text in shown)
