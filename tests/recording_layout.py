@@ -5,6 +5,7 @@ and how deep in boxes and folded sections it sits; batch/panel_mockup.py renders
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import bpy
@@ -26,6 +27,8 @@ class Item:
     enabled: bool = True
     icon: str = "NONE"
     open: bool = True
+    #: Items drawn in the same row share this number (None: a line of its own).
+    row: int | None = None
 
 
 class RecordingLayout:
@@ -35,16 +38,16 @@ class RecordingLayout:
 
     def __init__(self, drawn: list | None = None, open_panels: bool = True,
                  parent: RecordingLayout | None = None, depth: int = 0,
-                 items: list | None = None):
+                 items: list | None = None, row: int | None = None):
         self.drawn = [] if drawn is None else drawn
         self.items = [] if items is None else items
-        self.open_panels, self.parent, self.depth = open_panels, parent, depth
+        self.open_panels, self.parent, self.depth, self._row = open_panels, parent, depth, row
         self.active = self.enabled = True
         self.use_property_split, self.use_property_decorate = False, True
         self.alignment, self.scale_x, self.scale_y = "EXPAND", 1.0, 1.0
 
-    def _child(self, depth: int) -> RecordingLayout:
-        child = RecordingLayout(self.drawn, self.open_panels, self, depth, self.items)
+    def _child(self, depth: int, row: int | None = None) -> RecordingLayout:
+        child = RecordingLayout(self.drawn, self.open_panels, self, depth, self.items, row)
         child.use_property_split = self.use_property_split
         child.use_property_decorate = self.use_property_decorate
         return child
@@ -59,7 +62,8 @@ class RecordingLayout:
         return self.enabled and (self.parent is None or self.parent.shown_enabled)
 
     def _record(self, kind: str, name: str, text: str, icon: str = "NONE") -> Item:
-        item = Item(kind, name, text, self.depth, self.shown_active, self.shown_enabled, icon)
+        item = Item(kind, name, text, self.depth, self.shown_active, self.shown_enabled, icon,
+                    row=self._row)
         self.items.append(item)
         return item
 
@@ -98,16 +102,23 @@ class RecordingLayout:
         return None
 
     def row(self, **options):
-        return self._child(self.depth)
+        return self._child(self.depth, self._row or next(_ROWS))
 
-    column = split = row
+    def column(self, **options):
+        return self._child(self.depth, self._row)
+
+    split = column
+
+
+_ROWS = itertools.count(1)
 
 
 class _SectionHeader(RecordingLayout):
     """The header of a folded section: its label is the section's title."""
 
     def __init__(self, layout: RecordingLayout, item: Item):
-        super().__init__(layout.drawn, layout.open_panels, layout, layout.depth, [])
+        super().__init__(layout.drawn, layout.open_panels, layout, layout.depth, [],
+                         layout._row)
         self._item = item
 
     def label(self, text="", icon="NONE"):
@@ -148,8 +159,12 @@ def draw(panel_class, context, open_panels: bool = True) -> list:
     return draw_items(panel_class, context, open_panels).drawn
 
 
-def draw_items(panel_class, context, open_panels: bool = True) -> RecordingLayout:
-    """The layout a panel class draws into in `context`, with its items."""
+def draw_items(panel_class, context, open_panels: bool = True,
+               method: str = "draw") -> RecordingLayout:
+    """The layout a panel class draws into in `context` (its `draw`, or `draw_header`), with
+    its items."""
     layout = RecordingLayout(open_panels=open_panels)
-    panel_class.draw(type("PanelStandIn", (), {"layout": layout})(), context)
+    stand_in = type("PanelStandIn", (), {"layout": layout,
+                                         "step": getattr(panel_class, "step", "")})()
+    getattr(panel_class, method)(stand_in, context)
     return layout

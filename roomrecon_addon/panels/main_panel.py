@@ -140,7 +140,8 @@ class ROOMRECON_PT_main(RoomReconSidebar, bpy.types.Panel):
 
 
 class ROOMRECON_PT_import(StepPanel, bpy.types.Panel):
-    """Import: the scan, its format and what it holds; the import options folded."""
+    """Import: the scan, a layout file to take instead of its own, and what it holds (the
+    other import options are the file browser's, beside the file list)."""
 
     step = "import"
 
@@ -150,8 +151,7 @@ class ROOMRECON_PT_import(StepPanel, bpy.types.Panel):
         row = layout.row(align=True)
         row.operator("roomrecon.import_scan", icon="IMPORT")
         row.operator("roomrecon.generate_sample_room", text="Sample Room", icon="HOME")
-        settings_section(layout, "ROOMRECON_import_options", "Options", props,
-                         ("layout_path", "story", "import_mesh", "create_cameras"))
+        layout.prop(props, "layout_path")
         draw_step_status(layout, context, "import", props.import_status)
         if props.scan_format and props.wall_count:
             layout.label(text=f"Floor {length_text(context, props.floor_height)}, ceiling "
