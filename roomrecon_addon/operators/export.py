@@ -83,6 +83,14 @@ class ROOMRECON_OT_export_room(bpy.types.Operator, ExportHelper):
         name="Include Objects", default=False,
         description="Also export the object faces of the textured mesh (RoomRecon Textured)")
 
+    @classmethod
+    def poll(cls, context):
+        collection = bpy.data.collections.get(PLANES_COLLECTION)
+        if collection is not None and collection.objects:
+            return True
+        cls.poll_message_set("There are no reverted planes: run Revert Planes first")
+        return False
+
     def invoke(self, context, event):
         self._take_scene_settings(context.scene)
         if not self.filepath:

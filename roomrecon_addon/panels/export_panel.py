@@ -26,9 +26,7 @@ class ROOMRECON_PT_export(StepPanel, bpy.types.Panel):
         if planes:
             textured = sum(plane_image_node(obj) is not None for obj in planes)
             layout.label(text=f"{len(planes)} planes, {textured} textured")
-        row = layout.row()
-        row.enabled = bool(planes)
-        row.operator("roomrecon.export_room", icon="EXPORT")
+        layout.operator("roomrecon.export_room", icon="EXPORT")
         draw_step_status(layout, context, "export", props.export_status)
 
 

@@ -5,7 +5,7 @@ import bpy
 
 from ..blender.post_texturing import estimated_tile, kept_sample
 from ..properties import PREVIEWED_SAMPLE_PARAMETERS
-from .main_panel import StepPanel, draw_step_status
+from .main_panel import StepPanel, draw_step_status, property_split
 
 
 class ROOMRECON_PT_post_texturing(StepPanel, bpy.types.Panel):
@@ -16,8 +16,9 @@ class ROOMRECON_PT_post_texturing(StepPanel, bpy.types.Panel):
 
     def draw(self, context):
         settings = context.scene.roomrecon_post_texturing
-        layout = self.layout
+        layout = property_split(self.layout)
         row = layout.row(align=True)
+        row.use_property_split = False  # the method menu beside the button it sets
         row.prop(settings, "inpaint_method", text="")
         row.operator("roomrecon.inpaint_all_planes", icon="BRUSH_DATA").method = \
             settings.inpaint_method
@@ -51,12 +52,8 @@ def _draw_sample_mode(box, settings, plane: str) -> None:
         column.prop(settings, "sample_path")
     else:
         column.prop(settings, "sample_plane")
-        row = column.row(align=True)
-        row.prop(settings, "cut_left_m")
-        row.prop(settings, "cut_top_m")
-        row = column.row(align=True)
-        row.prop(settings, "cut_width_m")
-        row.prop(settings, "cut_height_m")
+        for name in ("cut_left_m", "cut_top_m", "cut_width_m", "cut_height_m"):
+            column.prop(settings, name)
     tile = estimated_tile(settings.plane)
     if tile is not None:
         box.label(text=f"Repeats every {tile['width_m']:.3f} x {tile['height_m']:.3f} m at "
