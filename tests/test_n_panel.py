@@ -248,6 +248,8 @@ def test_export_writes_to_the_one_path_whose_extension_follows_the_format(
     props.export_path = str(tmp_path / "out" / "room.glb")
     props.export.file_format = "GLTF_SEPARATE"
     assert props.export_path == str(tmp_path / "out" / "room.gltf")
+    with pytest.raises(RuntimeError, match="no reverted planes: run Revert Planes first$"):
+        bpy.ops.roomrecon.export_room()  # greyed out, saying why
     assert bpy.ops.roomrecon.revert_planes() == {"FINISHED"}
     assert bpy.ops.roomrecon.export_room() == {"FINISHED"}
     assert (tmp_path / "out" / "room.gltf").is_file() and (tmp_path / "out" / "room.bin").is_file()

@@ -395,6 +395,7 @@ def test_generate_sample_room_in_the_ui_renders_a_frame_per_tick_and_esc_cancels
     assert cls.invoke(operator, context, None) == {"RUNNING_MODAL"}  # the dialog
     assert cls.execute(operator, context) == {"RUNNING_MODAL"}  # its OK
     assert isinstance(operator._job, SteppedWork)
+    assert not operator._from_dialog  # a redo of the last operation runs straight through
     for _ in range(2):
         assert cls.modal(operator, context, type("Event", (), {"type": "TIMER"})()) == \
             {"RUNNING_MODAL"}
@@ -406,6 +407,7 @@ def test_generate_sample_room_in_the_ui_renders_a_frame_per_tick_and_esc_cancels
     assert not bpy.context.scene.roomrecon.scan_path
 
     operator.folder = str(tmp_path / "sample")
+    assert cls.invoke(operator, context, None) == {"RUNNING_MODAL"}
     assert cls.execute(operator, context) == {"RUNNING_MODAL"}
     assert _ticks(cls, operator, context) == {"FINISHED"}
     props = bpy.context.scene.roomrecon

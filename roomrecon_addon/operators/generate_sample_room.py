@@ -56,7 +56,8 @@ class ROOMRECON_OT_generate_sample_room(ModalStep, bpy.types.Operator):
         return context.window_manager.invoke_props_dialog(self)
 
     def execute(self, context):
-        if getattr(self, "_from_dialog", False) and modal_wanted(context):
+        from_dialog, self._from_dialog = getattr(self, "_from_dialog", False), False
+        if from_dialog and modal_wanted(context):  # not a script's call, nor a redo
             return start_step(self, context)
 
         def work(progress):
