@@ -328,8 +328,8 @@ RoomReconSampleModeSettings = type("RoomReconSampleModeSettings",
 
 
 classes = (RoomReconMeshSettings, RoomReconCaptureSettings, RoomReconTexturingSettings,
-           RoomReconPlane2ImageSettings, RoomReconExportSettings, RoomReconStepStates, RoomReconSceneProperties,
-           RoomReconSampleModeSettings)
+           RoomReconPlane2ImageSettings, RoomReconExportSettings, RoomReconStepStates,
+           RoomReconSceneProperties, RoomReconSampleModeSettings)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
 
 

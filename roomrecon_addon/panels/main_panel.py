@@ -26,7 +26,7 @@ def property_split(layout):
     return layout
 
 
-def draw_settings(layout, owner, names: tuple[str, ...], greyed: tuple[str, ...] = ()):
+def draw_settings(layout, owner, names: tuple[str, ...], greyed: tuple[str, ...] = ()) -> None:
     """A column of `owner`'s properties `names`; those in `greyed` are shown inactive (they
     do not apply with the other settings as they are)."""
     column = layout.column()
@@ -34,22 +34,20 @@ def draw_settings(layout, owner, names: tuple[str, ...], greyed: tuple[str, ...]
         row = column.row()
         row.active = name not in greyed
         row.prop(owner, name)
-    return column
 
 
 def settings_section(layout, idname: str, title: str, owner, names: tuple[str, ...],
-                     greyed: tuple[str, ...] = (), inactive_reason: str = ""):
-    """A folded group of advanced settings: closed until the user opens it (Blender keeps
-    its state per file). With `inactive_reason` every setting in it is greyed under that
-    reason. Returns the body, or None while it is closed."""
+                     greyed: tuple[str, ...] = (), inactive_reason: str = "") -> None:
+    """A folded group of advanced settings (Blender 4.1's layout.panel, `idname` keeping its
+    open state in the file): closed until the user opens it. With `inactive_reason` every
+    setting in it is greyed under that reason."""
     header, body = layout.panel(idname, default_closed=True)
     header.label(text=title)
     if body is None:
-        return None
+        return
     if inactive_reason:
         body.label(text=inactive_reason, icon="INFO")
     draw_settings(body, owner, names, names if inactive_reason else greyed)
-    return body
 
 
 def next_to_run(context, step: str) -> bool:
