@@ -262,6 +262,10 @@ def test_export_writes_to_the_one_path_whose_extension_follows_the_format(
     assert (tmp_path / "other" / "mine.gltf").is_file()
     assert props.export_path == str(tmp_path / "other" / "mine.gltf")  # Run All's next
     assert props.export.file_format == "GLTF_SEPARATE"
+    browsed = type("ExportInTheFileBrowser", (), {"filepath": str(tmp_path / "x.glb"),
+                                                   "file_format": "GLTF_SEPARATE"})()
+    assert bpy.types.ROOMRECON_OT_export_room.check(browsed, bpy.context)
+    assert browsed.filepath == str(tmp_path / "x.gltf")  # the file browser's name follows
     drawn = draw(bpy.types.ROOMRECON_PT_export, bpy.context)
     assert {"file_format", "image_format", "export_path", "roomrecon.export_room"} <= set(drawn)
     assert "export_path" in draw(bpy.types.ROOMRECON_PT_main, bpy.context)
