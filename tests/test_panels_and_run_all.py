@@ -384,7 +384,8 @@ def test_plan_capture_in_the_ui_runs_in_a_worker_thread_and_esc_cancels_it(
 def test_generate_sample_room_in_the_ui_renders_a_frame_per_tick_and_esc_cancels_it(
         addon, tmp_path, monkeypatch):
     """Generate Sample Room's dialog OK starts the modal loop: one piece of the simulation
-    per timer tick (a frame rendered), shown in the status bar, then the import. Esc leaves
+    per timer tick (a plane's appearance, a frame rendered), shown in the status bar, then
+    the import. Esc leaves
     no scan folder and the scene as it was."""
     from roomrecon_addon.core.pipeline.background_work import SteppedWork
 
@@ -399,8 +400,8 @@ def test_generate_sample_room_in_the_ui_renders_a_frame_per_tick_and_esc_cancels
     for _ in range(2):
         assert cls.modal(operator, context, type("Event", (), {"type": "TIMER"})()) == \
             {"RUNNING_MODAL"}
-    assert shown[-1] == "RoomRecon Generate Sample Room: Rendered frame_0000 (1 of 3) " \
-                        "(Esc cancels)"
+    assert shown == [f"RoomRecon Generate Sample Room: Computed the {plane} appearance (Esc "
+                     "cancels)" for plane in ("wall_00", "wall_01")]
     assert _ticks(cls, operator, context, "ESC") == {"CANCELLED"}
     assert not (tmp_path / "cancelled").exists() and list(tmp_path.iterdir()) == []
     assert sorted(bpy.data.objects.keys()) == objects

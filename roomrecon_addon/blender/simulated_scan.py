@@ -106,18 +106,20 @@ def generate_scan(room: str | Path | Room, out: Path, seed: int = 0,
                   pixels_per_metre: float = PIXELS_PER_METRE, overwrite: bool = False,
                   progress: Progress = no_progress) -> Path:
     """Simulate a handheld scan of `room` into `out` (a RoomRecon scan folder plus gt/)."""
+    room = room if isinstance(room, Room) else load_room(room)
     capture = capture or CaptureSettings()
     steps = scan_generation(room, out, seed, capture, pixels_per_metre, overwrite)
-    count = generation_step_count(capture)
+    count = generation_step_count(room, capture)
     progress(0.0, "Computing plane appearances")
     for done, text in enumerate(steps, start=1):
         progress(min(1.0, done / count), text)
     return Path(out)
 
 
-def generation_step_count(capture: CaptureSettings) -> int:
-    """How many pieces scan_generation yields: one per frame, and three more."""
-    return capture.frames + 3
+def generation_step_count(room: Room, capture: CaptureSettings) -> int:
+    """How many pieces scan_generation yields: one per layout plane and per frame, and two
+    more (the ground-truth close-ups, the scan written)."""
+    return len(layout_plane_frames(room.layout())) + capture.frames + 2
 
 
 def scan_generation(room: str | Path | Room, out: Path, seed: int = 0,
@@ -133,15 +135,16 @@ def scan_generation(room: str | Path | Room, out: Path, seed: int = 0,
     layout = room.layout()
     with written_whole(Path(out), overwrite) as staging, \
             tempfile.TemporaryDirectory() as texture_dir:
-        appearances = [plane_appearance(geometry, frame, pixels_per_metre)
-                       for frame in layout_plane_frames(layout)]
+        appearances = []
+        for frame in layout_plane_frames(layout):
+            appearances.append(plane_appearance(geometry, frame, pixels_per_metre))
+            yield f"Computed the {frame.name} appearance"
         write_ground_truth_planes(appearances, staging / "gt" / "planes")
         walk = handheld_walk(geometry, capture.duration_s, rng)
         frames = sample_frames(walk, geometry, capture, rng)
         gains = auto_exposure(np.array([f.timestamp for f in frames]), capture.duration_s,
                               capture.exposure_variation, capture.white_balance_variation,
                               np.random.default_rng([seed, 2]))
-        yield "Plane appearances computed"
         with simulation.RenderSession(geometry, appearances, Path(texture_dir),
                                       pixels_per_metre) as scene:
             scan_frames = []

@@ -1,6 +1,7 @@
 """roomrecon.generate_sample_room: simulate a scan of a built-in room and import it. In the
-UI the simulation renders one frame per timer tick (see modal_step): Blender stays live,
-and Esc cancels, leaving no scan folder half written and the scene as it was."""
+UI the simulation runs a piece per timer tick (a plane's appearance, a frame rendered; see
+modal_step): Blender stays live, and Esc cancels, leaving no scan folder half written and
+the scene as it was."""
 
 import os
 from pathlib import Path
@@ -11,7 +12,7 @@ from ..blender.simulated_scan import generation_step_count, scan_generation
 from ..core.pipeline.background_work import SteppedWork
 from ..core.pipeline.progress import no_progress
 from ..core.simulation.capture import CaptureSettings
-from ..core.simulation.room import BUILTIN_ROOMS
+from ..core.simulation.room import BUILTIN_ROOMS, load_room
 from . import register_classes_factory
 from .modal_step import ModalStep, modal_wanted, start_step
 from .progress import run_step
@@ -78,7 +79,8 @@ class ROOMRECON_OT_generate_sample_room(ModalStep, bpy.types.Operator):
 
     def start_job(self, context):
         """In the UI: one piece of the simulation per timer tick, then the import."""
-        return SteppedWork(self._steps(context), generation_step_count(self._capture()) + 1)
+        return SteppedWork(self._steps(context),
+                           generation_step_count(load_room(self.room), self._capture()) + 1)
 
     def _capture(self) -> CaptureSettings:
         return CaptureSettings(frames=self.frames)
