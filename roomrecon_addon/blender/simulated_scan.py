@@ -13,7 +13,7 @@ import tempfile
 from contextlib import contextmanager
 from dataclasses import asdict
 from pathlib import Path
-from typing import Iterator
+from typing import Generator, Iterator
 
 import numpy as np
 
@@ -108,14 +108,37 @@ def generate_scan(room: str | Path | Room, out: Path, seed: int = 0,
     """Simulate a handheld scan of `room` into `out` (a RoomRecon scan folder plus gt/)."""
     room = room if isinstance(room, Room) else load_room(room)
     capture = capture or CaptureSettings()
+    steps = scan_generation(room, out, seed, capture, pixels_per_metre, overwrite)
+    count = generation_step_count(room, capture)
+    progress(0.0, "Computing plane appearances")
+    for done, text in enumerate(steps, start=1):
+        progress(min(1.0, done / count), text)
+    return Path(out)
+
+
+def generation_step_count(room: Room, capture: CaptureSettings) -> int:
+    """How many pieces scan_generation yields: one per layout plane and per frame, and two
+    more (the ground-truth close-ups, the scan written)."""
+    return len(layout_plane_frames(room.layout())) + capture.frames + 2
+
+
+def scan_generation(room: str | Path | Room, out: Path, seed: int = 0,
+                    capture: CaptureSettings | None = None,
+                    pixels_per_metre: float = PIXELS_PER_METRE, overwrite: bool = False
+                    ) -> Generator[str, None, Path]:
+    """generate_scan a piece at a time (the UI runs one per timer tick): yields the text of
+    each piece done, returns `out`. Closed before its end, it leaves `out` as it was."""
+    room = room if isinstance(room, Room) else load_room(room)
+    capture = capture or CaptureSettings()
     rng = np.random.default_rng(seed)
     geometry = room_geometry(room)
     layout = room.layout()
     with written_whole(Path(out), overwrite) as staging, \
             tempfile.TemporaryDirectory() as texture_dir:
-        progress(0.0, "Computing plane appearances")
-        appearances = [plane_appearance(geometry, frame, pixels_per_metre)
-                       for frame in layout_plane_frames(layout)]
+        appearances = []
+        for frame in layout_plane_frames(layout):
+            appearances.append(plane_appearance(geometry, frame, pixels_per_metre))
+            yield f"Computed the {frame.name} appearance"
         write_ground_truth_planes(appearances, staging / "gt" / "planes")
         walk = handheld_walk(geometry, capture.duration_s, rng)
         frames = sample_frames(walk, geometry, capture, rng)
@@ -126,11 +149,11 @@ def generate_scan(room: str | Path | Room, out: Path, seed: int = 0,
                                       pixels_per_metre) as scene:
             scan_frames = []
             for number, frame in enumerate(frames):
-                progress(0.1 + 0.75 * number / len(frames), f"Rendering {frame.name}")
                 scan_frames.append(_capture_frame(scene, geometry, frame, capture, rng, staging,
                                                   gains[number]))
-            progress(0.87, "Rendering ground-truth close-ups")
+                yield f"Rendered {frame.name} ({number + 1} of {len(frames)})"
             _write_local_views(scene, geometry, layout, capture, staging / "gt" / "local")
+            yield "Rendered the ground-truth close-ups"
         write_document(scan_frames, staging, layout)
         _write_json(staging / "gt" / "frames.json", {
             "seed": seed, "capture": asdict(capture),
@@ -139,7 +162,7 @@ def generate_scan(room: str | Path | Room, out: Path, seed: int = 0,
                         "blur_px": f.blur_px.tolist(), "colour_gain_rgb": gain.tolist()}
                        for f, gain in zip(frames, gains)]})
         _write_json(staging / ROOM_FILE, room_document(room))
-    progress(1.0, "Scan written")
+    yield "Scan written"
     return Path(out)
 
 

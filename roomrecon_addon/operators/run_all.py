@@ -6,7 +6,6 @@ in the status bar, and Esc cancels the running step, which changes nothing. In b
 mode it runs straight through."""
 
 import types
-from pathlib import Path
 from types import SimpleNamespace
 
 import bpy
@@ -15,6 +14,7 @@ from ..blender.step_status import mark_failed, mark_finished, step_states
 from ..core.errors import RoomReconError
 from ..core.pipeline.background_work import Cancelled, SteppedWork
 from ..core.pipeline.steps import STEPS, pipeline_step, to_run
+from . import register_classes_factory
 from .modal_step import ModalStep, modal_tick, modal_wanted, refused_while_busy, start_modal
 from .progress import NeedsScan
 
@@ -23,13 +23,6 @@ from .progress import NeedsScan
 POLL_HINTS = {"plane_to_image": "switch the 3D Viewport to Object Mode",
               "inpaint_all_planes": "there are no plane images: run Plane2Image",
               "export_room": "there are no reverted planes"}
-
-
-def default_export_path(scan_path: str) -> Path:
-    """Where Run All exports when no path is set: beside the scan, never inside it."""
-    scan = Path(bpy.path.abspath(scan_path))
-    folder = scan if scan.is_dir() else scan.parent
-    return folder.parent / f"{folder.name}_roomrecon" / "room.glb"
 
 
 def run_step_operators(context, step: str) -> str:
@@ -46,11 +39,8 @@ def run_operator(context, name: str) -> str:
     props = context.scene.roomrecon
     operator = getattr(bpy.ops.roomrecon, name)
     arguments = {}
-    if name == "import_scan":
+    if name == "import_scan":  # export_room writes to the panel's path in its format
         arguments["filepath"] = bpy.path.abspath(props.scan_path)
-    elif name == "export_room":
-        arguments["filepath"] = bpy.path.abspath(props.export_path) if props.export_path \
-            else str(default_export_path(props.scan_path))
     if not operator.poll():
         return f"roomrecon.{name} cannot run now: {POLL_HINTS.get(name, 'see its panel')}"
     try:
@@ -188,6 +178,8 @@ class ROOMRECON_OT_run_all(NeedsScan, bpy.types.Operator):
 
     bl_idname = "roomrecon.run_all"
     bl_label = "Run All"
+    # One undo step for the whole run: the operators it runs push none of their own.
+    bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
         steps = to_run(step_states(context.scene))
@@ -230,4 +222,4 @@ def step_runs(context, steps: list[str]):
 
 
 classes = (ROOMRECON_OT_run_all,)
-register, unregister = bpy.utils.register_classes_factory(classes)
+register, unregister = register_classes_factory(classes)

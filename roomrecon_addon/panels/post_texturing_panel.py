@@ -5,18 +5,21 @@ import bpy
 
 from ..blender.post_texturing import estimated_tile, kept_sample
 from ..properties import PREVIEWED_SAMPLE_PARAMETERS
-from .main_panel import StepPanel, draw_step_status
+from .main_panel import StepPanel, draw_step_status, property_split
 
 
 class ROOMRECON_PT_post_texturing(StepPanel, bpy.types.Panel):
     """Post-Texturing: ImageMode edits and SampleMode tiling of the plane images."""
 
+    bl_options = {"DEFAULT_CLOSED"}
     step = "post_texturing"
 
     def draw(self, context):
         settings = context.scene.roomrecon_post_texturing
-        layout = self.layout
+        layout = property_split(self.layout)
         row = layout.row(align=True)
+        row.use_property_split = False  # the method menu beside the button it sets
+        row.prop(settings, "inpaint_method", text="")
         row.operator("roomrecon.inpaint_all_planes", icon="BRUSH_DATA").method = \
             settings.inpaint_method
         draw_step_status(layout, context, "post_texturing")
@@ -36,9 +39,7 @@ def _draw_image_mode(box, settings, plane: str) -> None:
     row.operator("roomrecon.replace_plane_image", icon="FILEBROWSER").plane = plane
     row.operator("roomrecon.edit_plane_image", icon="TPAINT_HLT").plane = plane
     row.operator("roomrecon.reload_plane_image", icon="FILE_REFRESH").plane = plane
-    row = box.row(align=True)
-    row.prop(settings, "inpaint_method", text="")
-    inpaint = row.operator("roomrecon.inpaint_plane", icon="BRUSH_DATA")
+    inpaint = box.operator("roomrecon.inpaint_plane", icon="BRUSH_DATA")
     inpaint.plane, inpaint.method = plane, settings.inpaint_method
 
 
@@ -51,12 +52,8 @@ def _draw_sample_mode(box, settings, plane: str) -> None:
         column.prop(settings, "sample_path")
     else:
         column.prop(settings, "sample_plane")
-        row = column.row(align=True)
-        row.prop(settings, "cut_left_m")
-        row.prop(settings, "cut_top_m")
-        row = column.row(align=True)
-        row.prop(settings, "cut_width_m")
-        row.prop(settings, "cut_height_m")
+        for name in ("cut_left_m", "cut_top_m", "cut_width_m", "cut_height_m"):
+            column.prop(settings, name)
     tile = estimated_tile(settings.plane)
     if tile is not None:
         box.label(text=f"Repeats every {tile['width_m']:.3f} x {tile['height_m']:.3f} m at "
