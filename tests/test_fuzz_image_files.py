@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from conftest import realdata_path
@@ -17,7 +17,7 @@ from roomrecon_addon.core.formats.plain_photos import read_plain_photos
 from roomrecon_addon.core.formats.plausibility import cut_short
 from roomrecon_addon.core.scan import DepthSource
 
-FUZZ = settings(max_examples=200, derandomize=True, deadline=None,
+FUZZ = settings(max_examples=200, derandomize=True, database=None, deadline=None,
                 suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
@@ -58,6 +58,8 @@ def damaged_files(draw) -> tuple[str, bytes]:
 
 @FUZZ
 @given(damaged=damaged_files())
+@example(damaged=("png", b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR"))  # cut in its header
+@example(damaged=("jpg", b"\xff\xd8\xff\xe0\x00\x00\x00\x00"))  # a segment of length 0
 def test_a_damaged_image_is_read_or_refused_naming_it(tmp_path, damaged):
     kind, data = damaged
     folder = tmp_path / "photos"

@@ -136,7 +136,7 @@ def test_any_settings_document_is_taken_within_range_or_refused_naming_the_setti
 
     path = tmp_path / "settings.json"
 
-    @fuzz_settings(max_examples=300, derandomize=True, deadline=None,
+    @fuzz_settings(max_examples=300, derandomize=True, database=None, deadline=None,
                    suppress_health_check=[HealthCheck.too_slow])
     @given(_settings_documents())
     def loads_or_refuses(document):

@@ -31,7 +31,7 @@ def image_size(path: Path) -> tuple[int, int]:
 def _header_size(path: Path, handle) -> tuple[int, int]:
     """Size from an open PNG or JPEG file's header."""
     head = handle.read(32)
-    if head.startswith(_PNG_SIGNATURE) and head[12:16] == b"IHDR":
+    if head.startswith(_PNG_SIGNATURE) and head[12:16] == b"IHDR" and len(head) >= 24:
         return struct.unpack(">II", head[16:24])
     if head.startswith(b"\xff\xd8"):
         handle.seek(2)
@@ -56,6 +56,8 @@ def _jpeg_size(handle) -> tuple[int, int] | None:
         if len(length_bytes) < 2:
             return None
         length = struct.unpack(">H", length_bytes)[0]
+        if length < 2:  # a segment's length counts its own two bytes; less would loop back
+            return None
         if marker in _JPEG_SOF:
             data = handle.read(5)
             if len(data) < 5:
