@@ -10,8 +10,9 @@
     python batch/benchmark.py poseless [--rooms sample]
     python batch/benchmark.py offplan [--rooms sample,lshape]
     python batch/benchmark.py finish [--rooms sample,lshape] [--methods exemplar,telea]
-    python batch/benchmark.py plane2image [--runs 3] [--engines WORKBENCH,CYCLES_BAKE,EEVEE]
+    python batch/benchmark.py plane2image [--runs 3] [--engines DIRECT,WORKBENCH,CYCLES_BAKE]
     python batch/benchmark.py export [--runs 3]
+    python batch/benchmark.py pipeline [--runs 3]
     python batch/benchmark.py paper [--rooms sample,lshape,open] [--real] [--json FILE]
 
 Speed figures are medians of several runs, printed beside their targets.
@@ -31,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # Blender's -P does no
 from cli_common import REPO, empty_scene, script_arguments  # noqa: E402
 from benchmark_rooms import cached_room_scan, cached_sample_scan, texturing_inputs  # noqa: E402
 from finish_benchmark import run_finish  # noqa: E402
+from pipeline_benchmark import run_pipeline  # noqa: E402
 from texture_benchmark import (PAPER_TEXTURING_S, TEXTURE_ROOMS, run_exposure,  # noqa: E402
                                run_off_plan, run_poseless, run_texture)
 
@@ -46,7 +48,8 @@ PAPER_MESH_MS = {"layout_parsing": 3.701, "loop_check": 0.036, "form_floor_ceili
 MESH_COLUMNS = ("layout_parsing", "loop_check", "form_floor_ceiling", "mesh_processing")
 DIVIDE_TARGET_MS = 5.0
 PAPER_BLUR_S_PER_600_FRAMES = 4.85
-PLANE2IMAGE_TARGET_S = 4.0
+#: Issue 9/9 (the paper's iPhone: 3.93 s).
+PLANE2IMAGE_TARGET_S = 2.0
 EXPORT_TARGET_S = 1.0
 
 
@@ -88,9 +91,13 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     finish.add_argument("--methods", default="exemplar,telea")
     plane2image = commands.add_parser("plane2image", help="time Plane2Image of the sample room")
     plane2image.add_argument("--runs", type=int, default=3)
-    plane2image.add_argument("--engines", default="WORKBENCH,CYCLES_BAKE")
+    plane2image.add_argument("--engines", default="DIRECT,WORKBENCH,CYCLES_BAKE",
+                             help="the first is compared with each of the others")
     export = commands.add_parser("export", help="time the glTF export of the sample room")
     export.add_argument("--runs", type=int, default=3)
+    pipeline = commands.add_parser("pipeline", help="the demo's run of the sample room per "
+                                   "step, cold (a fresh process) and warm, with the targets")
+    pipeline.add_argument("--runs", type=int, default=3)
     paper = commands.add_parser("paper", help="the paper's Table 1 and texturing times")
     paper.add_argument("--rooms", default="sample,lshape,open")
     paper.add_argument("--methods", default=",".join(PAPER_TEXTURING_S))
@@ -342,8 +349,8 @@ def run_plane2image(args: argparse.Namespace) -> int:
         median = statistics.median(durations)
         print(f"  {engine:12s} 6 planes at 500 px/m: median {median:.2f} s of {len(durations)}; "
               f"{_verdict(median, PLANE2IMAGE_TARGET_S)}; paper 3.93 s (iPhone)", flush=True)
-    engines = list(results)
-    for first, second in zip(engines, engines[1:]):
+    first, *others = list(results)
+    for second in others:
         scores = [psnr(results[first][name][..., :3], results[second][name][..., :3],
                        (results[first][name][..., 3] > 0.5) & (results[second][name][..., 3] > 0.5))
                   for name in results[first]]
@@ -392,7 +399,7 @@ def main(argv: list[str]) -> int:
                 "capture": run_capture, "texture": run_texture, "exposure": run_exposure,
                 "offplan": run_off_plan, "poseless": run_poseless, "finish": run_finish,
                 "plane2image": run_plane2image, "export": run_export,
-                "paper": run_paper}[args.command](args)
+                "pipeline": run_pipeline, "paper": run_paper}[args.command](args)
     except RoomReconError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

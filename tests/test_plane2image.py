@@ -21,7 +21,7 @@ PIXELS_PER_METRE = 100.0
 GRID = (5, 3)
 #: The plane and triangle of the grid whose material is `RR untextured`.
 UNTEXTURED = ("wall_00", 7)
-ENGINES = ("WORKBENCH", "CYCLES_BAKE", "EEVEE")
+ENGINES = ("WORKBENCH", "CYCLES_BAKE", "EEVEE", "DIRECT")
 
 
 def _tilted_frame() -> PlaneFrame:
@@ -237,7 +237,8 @@ def test_untextured_faces_come_out_as_alpha_zero_and_the_rest_as_one(room, plane
 
 
 @pytest.mark.parametrize("pair", [("WORKBENCH", "CYCLES_BAKE"), ("WORKBENCH", "EEVEE"),
-                                  ("CYCLES_BAKE", "EEVEE")])
+                                  ("CYCLES_BAKE", "EEVEE"), ("DIRECT", "CYCLES_BAKE"),
+                                  ("DIRECT", "WORKBENCH")])
 def test_the_engines_agree(room, plane_images, pair):
     frames, _, _ = room
     first, second = (plane_images(engine) for engine in pair)

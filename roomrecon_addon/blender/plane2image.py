@@ -14,11 +14,13 @@ Standard view transform.
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
-from contextlib import contextmanager
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Generator, Iterator
+from typing import Callable, Generator, Iterator
 
 import bpy
 import numpy as np
@@ -27,8 +29,10 @@ from ..core import conventions
 from ..core.errors import RoomReconError
 from ..core.layout import Layout
 from ..core.pipeline.lazy_import import lazy_module
+from ..core.pipeline.parallel import worker_count
 from ..core.pipeline.progress import Progress, no_progress
 from ..core.settings import PLANE2IMAGE_ENGINES
+from ..core.plane2image.atlas_lookup import TexturedTriangles, plane_lookup, sampled_image
 from ..core.plane2image.cameras import (bake_quad, orthographic_view, plane_labels,
                                         srgb_from_linear)
 from ..core.pipeline.timing import StepClock
@@ -87,6 +91,55 @@ class TexturedFaces:
                    material_indices=material_indices,
                    textured=textured_slots[np.minimum(material_indices, len(materials))],
                    materials=materials)
+
+
+    def triangles(self, label: int) -> TexturedTriangles:
+        """The textured faces labelled `label` as triangles (fans of their polygons), with
+        their UVs and their material slot as the atlas index."""
+        keep = np.flatnonzero((self.labels == label) & self.textured)
+        totals = self.loop_totals[keep]
+        fans = np.repeat(keep, np.maximum(totals - 2, 0))
+        step = np.arange(len(fans)) - np.repeat(np.cumsum(totals - 2) - (totals - 2),
+                                                np.maximum(totals - 2, 0))
+        start = self.loop_starts[fans]
+        loops = np.stack([start, start + step + 1, start + step + 2], axis=1)
+        return TexturedTriangles(corners=self.vertices[self.loop_vertices[loops]],
+                                 uvs=self.uvs[loops], atlas=self.material_indices[fans])
+
+    def atlas_sizes(self) -> list[tuple[int, int]]:
+        """(width, height) of each material slot's image (1 x 1 for a slot without one)."""
+        return [tuple(node.image.size) if node else (1, 1)
+                for node in map(_image_node, self.materials)]
+
+    def atlases(self) -> list[np.ndarray]:
+        """Each material slot's image (sRGB, top row first; one black pixel for a slot
+        without one), as the direct lookup samples them."""
+        return [_material_image_pixels(material) for material in self.materials]
+
+
+def _image_node(material: bpy.types.Material | None):
+    """A material's image texture node holding an image, or None."""
+    if material is None or material.node_tree is None:
+        return None
+    return next((node for node in material.node_tree.nodes
+                 if node.type == "TEX_IMAGE" and node.image is not None), None)
+
+
+def _material_image_pixels(material: bpy.types.Material | None) -> np.ndarray:
+    """A material's image as the direct lookup samples it: (H, W, 3), top row first, uint8
+    for an 8-bit image (its exact values, a quarter of the memory), float32 otherwise."""
+    node = _image_node(material)
+    if node is None:
+        return np.zeros((1, 1, 3), np.uint8)
+    packed = node.image.packed_file
+    if packed is not None and not node.image.is_dirty and not node.image.is_float:
+        decoded = cv2.imdecode(np.frombuffer(packed.data, np.uint8), cv2.IMREAD_COLOR)
+        if decoded is not None and decoded.shape[1::-1] == tuple(node.image.size):
+            return cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB)  # the packed PNG: 10x faster
+    rgb = image_pixels(node.image)[..., :3]
+    if node.image.is_float:
+        return np.ascontiguousarray(rgb)
+    return np.round(rgb * 255.0).astype(np.uint8)
 
 
 def _array(collection, attribute: str, dtype, width: int = 1) -> np.ndarray:
@@ -256,6 +309,35 @@ def _plane_pixels(scene: bpy.types.Scene, engine: str, faces: TexturedFaces, lab
     return cv2.cvtColor(rendered, cv2.COLOR_BGRA2RGBA).astype(np.float32) / 255.0, path
 
 
+def _plane_maker(engine: str, faces: TexturedFaces, frames: list[PlaneFrame],
+                 labels: dict[str, int], pixels_per_metre: float, scratch: Path,
+                 setup: ExitStack) -> Callable[[PlaneFrame], tuple[np.ndarray, Path | None]]:
+    """What makes one plane's image with `engine` (see _plane_pixels): the direct lookup
+    reads the atlases once; the engines render in a temporary scene with sharp texture
+    filtering, both undone when `setup` closes."""
+    if engine == "DIRECT":
+        # The atlases are read while the first planes are rasterised, and the planes are
+        # looked up side by side (OpenCV and numpy release the GIL); each is taken when its
+        # turn comes, and closing `setup` drops the ones not yet begun.
+        pool = setup.enter_context(ThreadPoolExecutor(max_workers=worker_count()))
+        setup.callback(pool.shutdown, wait=True, cancel_futures=True)
+        atlases = pool.submit(faces.atlases)
+        sizes = faces.atlas_sizes()
+
+        def looked_up(frame: PlaneFrame) -> tuple[np.ndarray, Path]:
+            lookup = plane_lookup(frame, faces.triangles(labels[frame.name]), sizes,
+                                  pixels_per_metre)
+            pixels = sampled_image(lookup, atlases.result())
+            return pixels, _write_png(pixels, scratch / f"{frame.name}.png", fast=True)
+
+        planes = {frame.name: pool.submit(looked_up, frame) for frame in frames}
+        return lambda frame: planes[frame.name].result()
+    setup.enter_context(_sharp_texture_filtering())
+    scene = _new_scene(engine)
+    return lambda frame: _plane_pixels(scene, engine, faces, labels[frame.name], frame,
+                                       pixels_per_metre, scratch)
+
+
 def render_plane_images(textured: bpy.types.Object, frames: list[PlaneFrame],
                         engine: str = "WORKBENCH",
                         pixels_per_metre: float = PIXELS_PER_METRE,
@@ -291,13 +373,12 @@ def plane_image_steps(textured: bpy.types.Object, frames: list[PlaneFrame],
     with tempfile.TemporaryDirectory() as scratch:
         before = snapshot()
         try:
-            with _sharp_texture_filtering():
-                scene = _new_scene(engine)
+            with ExitStack() as engine_setup:
+                make = _plane_maker(engine, faces, frames, labels, pixels_per_metre,
+                                    Path(scratch), engine_setup)
                 for number, frame in enumerate(frames):
                     progress(number / len(frames), f"Plane2Image ({engine}): {frame.name}")
-                    images[frame.name], files[frame.name] = _plane_pixels(
-                        scene, engine, faces, labels[frame.name], frame, pixels_per_metre,
-                        Path(scratch))
+                    images[frame.name], files[frame.name] = make(frame)
                     yield frame.name
         finally:
             remove_created_since(before)
@@ -307,22 +388,26 @@ def plane_image_steps(textured: bpy.types.Object, frames: list[PlaneFrame],
                     plane_image_from_file(name, files[name], pixels_per_metre)
                 else:
                     new_plane_image(name, pixels, pixels_per_metre)
-    if out_dir is not None:
-        write_plane_pngs(images, Path(out_dir))
+        if out_dir is not None:
+            write_plane_pngs(images, Path(out_dir), files)
     progress(1.0, "Plane images made")
     return images
 
 
-def write_plane_pngs(images: dict[str, np.ndarray], folder: Path) -> list[Path]:
-    """Write `<name>.png` (8-bit RGBA) for every plane image, all of them or none."""
+def write_plane_pngs(images: dict[str, np.ndarray], folder: Path,
+                     files: dict[str, Path | None] | None = None) -> list[Path]:
+    """Write `<name>.png` (8-bit RGBA) for every plane image, all of them or none; a plane
+    whose PNG already exists in `files` (holding exactly its pixels) is copied, not encoded
+    again."""
     folder.mkdir(parents=True, exist_ok=True)
     staged = {}
     try:
         for name, pixels in images.items():
             staged[name] = folder / f".{name}.partial.png"
-            rgba = np.clip(np.round(pixels * 255.0), 0, 255).astype(np.uint8)
-            if not cv2.imwrite(str(staged[name]), cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGRA)):
-                raise OSError(f"{staged[name]}: could not write the plane image")
+            if files and files.get(name) is not None:
+                shutil.copyfile(files[name], staged[name])
+            else:
+                _write_png(pixels, staged[name])
     except BaseException:
         for path in staged.values():
             path.unlink(missing_ok=True)
@@ -332,6 +417,16 @@ def write_plane_pngs(images: dict[str, np.ndarray], folder: Path) -> list[Path]:
         written.append(folder / f"{name}.png")
         os.replace(path, written[-1])
     return written
+
+
+def _write_png(pixels: np.ndarray, path: Path, fast: bool = False) -> Path:
+    """An (H, W, 4) 0..1 image as an 8-bit RGBA PNG; `fast` compresses least (level 1: a
+    scratch file, encoded in a fifth of the time)."""
+    rgba = np.clip(np.round(pixels * 255.0), 0, 255).astype(np.uint8)
+    options = [cv2.IMWRITE_PNG_COMPRESSION, 1] if fast else []
+    if not cv2.imwrite(str(path), cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGRA), options):
+        raise OSError(f"{path}: could not write the plane image")
+    return path
 
 
 def textured_object() -> bpy.types.Object:

@@ -275,6 +275,9 @@ PLANE2IMAGE_ENGINES = {
     "CYCLES_BAKE": ("Cycles Bake", "Cycles emission bake, selected to active, onto a quad per "
                                    "plane"),
     "EEVEE": ("EEVEE", "Orthographic EEVEE render (slow without a GPU)"),
+    "DIRECT": ("Direct Lookup", "Each pixel read straight from the texture atlas through its "
+                                "face's UVs: the same image as a render, without a render "
+                                "engine, and fastest"),
 }
 
 
@@ -282,8 +285,9 @@ PLANE2IMAGE_ENGINES = {
 class Plane2ImageSettings:
     """Plane2Image (section 3.7): how each plane of M_textured becomes one image."""
 
-    engine: str = setting("WORKBENCH", "Orthographic Workbench render, Cycles EMIT bake or "
-                                       "EEVEE render", PLANE2IMAGE_ENGINES)
+    engine: str = setting("DIRECT", "Direct lookup from the texture atlases (exact and "
+                                    "fastest), orthographic Workbench render, Cycles EMIT "
+                                    "bake or EEVEE render", PLANE2IMAGE_ENGINES)
     pixels_per_metre: float = setting(500.0, "Plane image resolution (pixels per meter)",
                                       limits=(10.0, 2000.0), label="Pixels per Meter")
 

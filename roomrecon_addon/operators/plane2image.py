@@ -9,7 +9,7 @@ from ..blender.texturing import TEXTURED_OBJECT
 from ..core.errors import RoomReconError
 from ..core.pipeline.background_work import SteppedWork
 from ..core.plane_frames import PIXELS_PER_METRE, layout_plane_frames
-from ..core.settings import PLANE2IMAGE_ENGINES
+from ..core.settings import PLANE2IMAGE_ENGINES, Plane2ImageSettings
 from ..properties import enum_items
 from . import register_classes_factory
 from .modal_step import ModalStep
@@ -27,7 +27,7 @@ class ROOMRECON_OT_plane_to_image(ModalStep, bpy.types.Operator):
     blocks_edits = True  # its renders add and remove datablocks as they go
 
     engine: bpy.props.EnumProperty(name="Engine", items=enum_items(PLANE2IMAGE_ENGINES),
-                                   default="WORKBENCH",
+                                   default=Plane2ImageSettings().engine,
                                    description="How each plane becomes its image")
     pixels_per_metre: bpy.props.FloatProperty(name="Pixels per Meter",
                                               description="Resolution of the plane images",
