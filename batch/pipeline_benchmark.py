@@ -9,6 +9,8 @@ target (issue 9/9): fusion, blur and Plane2Image, and the sum of the steps after
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import statistics
 import subprocess
@@ -68,7 +70,8 @@ def _warm_runs(options: list[str], scratch: Path, runs: int) -> list[dict[str, f
     for number in range(runs + 1):
         out = scratch / f"warm{number}"
         out.mkdir()
-        report = batch_run.run(args, out)
+        with contextlib.redirect_stdout(io.StringIO()):  # its progress lines
+            report = batch_run.run(args, out)
         if number:
             timings.append({name: value for name, value in report["timings_ms"].items()
                             if name != "total"})
