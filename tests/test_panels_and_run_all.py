@@ -172,7 +172,8 @@ class _UIContext:
     def __init__(self, shown: list):
         self.window_manager = type("WindowManager", (), {
             "progress_update": staticmethod(lambda value: None),
-            "invoke_props_dialog": staticmethod(lambda operator: {"RUNNING_MODAL"})})()
+            "invoke_props_dialog": staticmethod(lambda operator: {"RUNNING_MODAL"}),
+            "fileselect_add": staticmethod(lambda operator: None)})()
         self.workspace = type("Workspace", (), {
             "status_text_set": staticmethod(lambda text: shown.append(text))})()
 
@@ -313,10 +314,10 @@ def _step_in_the_ui(monkeypatch, name: str):
     """A long step's operator clicked in the UI: its class's invoke, execute and modal methods
     on a StepRunner (its properties at their defaults, its reports recorded), with the modal
     loop's timer and status bar stood in for. (operator class, operator, context, status)."""
-    from roomrecon_addon.operators import generate_sample_room, modal_step
+    from roomrecon_addon.operators import capture_plan, generate_sample_room, modal_step
     from roomrecon_addon.operators.run_all import StepRunner
 
-    for module in (modal_step, generate_sample_room):
+    for module in (modal_step, generate_sample_room, capture_plan):
         monkeypatch.setattr(module, "modal_wanted", lambda context: True)
     monkeypatch.setattr(modal_step, "start_modal", lambda op, context, interval:
                         {"RUNNING_MODAL"})
@@ -379,6 +380,26 @@ def test_plan_capture_in_the_ui_runs_in_a_worker_thread_and_esc_cancels_it(
     assert _ticks(cls, operator, context) == {"FINISHED"}
     assert props.steps.capture == "DONE" and "sub-planes" in props.capture_status
     assert any(name.startswith("Target_") for name in bpy.data.objects.keys())
+
+
+def test_assign_photos_from_the_file_browser_runs_in_a_worker_thread(addon, small_sample_scan,
+                                                                     monkeypatch):
+    """Placing a folder of photos takes seconds: after the file browser's Accept the step
+    runs in a worker thread while the timer ticks; a script's call runs straight through."""
+    from roomrecon_addon.core.pipeline.background_work import BackgroundWork
+
+    props = bpy.context.scene.roomrecon
+    assert bpy.ops.roomrecon.import_scan(filepath=str(small_sample_scan)) == {"FINISHED"}
+    props.mesh.voxel_size = 0.04
+    assert bpy.ops.roomrecon.process_mesh() == {"FINISHED"}
+    cls, operator, context, _ = _step_in_the_ui(monkeypatch, "assign_photos")
+    operator.directory = str(small_sample_scan)  # a scan folder's frames as the photos
+    assert cls.invoke(operator, context, None) == {"RUNNING_MODAL"}  # the file browser
+    assert cls.execute(operator, context) == {"RUNNING_MODAL"}  # its Accept
+    assert isinstance(operator._job, BackgroundWork)  # the work runs in a worker thread
+    assert _ticks(cls, operator, context) == {"FINISHED"}
+    assert props.steps.capture == "DONE" and props.recaptured_path == str(small_sample_scan)
+    assert cls.execute(operator, bpy.context) == {"FINISHED"}  # again, as a script calls it
 
 
 def test_generate_sample_room_in_the_ui_renders_a_frame_per_tick_and_esc_cancels_it(

@@ -8,7 +8,7 @@ from ..blender.capture_plan import guides_collection, mark_captured, set_guides_
 from ..core.capture_plan.photo_assignment import uncovered_lines
 from ..core.capture_plan.photo_localisation import localisation_lines
 from . import register_classes_factory
-from .modal_step import ModalStep
+from .modal_step import ModalStep, modal_wanted, start_step
 from .progress import NeedsScan
 
 
@@ -53,11 +53,15 @@ class ROOMRECON_OT_assign_photos(NeedsScan, ModalStep, bpy.types.Operator):
                                         description="The folder of photos of the room")
 
     def invoke(self, context, event):
+        self._from_browser = True  # the file browser's Accept calls execute: run modally
         context.window_manager.fileselect_add(self)
         return {"RUNNING_MODAL"}
 
     def execute(self, context):
         context.scene.roomrecon.recaptured_path = self.directory
+        from_browser, self._from_browser = getattr(self, "_from_browser", False), False
+        if from_browser and modal_wanted(context):  # not a script's call, nor a redo
+            return start_step(self, context)  # placing plain photos takes seconds
         return ModalStep.execute(self, context)
 
     def report_result(self, context, result) -> None:
