@@ -13,6 +13,7 @@
     python batch/benchmark.py plane2image [--runs 3] [--engines DIRECT,WORKBENCH,CYCLES_BAKE]
     python batch/benchmark.py export [--runs 3]
     python batch/benchmark.py pipeline [--runs 3]
+    python batch/benchmark.py scale [--frames 1000]
     python batch/benchmark.py paper [--rooms sample,lshape,open] [--real] [--json FILE]
 
 Speed figures are medians of several runs, printed beside their targets.
@@ -33,6 +34,7 @@ from cli_common import REPO, empty_scene, script_arguments  # noqa: E402
 from benchmark_rooms import cached_room_scan, cached_sample_scan, texturing_inputs  # noqa: E402
 from finish_benchmark import run_finish  # noqa: E402
 from pipeline_benchmark import run_pipeline  # noqa: E402
+from scale_benchmark import run_scale  # noqa: E402
 from texture_benchmark import (PAPER_TEXTURING_S, TEXTURE_ROOMS, run_exposure,  # noqa: E402
                                run_off_plan, run_poseless, run_texture)
 
@@ -98,6 +100,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     pipeline = commands.add_parser("pipeline", help="the demo's run of the sample room per "
                                    "step, cold (a fresh process) and warm, with the targets")
     pipeline.add_argument("--runs", type=int, default=3)
+    scale = commands.add_parser("scale", help="a 1000-frame 1920x1440 phone scan end to end: "
+                                "time per step beside the real scan's, peak memory")
+    scale.add_argument("--frames", type=int, default=1000)
     paper = commands.add_parser("paper", help="the paper's Table 1 and texturing times")
     paper.add_argument("--rooms", default="sample,lshape,open")
     paper.add_argument("--methods", default=",".join(PAPER_TEXTURING_S))
@@ -399,7 +404,8 @@ def main(argv: list[str]) -> int:
                 "capture": run_capture, "texture": run_texture, "exposure": run_exposure,
                 "offplan": run_off_plan, "poseless": run_poseless, "finish": run_finish,
                 "plane2image": run_plane2image, "export": run_export,
-                "pipeline": run_pipeline, "paper": run_paper}[args.command](args)
+                "pipeline": run_pipeline, "scale": run_scale,
+                "paper": run_paper}[args.command](args)
     except RoomReconError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -110,31 +110,41 @@ def local_views(scan_dir: Path, result) -> list[dict]:
     return rows
 
 
-def held_out_views(frames, result) -> list[dict]:
-    """The model at real held-out frames' poses against those photos, where the model has
-    texture and the frame's own depth lies on a large flat surface of the room (a wall, the
-    floor or the ceiling: permanent_surface), so the mask does not depend on the layout being
-    judged: a wall moved to its true place stays in the score."""
-    from roomrecon_addon.core.evaluation.metrics import psnr, ssim
+def held_out_renders(frames, result) -> list[tuple]:
+    """(frame, rendered view, mask) of the real held-out frames the score uses: the model
+    rendered at each frame's pose, the mask where the model has texture and the frame's own
+    depth lies on a large flat surface of the room (a wall, the floor or the ceiling:
+    permanent_surface), so it does not depend on the layout being judged; frames whose mask
+    covers 5 % or less are left out."""
     from roomrecon_addon.core.texturing.view_rendering import render_view
-    from roomrecon_addon.core.texturing.views import load_rgb
 
-    rows = []
+    renders = []
     for frame in frames:
         if frame.depth is None:
             continue
         view = render_view(result.mesh, result.atlas, frame)
         mask = view.textured(result.atlas) & permanent_surface(frame)
         if mask.mean() > 0.05:
-            photo = load_rgb(frame)
-            rows.append({"psnr": psnr(view.image, photo, mask),
-                         "ssim": ssim(view.image, photo, mask),
-                         "psnr_exposure_matched": psnr(exposure_matched(view.image, photo, mask),
-                                                       photo, mask)})
+            renders.append((frame, view, mask))
+    return renders
+
+
+def held_out_views(renders: list[tuple]) -> list[dict]:
+    """The model at real held-out frames' poses against those photos (held_out_renders)."""
+    from roomrecon_addon.core.evaluation.metrics import psnr, ssim
+    from roomrecon_addon.core.texturing.views import load_rgb
+
+    rows = []
+    for frame, view, mask in renders:
+        photo = load_rgb(frame)
+        rows.append({"psnr": psnr(view.image, photo, mask),
+                     "ssim": ssim(view.image, photo, mask),
+                     "psnr_exposure_matched": psnr(exposure_matched(view.image, photo, mask),
+                                                   photo, mask)})
     return rows
 
 
-def nearest_frame_views(held_out, training, result) -> list[dict]:
+def nearest_frame_views(renders: list[tuple], training) -> list[dict]:
     """A reference for the real hold-out: each held-out photo predicted by its nearest
     training frame (the same moment of the scan, so the same exposure and tracking drift)
     reprojected through the model's surfaces, on held_out_views' mask where that frame sees.
@@ -143,31 +153,24 @@ def nearest_frame_views(held_out, training, result) -> list[dict]:
     from roomrecon_addon.core.camera import project, world_rays
     from roomrecon_addon.core.evaluation.metrics import psnr
     from roomrecon_addon.core.texturing.image_sampling import sample_bilinear
-    from roomrecon_addon.core.texturing.view_rendering import render_view
     from roomrecon_addon.core.texturing.views import load_rgb
 
     rows = []
-    for frame in held_out:
-        if frame.depth is None:
-            continue
-        view = render_view(result.mesh, result.atlas, frame)
-        mask = view.textured(result.atlas) & permanent_surface(frame)
-        if mask.mean() <= 0.05:
-            continue
+    for frame, view, mask in renders:
         nearest = min(training, key=lambda other: _pose_distance(frame, other))
-        rows_, columns = np.nonzero(mask)
+        pixel_rows, columns = np.nonzero(mask)
         rays = world_rays(frame.intrinsics, frame.camera_to_world,
-                          np.stack([columns, rows_], axis=-1).astype(float))
-        points = frame.camera_center + rays * view.depth[rows_, columns][:, None]
+                          np.stack([columns, pixel_rows], axis=-1).astype(float))
+        points = frame.camera_center + rays * view.depth[pixel_rows, columns][:, None]
         pixels, depth = project(nearest.intrinsics, nearest.camera_to_world, points)
         k = nearest.intrinsics
         seen = (depth > 0.05) & (pixels[:, 0] >= 0) & (pixels[:, 1] >= 0) \
             & (pixels[:, 0] <= k.width - 1) & (pixels[:, 1] <= k.height - 1)
         prediction = np.zeros((*mask.shape, 3), np.float32)
-        prediction[rows_[seen], columns[seen]] = sample_bilinear(
+        prediction[pixel_rows[seen], columns[seen]] = sample_bilinear(
             load_rgb(nearest), pixels[seen, 0], pixels[seen, 1])
         scored = np.zeros_like(mask)
-        scored[rows_[seen], columns[seen]] = True
+        scored[pixel_rows[seen], columns[seen]] = True
         photo = load_rgb(frame)
         rows.append({"psnr": psnr(prediction, photo, scored),
                      "psnr_exposure_matched": psnr(exposure_matched(prediction, photo, scored),
@@ -321,7 +324,8 @@ def real_table(scan_dir: Path, methods: list[str], fit: bool) -> dict:
     for method in methods:
         settings.texturing.method = method
         run_steps(["texturing"], scene, state, settings, StepClock(), options)
-        rows = held_out_views(held_out, state.textured)
+        renders = held_out_renders(held_out, state.textured)
+        rows = held_out_views(renders)
         table[method] = {"local": spread(rows, ("psnr", "ssim", "psnr_exposure_matched")),
                          "views": len(rows)}
         scores = table[method]["local"]
@@ -329,7 +333,7 @@ def real_table(scan_dir: Path, methods: list[str], fit: bool) -> dict:
               f"{_mean(scores['psnr']):5.2f} dB, with each frame's exposure matched "
               f"{_mean(scores['psnr_exposure_matched']):5.2f} dB, over "
               f"{len(rows)} of {len(held_out)} held-out frames", flush=True)
-    nearest = spread(nearest_frame_views(held_out, scan.frames, state.textured),
+    nearest = spread(nearest_frame_views(renders, scan.frames),  # the last method's model
                      ("psnr", "psnr_exposure_matched"))
     table["nearest scan frame"] = {"local": nearest}
     print(f"  real ({'fitted' if fit else 'as annotated'}) {'nearest scan frame':17s} "

@@ -318,8 +318,12 @@ def run_one(args: argparse.Namespace) -> int:
 
 
 def one_line(error: BaseException) -> str:
-    """An error's message on one line (a library's may span several), as --scans records it."""
-    return "; ".join(line.strip() for line in str(error).splitlines() if line.strip())
+    """An error's message on one line (a library's may span several), as --scans records it;
+    an OSError that names its file in its message loses the "[Errno N]" before it."""
+    text = str(error)
+    if isinstance(error, OSError) and error.filename is None and error.strerror:
+        text = error.strerror
+    return "; ".join(line.strip() for line in text.splitlines() if line.strip())
 
 
 if __name__ == "__main__":

@@ -33,7 +33,7 @@ def test_texture_operator_builds_m_textured_with_atlas_materials(addon, small_sa
     slots = np.empty(len(textured.data.polygons), dtype=np.int32)
     textured.data.polygons.foreach_get("material_index", slots)
     assert 0.2 < np.mean(slots < len(materials) - 1) <= 1.0
-    assert props.texturing_status.startswith("mvstex:")
+    assert props.texturing_status.startswith("MVS-Texturing:")  # the method's label
     assert props.texture_sources.startswith("wall_00: photos ")
     assert "floor: photos" in props.texture_sources and "objects" not in props.texture_sources
     for name, is_object in (("RoomRecon Textured", False), ("RoomRecon Textured Objects", True)):

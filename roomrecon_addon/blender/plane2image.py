@@ -405,7 +405,7 @@ def write_plane_pngs(images: dict[str, np.ndarray], folder: Path,
         for name, pixels in images.items():
             staged[name] = folder / f".{name}.partial.png"
             if files and files.get(name) is not None:
-                shutil.copyfile(files[name], staged[name])
+                _copy_png(files[name], staged[name])
             else:
                 _write_png(pixels, staged[name])
     except BaseException:
@@ -417,6 +417,14 @@ def write_plane_pngs(images: dict[str, np.ndarray], folder: Path,
         written.append(folder / f"{name}.png")
         os.replace(path, written[-1])
     return written
+
+
+def _copy_png(source: Path, path: Path) -> None:
+    """Copy a plane image's PNG; an OSError (a full disk) names the file being written."""
+    try:
+        shutil.copyfile(source, path)
+    except OSError as error:
+        raise OSError(f"{path}: could not write the plane image ({error.strerror})") from None
 
 
 def _write_png(pixels: np.ndarray, path: Path, fast: bool = False) -> Path:

@@ -4,6 +4,7 @@ UI the texturing runs in a worker thread (see modal_step)."""
 import bpy
 
 from ..blender.texturing import show_textures
+from ..core.settings import TEXTURING_METHOD_CHOICES
 from ..core.texturing.texture_sources import source_lines
 from . import register_classes_factory
 from .modal_step import ModalStep
@@ -34,7 +35,8 @@ class ROOMRECON_OT_texture(NeedsScan, ModalStep, bpy.types.Operator):
         show_textures(context.screen)
         photos = len(result.photos)
         filled = len(result.frames) - photos
-        props.texturing_status = (f"{result.method}: {result.views_used} views of "
+        method = TEXTURING_METHOD_CHOICES.get(result.method, (result.method,))[0]
+        props.texturing_status = (f"{method}: {result.views_used} views of "
                                   f"{photos} photos" + (f" and {filled} scan frames" if filled
                                                         else "") + ", "
                                   f"{100 * result.textured_share:.0f}% of faces textured "

@@ -299,8 +299,9 @@ def localise_photo(photo: PlainPhoto, references: list[ReferenceFeatures],
                             f"only {count} of {total} matches agree with one pose "
                             f"({settings.min_inliers} needed)")
     image = PhotoImage(_pyramid(grey), reduction)
-    candidates, camera = _best_focal(tried, image, references, settings)
-    chosen, agreement, reason = _pictured(candidates, camera, image, references, settings)
+    candidates, camera, first_agreement = _best_focal(tried, image, references, settings)
+    chosen, agreement, reason = _pictured(candidates, camera, image, references, settings,
+                                          first_agreement)
     if chosen is None:
         return Localisation(photo, None, count, total, focal_source, reason, agreement)
     sigma = settings.exif_focal_sigma if exif_focal else settings.estimated_focal_sigma
@@ -383,12 +384,14 @@ def _correlation(first: np.ndarray, second: np.ndarray) -> float:
 
 
 def _pictured(candidates: list[_Pose], camera: Intrinsics, image: PhotoImage,
-              references: list[ReferenceFeatures], settings: LocalisationSettings
-              ) -> tuple[_Pose | None, float | None, str]:
+              references: list[ReferenceFeatures], settings: LocalisationSettings,
+              first_agreement: float | None = None) -> tuple[_Pose | None, float | None, str]:
     """Of the best-supported pose and its far-apart rivals, the one whose picture agrees with
-    the scan's, its agreement, and why none is taken when none is ("" when one is)."""
-    scores = [photometric_agreement(image, camera, pose.camera_to_world(), references,
-                                    settings) for pose in candidates]
+    the scan's, its agreement, and why none is taken when none is ("" when one is). The
+    first candidate's agreement is measured unless given (`_best_focal` measured it)."""
+    scores = [first_agreement if index == 0 and first_agreement is not None else
+              photometric_agreement(image, camera, pose.camera_to_world(), references, settings)
+              for index, pose in enumerate(candidates)]
     scores = [-1.0 if score is None else score for score in scores]
     best = int(np.argmax(scores))
     if scores[best] < settings.min_agreement:
@@ -518,14 +521,17 @@ def _candidate_poses(photo: PlainPhoto, groups, focals: list[float], threshold: 
 
 def _best_focal(tried: list[tuple[list[_Pose], Intrinsics]], image: PhotoImage,
                 references: list[ReferenceFeatures], settings: LocalisationSettings
-                ) -> tuple[list[_Pose], Intrinsics]:
-    """Of the focal lengths tried, the one whose best pose looks most like the scan: on a
-    wall seen face-on a wrong focal length and distance gather nearly as many inliers."""
+                ) -> tuple[list[_Pose], Intrinsics, float | None]:
+    """Of the focal lengths tried, the one whose best pose looks most like the scan (on a
+    wall seen face-on a wrong focal length and distance gather nearly as many inliers): its
+    poses, its camera and that best pose's agreement (None when only one was tried, so none
+    was measured)."""
     if len(tried) == 1:
-        return tried[0]
+        return (*tried[0], None)
     scores = [photometric_agreement(image, camera, poses[0].camera_to_world(), references,
                                     settings) for poses, camera in tried]
-    return tried[int(np.argmax([-1.0 if score is None else score for score in scores]))]
+    best = int(np.argmax([-1.0 if score is None else score for score in scores]))
+    return (*tried[best], scores[best])
 
 
 def _focal_refined(photo: PlainPhoto, points: np.ndarray, pixels: np.ndarray,
