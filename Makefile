@@ -71,7 +71,7 @@ test: venv bpy-only extension-linux
 	@test -d .cache/node/node_modules/gltf-validator || { command -v npm >/dev/null && \
 		sh batch/install_gltf_validator.sh >/dev/null 2>&1 || \
 		echo "note: no npm, or its registry is unreachable: glTF validation tests will skip"; }
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q --durations=15 tests
 
 # One zip per platform that has wheels for every package, with those wheels inside
 # (downloaded here, at build time, into .cache/extension/).

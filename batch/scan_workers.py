@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import secrets
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -92,6 +93,7 @@ class ClusterWorkers:
     def __init__(self, address: str) -> None:
         import distributed
 
+        _check_reachable(address)
         self.client = distributed.Client(address, timeout="20s")
         self.stop_event = distributed.Event(f"roomrecon-stop-{secrets.token_hex(8)}",
                                              client=self.client)
@@ -125,6 +127,17 @@ class ClusterWorkers:
         """Tell the running tasks to end their scans."""
         if self.client.status == "running":
             self.stop_event.set()
+
+
+def _check_reachable(address: str) -> None:
+    """OSError at once when nothing listens at a tcp:// scheduler address (Dask's client
+    would retry for its whole timeout first)."""
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(address)
+    if parts.scheme == "tcp" and parts.hostname and parts.port:
+        with socket.create_connection((parts.hostname, parts.port), timeout=5):
+            pass
 
 
 def _cluster_task(command: list[str], stop_event: str) -> tuple[int, str]:

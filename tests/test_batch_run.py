@@ -418,10 +418,10 @@ def test_an_output_folder_holding_the_scan_is_refused(tmp_path, small_sample_sca
 
 @pytest.fixture
 def tiny_disk(tmp_path):
-    """A 1 MB file system (tmpfs), as a full disk; skipped where mounting is not allowed."""
+    """A 16 KB file system (tmpfs), as a full disk; skipped where mounting is not allowed."""
     mount_point = tmp_path / "tiny"
     mount_point.mkdir()
-    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs",
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16k", "tmpfs",
                               str(mount_point)], capture_output=True)
     if mounted.returncode:
         pytest.skip("mounting a small tmpfs needs root and a system that allows it")

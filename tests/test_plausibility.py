@@ -73,6 +73,8 @@ def test_a_frame_with_a_cut_image_is_left_out_with_a_warning(tmp_path, scan_copy
     assert "frame_0007" not in [frame.name for frame in scan.frames]
     assert any(w.startswith("1 frames left out, their image files cut short: frame_0007")
                for w in scan.warnings)
+    if suffix == ".png":
+        return  # the batch run below is the same for both
     result = _batch(scan_copy, tmp_path / "out")
     assert result.returncode == 0, result.stderr
     assert "warning: 1 frames left out, their image files cut short" in result.stderr
