@@ -162,3 +162,24 @@ def test_a_wall_of_surfaces_at_several_depths_stays_and_says_so():
     fitted, fits = fit_layout(layout, mesh, LayoutFitSettings(min_faces=1))
     assert fits["wall_00"].status.startswith("kept: no clear surface")
     assert fitted.walls[0].start[0] == pytest.approx(0.1)
+
+
+def test_plane_agreement_finds_every_wall_of_an_l_shaped_room(recwarn):
+    """The L's corner mean is its inner corner: every wall of the room's own surfaces must
+    still be found on its plane (offset 0), with no division by zero on the way."""
+    from roomrecon_addon.core.layout import layout_from_corners
+    from roomrecon_addon.core.mesh_processing.plane_agreement import plane_agreement
+
+    corners = [[0, 0], [0, 5], [3, 5], [3, 2.5], [6, 2.5], [6, 0]]
+    layout = layout_from_corners(corners, 0.0, 2.5)
+    vertices, faces = [], []
+    for index, (a, b) in enumerate(zip(corners, corners[1:] + corners[:1])):
+        v, f = quad([(*a, 0.0), (*b, 0.0), (*b, 2.5), (*a, 2.5)])
+        vertices.append(v)
+        faces.append(f + 4 * index)
+    report = plane_agreement(TriangleMesh(np.concatenate(vertices), np.concatenate(faces)),
+                             layout)
+    for index in range(len(corners)):
+        wall = report[f"wall_{index:02d}"]
+        assert wall["faces"] > 0 and abs(wall["offset_m"]) < 1e-9, index
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..layout import Layout
-from ..layout_geometry import point_in_polygon
+from ..layout_geometry import distance_to_outline, point_in_polygon
 from ..plane_frames import wall_plane_name
 from ..triangle_mesh import TriangleMesh
 from .filtering import plane_distances
@@ -16,14 +16,12 @@ from .loop_check import check_loop
 def plane_agreement(mesh: TriangleMesh, layout: Layout, band: float = 0.5,
                     max_angle_deg: float = 25.0) -> dict[str, dict]:
     """For each plane, over the mesh faces within `band` of it and roughly parallel to it
-    (weighted by area): the median offset (m, positive into the room), the median and 90th
+    (weighted by area; faces inside the outline or within `band` of it): the median offset (m, positive into the room), the median and 90th
     percentile of the absolute distance, and the face count."""
     centroids, normals, areas = mesh.face_centroids(), mesh.face_normals(), mesh.face_areas()
     outline = check_loop(layout).outline
-    centre = outline.mean(axis=0)
-    grown = centre + (outline - centre) * (1 + band / np.linalg.norm(outline - centre, axis=1,
-                                                                     keepdims=True))
-    inside = point_in_polygon(centroids[:, :2], grown)
+    inside = point_in_polygon(centroids[:, :2], outline) | (
+        distance_to_outline(centroids[:, :2], outline) <= band)
     distances, plane_normals = plane_distances(layout, inside, centroids, 0.0)
     names = [wall_plane_name(i) for i in range(len(layout.walls))] + ["floor", "ceiling"]
     aligned = np.abs(normals @ plane_normals.T) >= np.cos(np.radians(max_angle_deg))
