@@ -96,3 +96,20 @@ def test_a_plane_without_textured_triangles_is_all_transparent():
     empty = TexturedTriangles(np.zeros((0, 3, 3)), np.zeros((0, 3, 2)), np.zeros(0, int))
     image = plane_image_from_atlases(_wall(), empty, [_atlas()], PIXELS_PER_METRE)
     assert image.shape == (100, 200, 4) and not image.any()
+
+
+def test_texels_an_alpha_marks_unseen_are_left_out_as_holes():
+    """An atlas alpha of 0 over a block (texels its view saw furniture at) gives holes,
+    transparent black, exactly where the block maps; the rest keeps its colour."""
+    alpha = np.full((256, 512), 255, np.uint8)
+    alpha[64:192, 128:256] = 0
+    image = plane_image_from_atlases(_wall(), _two_triangles(), [_atlas()], PIXELS_PER_METRE,
+                                     [alpha])
+    rows, columns = np.mgrid[0:100, 0:200]
+    atlas_x = (columns + 0.5) / 200 * 512 - 0.5
+    atlas_y = (rows + 0.5) / 100 * 256 - 0.5
+    inside = (atlas_x > 128.5) & (atlas_x < 254.5) & (atlas_y > 64.5) & (atlas_y < 190.5)
+    outside = (atlas_x < 126.5) | (atlas_x > 256.5) | (atlas_y < 62.5) | (atlas_y > 192.5)
+    assert (image[inside] == 0).all()
+    assert (image[outside, 3] == 1).all()
+    assert image[outside, :3].min() > 0.0

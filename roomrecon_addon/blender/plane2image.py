@@ -32,7 +32,8 @@ from ..core.pipeline.lazy_import import lazy_module
 from ..core.pipeline.parallel import worker_count
 from ..core.pipeline.progress import Progress, no_progress
 from ..core.settings import PLANE2IMAGE_ENGINES
-from ..core.plane2image.atlas_lookup import TexturedTriangles, plane_lookup, sampled_image
+from ..core.plane2image.atlas_lookup import (TexturedTriangles, plane_lookup, sampled_image,
+                                             unseen_pixels)
 from ..core.plane2image.cameras import (bake_quad, orthographic_view, plane_labels,
                                         srgb_from_linear)
 from ..core.pipeline.timing import StepClock
@@ -111,10 +112,11 @@ class TexturedFaces:
         return [tuple(node.image.size) if node else (1, 1)
                 for node in map(_image_node, self.materials)]
 
-    def atlases(self) -> list[np.ndarray]:
+    def atlases(self) -> tuple[list[np.ndarray], list[np.ndarray | None]]:
         """Each material slot's image (sRGB, top row first; one black pixel for a slot
-        without one), as the direct lookup samples them."""
-        return [_material_image_pixels(material) for material in self.materials]
+        without one) and its alpha (None where opaque), as the direct lookup samples them."""
+        images = [_material_image_pixels(material) for material in self.materials]
+        return [rgb for rgb, _ in images], [alpha for _, alpha in images]
 
 
 def _image_node(material: bpy.types.Material | None):
@@ -125,21 +127,37 @@ def _image_node(material: bpy.types.Material | None):
                  if node.type == "TEX_IMAGE" and node.image is not None), None)
 
 
-def _material_image_pixels(material: bpy.types.Material | None) -> np.ndarray:
-    """A material's image as the direct lookup samples it: (H, W, 3), top row first, uint8
-    for an 8-bit image (its exact values, a quarter of the memory), float32 otherwise."""
+def _material_image_pixels(material: bpy.types.Material | None
+                           ) -> tuple[np.ndarray, np.ndarray | None]:
+    """A material's image as the direct lookup samples it: (H, W, 3) RGB, top row first,
+    uint8 for an 8-bit image (its exact values, a quarter of the memory), float32 otherwise;
+    and its alpha (H, W), 0 at texels their view did not see (None when it has none)."""
     node = _image_node(material)
     if node is None:
-        return np.zeros((1, 1, 3), np.uint8)
+        return np.zeros((1, 1, 3), np.uint8), None
     packed = node.image.packed_file
     if packed is not None and not node.image.is_dirty and not node.image.is_float:
-        decoded = cv2.imdecode(np.frombuffer(packed.data, np.uint8), cv2.IMREAD_COLOR)
-        if decoded is not None and decoded.shape[1::-1] == tuple(node.image.size):
-            return cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB)  # the packed PNG: 10x faster
-    rgb = image_pixels(node.image)[..., :3]
-    if node.image.is_float:
-        return np.ascontiguousarray(rgb)
-    return np.round(rgb * 255.0).astype(np.uint8)
+        decoded = cv2.imdecode(np.frombuffer(packed.data, np.uint8), cv2.IMREAD_UNCHANGED)
+        if (decoded is not None and decoded.dtype == np.uint8 and decoded.ndim == 3
+                and decoded.shape[1::-1] == tuple(node.image.size)):
+            return _split_decoded(decoded)  # the packed PNG: 10x faster
+    rgba = image_pixels(node.image)
+    if not node.image.is_float:
+        rgba = np.round(rgba * 255.0).astype(np.uint8)
+    return np.ascontiguousarray(rgba[..., :3]), _alpha_if_any(rgba[..., 3])
+
+
+def _split_decoded(decoded: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """OpenCV's BGR or BGRA decoding as RGB and alpha (None without one)."""
+    if decoded.shape[2] == 3:
+        return cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB), None
+    return cv2.cvtColor(decoded, cv2.COLOR_BGRA2RGB), _alpha_if_any(decoded[..., 3])
+
+
+def _alpha_if_any(alpha: np.ndarray) -> np.ndarray | None:
+    """An image's alpha channel (contiguous), or None when it is opaque everywhere."""
+    opaque = 255 if alpha.dtype == np.uint8 else 1.0
+    return None if alpha.min() >= opaque else np.ascontiguousarray(alpha)
 
 
 def _array(collection, attribute: str, dtype, width: int = 1) -> np.ndarray:
@@ -327,15 +345,30 @@ def _plane_maker(engine: str, faces: TexturedFaces, frames: list[PlaneFrame],
         def looked_up(frame: PlaneFrame) -> tuple[np.ndarray, Path]:
             lookup = plane_lookup(frame, faces.triangles(labels[frame.name]), sizes,
                                   pixels_per_metre)
-            pixels = sampled_image(lookup, atlases.result())
+            pixels = sampled_image(lookup, *atlases.result())
             return pixels, _write_png(pixels, scratch / f"{frame.name}.png", fast=True)
 
         planes = {frame.name: pool.submit(looked_up, frame) for frame in frames}
         return lambda frame: planes[frame.name].result()
     setup.enter_context(_sharp_texture_filtering())
     scene = _new_scene(engine)
-    return lambda frame: _plane_pixels(scene, engine, faces, labels[frame.name], frame,
-                                       pixels_per_metre, scratch)
+    alphas = faces.atlases()[1]
+    sizes = faces.atlas_sizes()
+
+    def rendered(frame: PlaneFrame) -> tuple[np.ndarray, Path | None]:
+        pixels, path = _plane_pixels(scene, engine, faces, labels[frame.name], frame,
+                                     pixels_per_metre, scratch)
+        if all(alpha is None for alpha in alphas):
+            return pixels, path
+        lookup = plane_lookup(frame, faces.triangles(labels[frame.name]), sizes,
+                              pixels_per_metre)
+        unseen = unseen_pixels(lookup, alphas) & (pixels[..., 3] >= 0.5)
+        if not unseen.any():
+            return pixels, path
+        pixels[unseen] = 0.0
+        return pixels, None
+
+    return rendered
 
 
 def render_plane_images(textured: bpy.types.Object, frames: list[PlaneFrame],

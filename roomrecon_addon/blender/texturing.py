@@ -50,12 +50,17 @@ def bvh_ray_blocker(mesh: TriangleMesh) -> RayBlocked:
     return blocked
 
 
-def atlas_image(name: str, pixels: np.ndarray) -> bpy.types.Image:
-    """A packed Blender image holding an atlas (rows top-down, RGB 0..1)."""
+def atlas_image(name: str, pixels: np.ndarray, hidden: np.ndarray | None = None
+                ) -> bpy.types.Image:
+    """A packed Blender image holding an atlas (rows top-down, RGB 0..1); with `hidden`
+    texels (their view saw something in front of them), an alpha channel 0 there, else 1."""
     height, width = pixels.shape[:2]
-    image = bpy.data.images.new(name, width, height, alpha=False)
+    with_alpha = hidden is not None and bool(hidden.any())
+    image = bpy.data.images.new(name, width, height, alpha=with_alpha)
     rgba = np.ones((height, width, 4), np.float32)
     rgba[..., :3] = pixels[::-1]
+    if with_alpha:
+        rgba[..., 3] = ~hidden[::-1]
     image.pixels.foreach_set(rgba.ravel())
     image.pack()
     return image
@@ -88,9 +93,10 @@ def textured_objects(mesh: TriangleMesh, atlas: TextureAtlas,
     """M_textured split by semantic label: `RoomRecon Textured` holds the layout planes and
     `RoomRecon Textured Objects` the object faces (when there are any). Both have the UV map
     `UVMap` and share one material per atlas plus `RR untextured` (the last slot)."""
+    hidden = atlas.hidden or [None] * len(atlas.images)
     materials = [emission_material(f"RR atlas {index:02d}",
-                                   atlas_image(f"RR atlas {index:02d}.png", pixels))
-                 for index, pixels in enumerate(atlas.images)]
+                                   atlas_image(f"RR atlas {index:02d}.png", pixels, mask))
+                 for index, (pixels, mask) in enumerate(zip(atlas.images, hidden))]
     materials.append(emission_material(UNTEXTURED_MATERIAL, None))
     labels = mesh.labels if mesh.labels is not None else np.zeros(mesh.face_count, int)
     objects = []

@@ -36,12 +36,15 @@ class TexturedTriangles:
 
 def plane_image_from_atlases(frame: PlaneFrame, triangles: TexturedTriangles,
                              atlases: list[np.ndarray],
-                             pixels_per_metre: float = PIXELS_PER_METRE) -> np.ndarray:
+                             pixels_per_metre: float = PIXELS_PER_METRE,
+                             alphas: list[np.ndarray | None] = ()) -> np.ndarray:
     """The plane's image (H, W, 4) float32, row 0 at the top: the atlases' colour where a
     triangle covers a pixel's centre, alpha 1 there, and 0 (colour and alpha) elsewhere.
-    `atlases` are (h, w, 3) arrays, row 0 at the top: uint8 (read as value / 255) or float."""
+    `atlases` are (h, w, 3) arrays, row 0 at the top: uint8 (read as value / 255) or float;
+    `alphas`, per atlas, (h, w) values below one half at texels to leave out (None: none)."""
     sizes = [atlas.shape[1::-1] for atlas in atlases]
-    return sampled_image(plane_lookup(frame, triangles, sizes, pixels_per_metre), atlases)
+    return sampled_image(plane_lookup(frame, triangles, sizes, pixels_per_metre), atlases,
+                         alphas)
 
 
 def plane_lookup(frame: PlaneFrame, triangles: TexturedTriangles,
@@ -57,8 +60,10 @@ def plane_lookup(frame: PlaneFrame, triangles: TexturedTriangles,
     return AtlasLookup.of(pixels, to_atlas, triangles.atlas, width, height)
 
 
-def sampled_image(lookup: "AtlasLookup", atlases: list[np.ndarray]) -> np.ndarray:
-    """The plane's image from its lookup: each covered pixel bilinearly from its atlas."""
+def sampled_image(lookup: "AtlasLookup", atlases: list[np.ndarray],
+                  alphas: list[np.ndarray | None] = ()) -> np.ndarray:
+    """The plane's image from its lookup: each covered pixel bilinearly from its atlas,
+    except the pixels `alphas` mark unseen (unseen_pixels), left out as holes."""
     image = np.zeros(lookup.atlas.shape + (4,), np.float32)
     used = np.bincount(lookup.atlas.ravel() + 1, minlength=len(atlases) + 1)[1:]
     for number in np.flatnonzero(used):
@@ -68,7 +73,24 @@ def sampled_image(lookup: "AtlasLookup", atlases: list[np.ndarray]) -> np.ndarra
         mine = (lookup.atlas == number)[..., None]
         np.copyto(image[..., :3], sampled * scale, where=mine)
     image[..., 3] = lookup.atlas >= 0
+    if any(alpha is not None for alpha in alphas):
+        image[unseen_pixels(lookup, alphas)] = 0.0
     return image
+
+
+def unseen_pixels(lookup: "AtlasLookup", alphas: list[np.ndarray | None]) -> np.ndarray:
+    """The covered pixels whose atlas texels their view did not see (something stood in
+    front): each atlas's alpha (H, W; None where every texel was seen), read bilinearly,
+    below one half there."""
+    unseen = np.zeros(lookup.atlas.shape, bool)
+    for number, alpha in enumerate(alphas):
+        if alpha is None or not (lookup.atlas == number).any():
+            continue
+        sampled = cv2.remap(alpha, lookup.atlas_x, lookup.atlas_y, cv2.INTER_LINEAR,
+                            borderMode=cv2.BORDER_REPLICATE)
+        half = 127.5 if sampled.dtype == np.uint8 else 0.5
+        unseen |= (lookup.atlas == number) & (sampled < half)
+    return unseen
 
 
 @dataclass

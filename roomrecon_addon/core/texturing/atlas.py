@@ -12,7 +12,7 @@ much as a seam's worth of detail). Curved patches (furniture) are cropped from t
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -55,6 +55,8 @@ class Patch:
     atlas: int = 0
     offset: tuple[int, int] = (0, 0)
     warp: np.ndarray | None = None
+    #: For a rectified patch, the affine map from its texel (u, v, 1) to the world point.
+    texel_to_world: np.ndarray | None = None
 
     @property
     def size(self) -> tuple[int, int]:
@@ -64,12 +66,15 @@ class Patch:
 
 @dataclass
 class TextureAtlas:
-    """Atlas images (H, W, 3 floats), per-face atlas index (-1 untextured) and corner UVs."""
+    """Atlas images (H, W, 3 floats), per-face atlas index (-1 untextured) and corner UVs.
+    `hidden` holds, per atlas, the texels whose view saw something else in front of them (a
+    chair before the wall): no texture there, though their face has a view (empty: none)."""
 
     images: list[np.ndarray]
     face_atlas: np.ndarray
     uvs: np.ndarray
     patches: list[Patch]
+    hidden: list[np.ndarray] = field(default_factory=list)
 
     @property
     def untextured(self) -> np.ndarray:
@@ -101,9 +106,10 @@ def _window(pixels: np.ndarray, frame: Frame) -> tuple[int, int, int, int]:
 
 
 def _rectified(mesh: TriangleMesh, faces: np.ndarray, frame: Frame, pixels: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray, tuple[int, int, int, int]] | None:
+               ) -> tuple[np.ndarray, np.ndarray, tuple[int, int, int, int], np.ndarray] | None:
     """A flat patch's texel grid: its corners' texel coordinates (n, 3, 2), the homography
-    from texels to the view's pixels and the grid's window; None when the patch is not flat.
+    from texels to the view's pixels, the grid's window and the affine map from texels to
+    world points; None when the patch is not flat.
     The grid's spacing is the view's resolution at the patch's median depth (capped by
     RECTIFIED_GROWTH); rows run down the plane's up axis, as an image's do."""
     normals = mesh.face_normals()[faces]
@@ -137,7 +143,7 @@ def _rectified(mesh: TriangleMesh, faces: np.ndarray, frame: Frame, pixels: np.n
     camera_matrix = np.array([[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]])
     warp = camera_matrix @ np.column_stack([turn.T @ texel_to_world[:, :2],
                                             turn.T @ (texel_to_world[:, 2] - centre)])
-    return np.stack([u, v], axis=-1).reshape(-1, 3, 2), warp, window
+    return np.stack([u, v], axis=-1).reshape(-1, 3, 2), warp, window, texel_to_world
 
 
 def _patch_image(patch: Patch, image: np.ndarray) -> np.ndarray:
@@ -209,7 +215,7 @@ def build_atlas(mesh: TriangleMesh, labels: np.ndarray, frames: list[Frame],
             patches.append(Patch(label, faces, _window(pixels[faces], frame)))
         else:
             pixels[faces] = grid[0]
-            patches.append(Patch(label, faces, grid[2], warp=grid[1]))
+            patches.append(Patch(label, faces, grid[2], warp=grid[1], texel_to_world=grid[3]))
     sizes = pack(patches) if patches else []
     atlases = [np.zeros((size, size, 3), np.float32) for size in sizes]
     face_atlas = np.full(mesh.face_count, -1)

@@ -21,6 +21,7 @@ from ..scan import Frame
 from ..settings import TexturingSettings
 from ..triangle_mesh import TriangleMesh
 from .atlas import TextureAtlas, build_atlas
+from .texel_visibility import hidden_face_areas, hidden_texels
 from .borrowed_depth import with_borrowed_depth
 from .exposure import (ExposureGains, ExposureSettings, compensated_images, reduced_rgb,
                        view_gains)
@@ -184,6 +185,8 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
             shifts = align_charts(mesh, selection.labels, photos, images,
                                   settings.chart_search_px)
         atlas = build_atlas(mesh, selection.labels, photos, images, shifts)
+    with clock.step("texel_visibility"):
+        atlas.hidden = hidden_texels(atlas, seeing, blocked, view_settings)
     leveling = {}
     if settings.global_leveling or settings.local_leveling:
         progress(0.85, "Leveling seams")
@@ -202,7 +205,8 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
     return TexturingResult(
         settings.method, mesh, atlas, photos, selection, pose_changes, clock.timings_ms,
         leveling, photo_count,
-        plane_sources(mesh, selection.labels, photo_count, _part_namer(layout)),
+        plane_sources(mesh, selection.labels, photo_count, _part_namer(layout),
+                      hidden_face_areas(atlas, mesh.face_count)),
         photo_usage(photos[:photo_count], selection.candidates, selection.labels,
                     pose_changes) + unplaced)
 

@@ -45,7 +45,8 @@ def barycentric(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
 def plane_image(frame: PlaneFrame, mesh: TriangleMesh, atlas: TextureAtlas,
                 plane_faces: np.ndarray, pixels_per_metre: float = PIXELS_PER_METRE
                 ) -> tuple[np.ndarray, np.ndarray]:
-    """The plane's RGB image (0..1) and its textured mask, sampled from the atlas.
+    """The plane's RGB image (0..1) and its textured mask, sampled from the atlas; texels
+    the atlas marks hidden (their view saw something in front) are left untextured.
 
     The rasteriser marks every pixel a face touches, so a pixel on a border may lie just
     outside its face: it takes the colour of the nearest point of that face.
@@ -62,11 +63,16 @@ def plane_image(frame: PlaneFrame, mesh: TriangleMesh, atlas: TextureAtlas,
     weights = np.clip(barycentric(np.c_[columns, rows].astype(float), corner_pixels), 0, None)
     weights /= weights.sum(axis=1, keepdims=True)
     uv = np.einsum("nk,nkd->nd", weights, atlas.uvs[faces])
+    seen = np.ones(len(faces), bool)
     for index, texture in enumerate(atlas.images):
-        where = atlas.face_atlas[faces] == index
+        where = np.flatnonzero(atlas.face_atlas[faces] == index)
         side = texture.shape[0]
-        image[rows[where], columns[where]] = sample_bilinear(
-            texture, uv[where, 0] * side - 0.5, (1.0 - uv[where, 1]) * side - 0.5)
+        x, y = uv[where, 0] * side - 0.5, (1.0 - uv[where, 1]) * side - 0.5
+        image[rows[where], columns[where]] = sample_bilinear(texture, x, y)
+        if atlas.hidden:
+            hidden = atlas.hidden[index][..., None].astype(np.float32)
+            seen[where] = sample_bilinear(hidden, x, y)[:, 0] < 0.5
+    image[rows[~seen], columns[~seen]] = 0.0
     textured = np.zeros(owner.shape, bool)
-    textured[rows, columns] = True
+    textured[rows[seen], columns[seen]] = True
     return image, textured

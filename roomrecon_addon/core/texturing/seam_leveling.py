@@ -67,7 +67,8 @@ def level_seams(mesh: TriangleMesh, atlas: TextureAtlas, global_leveling: bool =
         np.clip(region, 0.0, 1.0, out=region)
     report = SeamLevelingReport(len(seams.pairs), _seam_vertex_count(mesh, seams),
                                 global_unknowns, local_unknowns)
-    leveled = TextureAtlas(images, atlas.face_atlas.copy(), atlas.uvs.copy(), list(atlas.patches))
+    leveled = TextureAtlas(images, atlas.face_atlas.copy(), atlas.uvs.copy(), list(atlas.patches),
+                           list(atlas.hidden))
     return leveled, report
 
 

@@ -195,8 +195,10 @@ def _frame_candidates(mesh, corners, centroids, normals, frame: Frame, index: in
     return faces, np.full(len(faces), index), quality.astype(np.float64), colours
 
 
-def _sees_camera(points: np.ndarray, frame: Frame, blocked: RayBlocked, offset: float
-                 ) -> np.ndarray:
+def sees_camera(points: np.ndarray, frame: Frame, blocked: RayBlocked, offset: float
+                ) -> np.ndarray:
+    """Which world points (N, 3) the frame's camera centre sees: no face of the mesh meets
+    the ray between them (starting `offset` metres off each end)."""
     towards = frame.camera_center - points
     lengths = np.linalg.norm(towards, axis=1)
     directions = towards / lengths[:, None]
@@ -212,9 +214,9 @@ def _unoccluded(mesh: TriangleMesh, faces: np.ndarray, frame: Frame, blocked: Ra
     vertices = np.unique(mesh.faces[faces])
     visible = np.zeros(len(mesh.vertices), bool)
     offset = settings.occlusion_offset_m
-    visible[vertices] = _sees_camera(mesh.vertices[vertices], frame, blocked, offset)
+    visible[vertices] = sees_camera(mesh.vertices[vertices], frame, blocked, offset)
     centroids = mesh.vertices[mesh.faces[faces]].mean(axis=1)
-    return visible[mesh.faces[faces]].all(axis=1) & _sees_camera(centroids, frame, blocked,
+    return visible[mesh.faces[faces]].all(axis=1) & sees_camera(centroids, frame, blocked,
                                                                 offset)
 
 
