@@ -297,3 +297,33 @@ def test_operator_makes_the_plane_images_of_the_imported_scan(addon, small_sampl
         image = bpy.data.images[f"RR plane {frame.name}"]
         assert tuple(image.size) == frame.image_size(50.0)
         assert image["rr_pixels_per_metre"] == 50.0
+
+
+@pytest.mark.parametrize("engine", ["DIRECT", "WORKBENCH"])
+def test_atlas_texels_marked_hidden_come_out_as_holes(room, small_sample_scan, engine):
+    """An atlas made by texturing with a block of hidden texels (its view saw furniture
+    there): every engine leaves exactly that block out of the plane image."""
+    import bpy
+
+    from roomrecon_addon.blender.plane2image import render_plane_images
+    from roomrecon_addon.blender.texturing import atlas_image
+
+    frames, truth, _ = room
+    textured = _ground_truth_textured(bpy, small_sample_scan, frames)
+    name = "wall_01"
+    label = [frame.name for frame in frames].index(name)
+    rgb = truth[name][..., :3]
+    hidden = np.zeros(rgb.shape[:2], bool)
+    hidden[40:90, 100:180] = True
+    material = textured.data.materials[label]
+    node = next(n for n in material.node_tree.nodes if n.type == "TEX_IMAGE")
+    node.image = atlas_image("RR atlas hidden.png", rgb, hidden)
+    try:
+        image = render_plane_images(textured, frames, engine, PIXELS_PER_METRE)[name]
+    finally:
+        bpy.data.objects.remove(textured)
+    assert (image[42:88, 102:178] == 0).all()
+    seen = np.ones(hidden.shape, bool)
+    seen[38:92, 98:182] = False
+    assert (image[seen, 3] == 1).all()
+    assert psnr(image[..., :3], rgb, seen) >= 40.0
