@@ -1,15 +1,18 @@
 """Exemplar inpainting: the lattice of a repeating material found from its photographed
-pixels, holes filled along it (or along a material's most self-similar shifts), and the
-local-binary-pattern distance that says whether a fill reads as its material."""
+pixels, holes filled as an interpolated structure plus detail copied along the lattice (or
+along a material's most self-similar shifts), and the local-binary-pattern distance that says
+whether a fill reads as its material."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from roomrecon_addon.core.evaluation.metrics import lbp_chi_square, psnr
 from roomrecon_addon.core.post_texturing.exemplar import (exemplar_fill, fill_plane,
-                                                           find_lattice, lattice_offsets)
+                                                           find_lattice, lattice_offsets,
+                                                           membrane_fill)
 from roomrecon_addon.core.post_texturing.inpainting import inpaint, inpaint_with_details
 from roomrecon_addon.core.simulation.textures import evaluate
 
@@ -75,12 +78,43 @@ def test_a_material_without_a_period_is_filled_from_its_own_pixels():
     damaged = np.where(fill[..., None], 0.0, truth)
     assert find_lattice(damaged.mean(axis=2), ~fill, PIXELS_PER_METRE) is None
     filled, details = fill_plane(damaged, fill, PIXELS_PER_METRE)
-    assert details["pattern"] == "aperiodic" and details["filled_px"] + details["telea_px"] \
+    assert details["pattern"] == "aperiodic" and details["filled_px"] + details["smooth_px"] \
         == fill.sum()
     np.testing.assert_array_equal(filled[~fill], truth[~fill])
     telea = inpaint(damaged, fill, "telea")
     ours = lbp_chi_square(filled, truth, fill, PIXELS_PER_METRE)
     assert ours < 0.05 and ours < 0.3 * lbp_chi_square(telea, truth, fill, PIXELS_PER_METRE)
+
+
+@pytest.mark.parametrize("seed", [1, 5])
+def test_a_painted_wall_is_filled_closer_to_the_truth_than_telea_and_reads_as_paint(seed):
+    """Paint: a shade over 0.35 m plus fine mottling, no period. The photographed ring along
+    the hole is a little darker, as along furniture in the rooms' plane images (a soft shadow,
+    a bled edge). Telea carries that ring into the hole; the structure layer, a low-pass of the
+    border interpolated inwards, hardly does, and the copied detail keeps the mottling.
+    Measured: PSNR 33.1 / 31.3 dB against Telea's 29.5 / 28.9, LBP 0.03 / 0.08 against 0.12."""
+    truth = material({"pattern": "paint", "color": [0.86, 0.83, 0.76], "seed": seed},
+                     (2.5, 2.0))
+    fill = hole(truth.shape[:2])
+    ring = ndimage.binary_dilation(fill, iterations=4) & ~fill
+    damaged = np.where(fill[..., None], 0.0, truth - 0.03 * ring[..., None]).astype(np.float32)
+    filled, details = fill_plane(damaged, fill, PIXELS_PER_METRE)
+    assert details["pattern"] == "aperiodic"
+    np.testing.assert_array_equal(filled[~fill], damaged[~fill])
+    telea = inpaint(damaged, fill, "telea")
+    assert psnr(filled, truth, fill) > psnr(telea, truth, fill) + 1.0
+    ours = lbp_chi_square(filled, truth, fill, PIXELS_PER_METRE)
+    assert ours < 0.8 * lbp_chi_square(telea, truth, fill, PIXELS_PER_METRE)
+
+
+def test_the_structure_carries_a_light_gradient_across_a_hole():
+    """Light falling off across a wall is harmonic (linear), so the membrane interpolation
+    from the hole's border restores it exactly."""
+    rows, columns = np.mgrid[0:60, 0:80]
+    ramp = np.dstack([0.3 + 0.004 * columns + 0.002 * rows] * 3)
+    unknown = (rows > 10) & (rows < 50) & (columns > 15) & (columns < 70)
+    filled = membrane_fill(np.where(unknown[..., None], 0.0, ramp), unknown)
+    np.testing.assert_allclose(filled, ramp, atol=1e-4)
 
 
 def test_the_lbp_distance_tells_a_material_from_a_smear():

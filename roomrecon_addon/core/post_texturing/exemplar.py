@@ -1,17 +1,30 @@
-"""Exemplar-based filling of a plane image's holes: each hole pixel is copied from a photographed
-pixel one of a few dominant translations away, so tiles, planks, bricks and skirting lines
-continue across the hole instead of smearing.
+"""Exemplar-based filling of a plane image's holes, as structure plus texture (after
+"Simultaneous structure and texture image inpainting", Bertalmio, Vese, Sapiro and Osher,
+2003): the image is split into a smooth structure layer (shade and light) and a detail layer
+(grout, seams, grain, the mottling of paint). The structure is filled by membrane
+interpolation from the holes' borders; the detail is copied from photographed pixels one of a
+few dominant translations away, so tiles, planks, bricks and skirting lines continue across the
+hole instead of smearing. The result is their sum.
+
+The split matters for PSNR: a copy of raw pixels brings the shade of where it came from, and
+on a plain wall that shade is the larger part of the error; the interpolated structure instead
+carries the border's shade and light inwards, and the copied detail keeps the material's look.
+Telea continues the few pixels right along the hole, so a soft shadow or a bled edge there
+runs into the hole; the structure's low-pass looks further out. Beside a clean border Telea's
+smooth fill is as near the truth as the structure, and the copied detail, uncorrelated with
+what the hole hid, costs a little PSNR (on the simulated rooms, one of the six walls with
+furniture: 0.5 dB) for a fill that reads as paint rather than a smear.
 
 The translations come from the image itself. A Plane2Image image is fronto-parallel at a known
 scale, so a repeating material repeats under translations of the image: the peaks of the
 photographed pixels' autocorrelation. A periodic pattern's peaks form a lattice whose two
 shortest vectors are its tile size and angle (`find_lattice`); a material without a period
 (paint, gravel, carpet) still has translations that keep its look, and the strongest
-autocorrelation peaks away from the origin are used (`repetitions`). Holes are filled
-from their borders inwards, one translation at a time (the most repetitive first), each
-copying from photographed or already filled pixels (after "Statistics of patch offsets for
-image completion", He and Sun, 2012, without its graph cut). Photographed pixels are never
-changed.
+autocorrelation peaks away from the origin are used (`repetitions`). The detail of the holes
+is filled from their borders inwards, one translation at a time (the most repetitive first),
+each copying from photographed or already filled pixels (after "Statistics of patch offsets
+for image completion", He and Sun, 2012, without its graph cut); hole pixels that no
+translation reaches keep the structure alone. Photographed pixels are never changed.
 """
 
 from __future__ import annotations
@@ -25,6 +38,8 @@ from ..pipeline.lazy_import import lazy_module
 cv2 = lazy_module("cv2", "opencv-python-headless")
 ndimage = lazy_module("scipy.ndimage", "scipy")
 scipy_fft = lazy_module("scipy.fft", "scipy")
+sparse = lazy_module("scipy.sparse", "scipy")
+sparse_linalg = lazy_module("scipy.sparse.linalg", "scipy")
 
 #: The autocorrelation is computed on the image reduced to this resolution (pixels per metre).
 ANALYSIS_PIXELS_PER_METRE = 125.0
@@ -33,11 +48,16 @@ ANALYSIS_PIXELS_PER_METRE = 125.0
 DETAIL_SIGMA_PX = 3.0
 #: Translations shorter than this are not repetitions but the texture's own smoothness (m).
 MIN_OFFSET_M = 0.05
-#: Copied pixels take the local mean colour of the photographed pixels around them, averaged
-#: over this distance (m): lighting and shading that vary across the plane, not the material.
-SHADING_SIGMA_M = 0.6
-#: Resolution the shading is compared at (pixels per metre).
-SHADING_PIXELS_PER_METRE = 20.0
+#: The structure layer is the image low-passed by a Gaussian of this sigma (m): shade and
+#: light vary over more than this, grout, grain and paint's fine mottling over less.
+#: Measured on the simulated rooms' walls with furniture: 0.02 m lowers their PSNR by up to
+#: 1.7 dB (shade left in the copied detail), 0.1 m by up to 0.6 dB on four of the six.
+STRUCTURE_SIGMA_M = 0.05
+#: Resolution the structure is computed and interpolated at (pixels per metre): 2.5 pixels
+#: per STRUCTURE_SIGMA_M, enough for a low-pass, and the membrane's sparse solve stays small.
+STRUCTURE_PIXELS_PER_METRE = 50.0
+#: A reduced pixel counts as photographed when at least this share of it is.
+KNOWN_SHARE = 0.99
 #: The longest period looked for (m).
 MAX_PERIOD_M = 1.5
 #: A lattice's repetition must correlate at least this well to count as a period.
@@ -228,7 +248,7 @@ def _reduced(grey: np.ndarray, known: np.ndarray, scale: float
     blurred = cv2.GaussianBlur(small * (weight > 0), (0, 0), DETAIL_SIGMA_PX)
     coverage = cv2.GaussianBlur((weight > 0).astype(np.float32), (0, 0), DETAIL_SIGMA_PX)
     detail = small - blurred / np.maximum(coverage, 1e-6)
-    small_known = weight > 0.99
+    small_known = weight > KNOWN_SHARE
     return np.where(small_known, detail, 0.0).astype(np.float64), small_known
 
 
@@ -290,62 +310,81 @@ def _independent(first: np.ndarray, second: np.ndarray, min_sine: float = 0.34) 
 
 def fill_plane(rgb: np.ndarray, fill: np.ndarray, pixels_per_metre: float
                ) -> tuple[np.ndarray, dict]:
-    """A plane image's `fill` pixels filled from its photographed ones: along its lattice
-    when its material repeats, else along its dominant offsets; what no offset reaches (a
-    hole that spans the image) by Telea. Returns the RGB image and what was done (the
-    lattice's SampleMode parameters, pixel counts) for the report."""
-    from .inpainting import inpaint
-
+    """A plane image's `fill` pixels filled from its photographed ones: the structure layer
+    interpolated from the holes' borders, plus the detail layer copied along the material's
+    lattice when it repeats, else along its dominant offsets (pixels no offset reaches keep
+    the structure alone: smooth_px). Returns the RGB image and what was done (the lattice's
+    SampleMode parameters, pixel counts) for the report."""
     grey = rgb[..., :3] @ np.array([0.2125, 0.7154, 0.0721], np.float32)
-    known = ~fill
-    lattice, offsets = repetitions(grey, known, pixels_per_metre)
+    lattice, offsets = repetitions(grey, ~fill, pixels_per_metre)
     if lattice is not None:
         offsets = lattice_offsets(lattice)
         details = {"pattern": "periodic", **lattice.sample_settings(pixels_per_metre)}
     else:
         details = {"pattern": "aperiodic", "offsets": len(offsets)}
-    filled, unreached = exemplar_fill(rgb, fill, offsets)
-    if unreached.any() and known.any():
-        filled = _telea_around(filled, unreached, inpaint)
-    filled = matched_shading(filled, fill, pixels_per_metre)
-    details.update(filled_px=int(fill.sum() - unreached.sum()), telea_px=int(unreached.sum()))
+    structure = structure_layer(rgb[..., :3], fill, pixels_per_metre)
+    detail = np.where(fill[..., None], 0.0, rgb[..., :3] - structure).astype(np.float32)
+    copied, unreached = exemplar_fill(detail, fill, offsets)
+    filled = np.clip(structure + copied, 0.0, 1.0, out=structure)
+    np.copyto(filled, rgb[..., :3], where=~fill[..., None])  # exactly, not structure + detail
+    details.update(filled_px=int(fill.sum() - unreached.sum()), smooth_px=int(unreached.sum()))
     return filled, details
 
 
-def _telea_around(image: np.ndarray, fill: np.ndarray, inpaint, margin: int = 32
-                  ) -> np.ndarray:
-    """Telea inpainting of the `fill` pixels, on the box around them (plus `margin`)."""
-    rows, columns = np.nonzero(fill)
-    top, left = max(0, rows.min() - margin), max(0, columns.min() - margin)
-    bottom, right = rows.max() + margin + 1, columns.max() + margin + 1
-    box = (slice(top, bottom), slice(left, right))
-    if fill[box].all():
-        return inpaint(image, fill, "telea")
-    result = np.array(image, copy=True)
-    result[box] = inpaint(image[box], fill[box], "telea")
-    return result
-
-
-def matched_shading(filled: np.ndarray, fill: np.ndarray, pixels_per_metre: float
+def structure_layer(rgb: np.ndarray, fill: np.ndarray, pixels_per_metre: float
                     ) -> np.ndarray:
-    """The filled pixels shifted to the local mean colour of the photographed ones near them
-    (a Gaussian of SHADING_SIGMA_M, normalised over the photographed pixels), where enough
-    are near: copied texture keeps its detail but not the light of where it came from. Deep
-    inside a large hole, where no photographed pixel is near, the copy stays as it is."""
+    """The image's smooth structure, (H, W, 3) float32: its photographed pixels low-passed
+    (a Gaussian of STRUCTURE_SIGMA_M, normalised over them), and in the holes the membrane
+    interpolation of that low-pass from their borders, which carries the border's shade
+    inwards without the photographed noise that Telea on raw pixels smears along."""
     height, width = fill.shape
-    scale = min(1.0, SHADING_PIXELS_PER_METRE / pixels_per_metre)
+    scale = min(1.0, STRUCTURE_PIXELS_PER_METRE / pixels_per_metre)
     size = (max(1, round(width * scale)), max(1, round(height * scale)))
     known_full = (~fill).astype(np.float32)
-    rgb = np.ascontiguousarray(filled[..., :3], np.float32)
-    known = cv2.resize(known_full, size, interpolation=cv2.INTER_AREA)
-    photographed = cv2.resize(rgb * known_full[..., None], size, interpolation=cv2.INTER_AREA)
-    everything = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
-    sigma = SHADING_SIGMA_M * pixels_per_metre * scale
-    near = cv2.GaussianBlur(known, (0, 0), sigma)
-    target = cv2.GaussianBlur(photographed, (0, 0), sigma) / np.maximum(near, 1e-6)[..., None]
-    current = cv2.GaussianBlur(everything, (0, 0), sigma)
-    trust = np.clip(near / 0.3, 0.0, 1.0)[..., None]
-    correction = cv2.resize(((target - current) * trust).astype(np.float32), (width, height),
-                            interpolation=cv2.INTER_LINEAR)
-    cv2.add(rgb, correction, dst=rgb, mask=fill.astype(np.uint8))
-    return np.clip(rgb, 0.0, 1.0, out=rgb)
+    share = cv2.resize(known_full, size, interpolation=cv2.INTER_AREA)
+    summed = cv2.resize(np.ascontiguousarray(rgb * known_full[..., None], np.float32), size,
+                        interpolation=cv2.INTER_AREA).reshape(size[1], size[0], 3)
+    known = share > KNOWN_SHARE
+    if not known.any():  # photographed pixels too scattered: their mean colour
+        mean = summed.reshape(-1, 3).sum(axis=0) / max(float(share.sum()), 1e-6)
+        return np.broadcast_to(mean.astype(np.float32), (height, width, 3)).copy()
+    weight = known.astype(np.float32)
+    sigma = STRUCTURE_SIGMA_M * pixels_per_metre * scale
+    low = cv2.GaussianBlur(summed / np.maximum(share, 1e-6)[..., None] * weight[..., None],
+                           (0, 0), sigma)
+    low /= np.maximum(cv2.GaussianBlur(weight, (0, 0), sigma), 1e-6)[..., None]
+    low = membrane_fill(low, ~known)
+    return cv2.resize(low, (width, height),
+                      interpolation=cv2.INTER_LINEAR).reshape(height, width, 3)
+
+
+def membrane_fill(values: np.ndarray, unknown: np.ndarray) -> np.ndarray:
+    """(H, W, C) values with the `unknown` pixels replaced by the harmonic interpolation of the
+    known ones: the discrete Laplace equation over the unknown pixels, the known pixels as
+    its boundary values, and nothing flowing across the image's edges. Every unknown region
+    must touch a known pixel."""
+    if not unknown.any():
+        return values
+    height, width = unknown.shape
+    rows, columns = np.nonzero(unknown)
+    index = np.full(unknown.shape, -1, np.int64)
+    index[rows, columns] = np.arange(len(rows))
+    neighbours = np.zeros(len(rows))
+    right_hand = np.zeros((len(rows), values.shape[2]))
+    links = []
+    for dy, dx in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+        inside = np.flatnonzero((rows + dy >= 0) & (rows + dy < height)
+                                & (columns + dx >= 0) & (columns + dx < width))
+        other = index[rows[inside] + dy, columns[inside] + dx]
+        neighbours[inside] += 1
+        links.append((inside[other >= 0], other[other >= 0]))
+        boundary = inside[other < 0]
+        np.add.at(right_hand, boundary, values[rows[boundary] + dy, columns[boundary] + dx])
+    first = np.concatenate([pair[0] for pair in links] + [np.arange(len(rows))])
+    second = np.concatenate([pair[1] for pair in links] + [np.arange(len(rows))])
+    weights = np.concatenate([-np.ones(len(pair[0])) for pair in links] + [neighbours])
+    laplacian = sparse.csc_matrix((weights, (first, second)), shape=(len(rows),) * 2)
+    result = np.array(values, np.float32, copy=True)
+    result[rows, columns] = sparse_linalg.spsolve(laplacian, right_hand).reshape(
+        len(rows), -1)
+    return result

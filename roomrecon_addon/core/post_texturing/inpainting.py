@@ -1,7 +1,9 @@
 """ImageMode inpainting: fill a plane image's untextured pixels.
 
-The default, exemplar, copies photographed pixels of the plane along the translations its
-material repeats under (exemplar.py): tiles, planks and bricks continue across the hole.
+The default, exemplar, fills a hole as structure plus texture (exemplar.py): the plane's
+smooth shade interpolated from the hole's border, plus its fine detail copied from
+photographed pixels along the translations its material repeats under, so tiles, planks and
+bricks continue across the hole.
 OpenCV's Telea (fast marching) and Navier-Stokes methods are built in too. A learned model runs
 through onnxruntime when the user supplies a LaMa-style ONNX file: inputs `image`
 (1, 3, H, W) float32 in 0..1 and `mask` (1, 1, H, W) float32, 1 = fill; output (1, 3, H, W).
