@@ -322,11 +322,13 @@ def fill_plane(rgb: np.ndarray, fill: np.ndarray, pixels_per_metre: float
         details = {"pattern": "periodic", **lattice.sample_settings(pixels_per_metre)}
     else:
         details = {"pattern": "aperiodic", "offsets": len(offsets)}
-    structure = structure_layer(rgb[..., :3], fill, pixels_per_metre)
-    detail = np.where(fill[..., None], 0.0, rgb[..., :3] - structure).astype(np.float32)
+    rgb = np.ascontiguousarray(rgb[..., :3], np.float32)
+    structure = structure_layer(rgb, fill, pixels_per_metre)
+    detail = np.zeros_like(rgb)
+    cv2.subtract(rgb, structure, dst=detail, mask=(~fill).astype(np.uint8))
     copied, unreached = exemplar_fill(detail, fill, offsets)
-    filled = np.clip(structure + copied, 0.0, 1.0, out=structure)
-    np.copyto(filled, rgb[..., :3], where=~fill[..., None])  # exactly, not structure + detail
+    filled = np.clip(cv2.add(structure, copied, dst=structure), 0.0, 1.0, out=structure)
+    cv2.copyTo(rgb, (~fill).astype(np.uint8), filled)  # exactly, not structure + detail
     details.update(filled_px=int(fill.sum() - unreached.sum()), smooth_px=int(unreached.sum()))
     return filled, details
 
@@ -340,9 +342,9 @@ def structure_layer(rgb: np.ndarray, fill: np.ndarray, pixels_per_metre: float
     height, width = fill.shape
     scale = min(1.0, STRUCTURE_PIXELS_PER_METRE / pixels_per_metre)
     size = (max(1, round(width * scale)), max(1, round(height * scale)))
-    known_full = (~fill).astype(np.float32)
-    share = cv2.resize(known_full, size, interpolation=cv2.INTER_AREA)
-    summed = cv2.resize(np.ascontiguousarray(rgb * known_full[..., None], np.float32), size,
+    known_full = (~fill).astype(np.uint8)
+    share = cv2.resize(known_full.astype(np.float32), size, interpolation=cv2.INTER_AREA)
+    summed = cv2.resize(cv2.copyTo(rgb, known_full), size,
                         interpolation=cv2.INTER_AREA).reshape(size[1], size[0], 3)
     known = share > KNOWN_SHARE
     if not known.any():  # photographed pixels too scattered: their mean colour
