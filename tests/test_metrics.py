@@ -109,3 +109,21 @@ def test_benchmark_planes_prints_the_table_and_writes_json(tmp_path):
     assert 10 < wall["psnr"] < 40 and wall["ssim"] < 1
     truth_blur = metrics.blur(cv2.imread(str(scan / "gt" / "planes" / "wall_00.png")))
     assert wall["blur"] > truth_blur, "a blurred prediction scores a higher blur"
+
+
+@pytest.mark.parametrize("sigma", [0.0, 1.0, 2.5, 6.0])
+def test_crete_blur_is_skimages_blur_effect(sigma):
+    """The OpenCV computation gives skimage's blur_effect (the paper's metric) on sharp to
+    very blurred images, 8-bit and float alike."""
+    import cv2
+    from skimage.measure import blur_effect
+
+    from roomrecon_addon.core.evaluation.metrics import crete_blur
+
+    rng = np.random.default_rng(3)
+    grey = (rng.random((240, 320)) * 255).astype(np.uint8)
+    if sigma:
+        grey = cv2.GaussianBlur(grey, (0, 0), sigma)
+    expected = blur_effect(grey.astype(np.float64) / 255.0)
+    assert crete_blur(grey) == pytest.approx(expected, abs=1e-6)
+    assert crete_blur(grey.astype(np.float32) / 255.0) == pytest.approx(expected, abs=1e-6)

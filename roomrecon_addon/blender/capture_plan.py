@@ -16,7 +16,7 @@ import numpy as np
 from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
-from ..core.capture_plan.frame_sampling import frame_blurriness, sample_sharp_frames
+from ..core.capture_plan.frame_sampling import frames_blurriness, sample_sharp_frames
 from ..core.capture_plan.plan import CapturePlan, LineOfSight, PlanSettings, plan_capture
 from ..core.capture_plan.photo_assignment import (Assignment, assign_photos, coverage_report,
                                                   nearest_frames)
@@ -196,10 +196,8 @@ def acquire_images(scan: Scan, settings: AcquisitionSettings, clock: StepClock,
     No bpy calls: the Texture operator runs it in its worker, leaving the scene's guides
     alone."""
     with clock.step("blur"):
-        blurriness = []
-        for number, frame in enumerate(scan.frames):
-            progress(0.5 * number / max(1, len(scan.frames)), f"Blurriness of {frame.name}")
-            blurriness.append(frame_blurriness(frame))
+        blurriness = frames_blurriness(scan.frames, lambda count, frame: progress(
+            0.5 * count / len(scan.frames), f"Blurriness of {frame.name}"))
         sampled = sample_sharp_frames(scan.frames, blurriness, settings.sampling())
     with clock.step("capture_plan"):
         plan = scan_capture_plan(scan, settings.plan(), obstacles)
@@ -211,7 +209,7 @@ def acquire_images(scan: Scan, settings: AcquisitionSettings, clock: StepClock,
     if photos is not None:
         candidates = ([entry.frame for entry in localisations if entry.frame is not None]
                       if localisations else read_scan(photos, ImportSettings()).frames)
-        candidate_blur = [frame_blurriness(f) for f in candidates]
+        candidate_blur = frames_blurriness(candidates)
         assignments = assign_photos(plan, candidates, candidate_blur, settings.assignment())
         chosen, source = list(range(len(candidates))), str(photos)
     else:

@@ -1,7 +1,7 @@
 """Blurriness per frame and C_sampled, the baseline's frame selection (paper section 4.1).
 
-Blurriness is Crete et al.'s metric (skimage.measure.blur_effect) on a grey image
-downscaled to at most DOWNSCALED_WIDTH pixels across, for speed. C_sampled keeps the
+Blurriness is Crete et al.'s metric (metrics.crete_blur, as skimage.measure.blur_effect
+defines it) on a grey image downscaled to at most DOWNSCALED_WIDTH pixels across, for speed. C_sampled keeps the
 sharpest frame of every 4 consecutive ones, plus any of the other three whose pose differs
 significantly from the kept frame's.
 """
@@ -9,11 +9,14 @@ significantly from the kept frame's.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
 from ..errors import ScanFormatError
+from ..evaluation.metrics import crete_blur
 from ..pipeline.lazy_import import lazy_module
+from ..pipeline.parallel import parallel_map
 from ..scan import Frame
 from ..formats.images import read_image
 
@@ -33,15 +36,20 @@ class SamplingSettings:
 
 def frame_blurriness(frame: Frame, width: int = DOWNSCALED_WIDTH) -> float:
     """Crete blur (0 sharp .. 1 blurry) of a frame's image, on a downscaled grey copy."""
-    from skimage.measure import blur_effect
-
     image = read_image(frame.image_path, cv2.IMREAD_GRAYSCALE)
     if image is None:
         raise ScanFormatError(frame.image_path, "image is missing or unreadable")
     if image.shape[1] > width:
         height = int(round(image.shape[0] * width / image.shape[1]))
         image = cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
-    return float(blur_effect(image.astype(np.float64) / 255.0))
+    return crete_blur(image)
+
+
+def frames_blurriness(frames: list[Frame],
+                      on_done: Callable[[int, Frame], None] | None = None) -> list[float]:
+    """frame_blurriness of every frame, in order, decoded and measured in parallel threads
+    (OpenCV releases the GIL); `on_done(count, frame)` hears of each one finished."""
+    return parallel_map(frame_blurriness, frames, on_done)
 
 
 def rotation_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
