@@ -254,3 +254,17 @@ def test_process_mesh_on_a_layout_only_scan_fails_cleanly(addon):
     with pytest.raises(RuntimeError, match="needs depth maps"):
         bpy.ops.roomrecon.process_mesh()
     assert sorted(o.name for o in bpy.data.objects) == before
+
+
+def test_fusion_grows_its_voxel_hash_map_beyond_the_first_capacity(small_sample_scan):
+    """A grid started far too small for the room grows as Open3D needs, and gives the same
+    surface as one reserved large up front."""
+    from roomrecon_addon.core.formats import load_scan
+    from roomrecon_addon.core.mesh_processing.fusion import FusionSettings, fuse_depth
+
+    frames = load_scan(small_sample_scan).frames
+    small = fuse_depth(frames, FusionSettings(block_count=16))
+    large = fuse_depth(frames, FusionSettings(block_count=20000))
+    assert small.face_count > 1000
+    np.testing.assert_array_equal(small.faces, large.faces)
+    np.testing.assert_allclose(small.vertices, large.vertices, atol=1e-6)

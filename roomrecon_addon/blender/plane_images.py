@@ -69,11 +69,14 @@ def image_pixels(image: bpy.types.Image) -> np.ndarray:
     return rgba
 
 
-def set_image_pixels(image: bpy.types.Image, pixels: np.ndarray, pack: bool = True) -> None:
+def set_image_pixels(image: bpy.types.Image, pixels: np.ndarray, pack: bool = True,
+                     png: bytes | None = None) -> None:
     """Write (H, W, 4) pixels, top row first, into an image of that size.
 
     Packing stores them in the .blend file, so edits of generated images survive a save and
-    can be undone (see reload_undone_images).
+    can be undone (see reload_undone_images). `png`, the 8-bit PNG of exactly these pixels
+    (from eight_bit_png), is packed as it is instead of Blender encoding the image again,
+    which takes about a second for a floor.
     """
     width, height = image.size
     if pixels.shape != (height, width, 4):
@@ -82,10 +85,38 @@ def set_image_pixels(image: bpy.types.Image, pixels: np.ndarray, pack: bool = Tr
     image.pixels.foreach_set(np.ascontiguousarray(pixels[::-1], np.float32).ravel())
     image.update()
     if pack:
-        image.pack()
+        if png is not None and not image.is_float:
+            image.pack(data=png, data_len=len(png))
+            image.source = "FILE"  # as Blender's own packing leaves it: reload reads the PNG
+        else:
+            image.pack()
         version = int(image.get("rr_pixels_version", 0)) + 1
         image["rr_pixels_version"] = version
         _buffer_versions[image.name] = version
+
+
+def eight_bit_png(pixels: np.ndarray) -> tuple[np.ndarray, bytes]:
+    """(H, W, 4) 0..1 pixels rounded to 8 bits, as floats an 8-bit image holds exactly, and
+    their PNG (fastest compression), for set_image_pixels. Any thread: OpenCV encodes
+    without the GIL, so several planes encode side by side."""
+    import cv2
+
+    rgba = eight_bit(pixels)
+    encoded, png = cv2.imencode(".png", cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGRA),
+                                [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    if not encoded:
+        raise RoomReconError("OpenCV could not encode a plane image as PNG")
+    return rgba.astype(np.float32) * np.float32(1.0 / 255.0), png.tobytes()
+
+
+def eight_bit(pixels: np.ndarray) -> np.ndarray:
+    """0..1 pixels as 8-bit values, rounded and clamped, with OpenCV (eight times faster
+    than numpy's round on a floor's 20 million values)."""
+    import cv2
+
+    pixels = np.ascontiguousarray(pixels, np.float32)
+    channels = pixels.shape[2] if pixels.ndim == 3 else 1
+    return cv2.multiply(pixels, (255.0,) * channels, dtype=cv2.CV_8U)
 
 
 @bpy.app.handlers.persistent

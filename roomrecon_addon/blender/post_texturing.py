@@ -19,8 +19,9 @@ from ..core.pipeline.progress import Progress, no_progress
 from ..core.post_texturing.inpainting import inpaint_with_details, untextured_mask
 from ..core.post_texturing.sample_mode import SampleSettings, cut_sample, fit_image, tile_sample
 from .datablocks import undone_on_error
-from .plane_images import (find_plane_image, image_pixels, plane_image_name, plane_images,
-                           plane_pixels_per_metre, read_image_file, set_image_pixels)
+from .plane_images import (eight_bit_png, find_plane_image, image_pixels, plane_image_name,
+                           plane_images, plane_pixels_per_metre, read_image_file,
+                           set_image_pixels)
 
 SAMPLE_IMAGE_PREFIX = "RR sample "
 #: The live preview tiles at most this many pixels, then scales up to the image.
@@ -167,10 +168,15 @@ def inpaint_planes(pending: dict[str, PendingPlane], method: str, model_path: st
 
 def write_inpainted(filled: dict[str, InpaintedPlane]) -> None:
     """Store inpainted pixels in their plane images, all of them or (on failure) none, with
-    the tile the exemplar method found (shown in SampleMode)."""
+    the tile the exemplar method found (shown in SampleMode). The planes' PNGs are encoded
+    side by side first, so packing them costs no encoding on the main thread."""
+    names = list(filled)
+    encoded = dict(zip(names, parallel_map(lambda name: eight_bit_png(filled[name].pixels),
+                                           names)))
     with undone_on_error():
         for name, plane in filled.items():
-            set_image_pixels(bpy.data.images[name], plane.pixels)
+            pixels, png = encoded[name]
+            set_image_pixels(bpy.data.images[name], pixels, png=png)
             _keep_estimate(bpy.data.images[name], plane.details)
 
 

@@ -25,7 +25,10 @@ class FusionSettings:
     truncation_voxels: float = 4.0
     depth_max: float = 4.0
     simplify_ratio: float = 0.5
-    block_count: int = 60000
+    #: The voxel hash map's first capacity (16^3-voxel blocks); Open3D doubles it as a scan
+    #: needs more. A room of 20 m2 uses about 1500; reserving 60000 up front cost 2.9 s of
+    #: zero-filling 2 GB.
+    block_count: int = 2048
 
 
 def _open3d():
