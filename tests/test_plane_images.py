@@ -36,11 +36,11 @@ def test_pixels_packed_from_their_own_png_survive_a_save_and_reload(clean_blende
     pixels = rng.random((30, 40, 4)).astype(np.float32)
     pixels[..., 3] = rng.random((30, 40)) > 0.3
     image = new_plane_image("wall_00", np.zeros_like(pixels), 100.0)
-    exact, png = eight_bit_png(pixels)
-    set_image_pixels(image, exact, png=png)
+    png = eight_bit_png(pixels)
+    set_image_pixels(image, pixels, png=png)
     image.use_fake_user = True  # saved though no material uses it yet
     expected = np.round(pixels * 255)
-    assert bytes(image.packed_file.data) == png
+    assert bytes(image.packed_file.data) == png and not image.is_dirty
     np.testing.assert_array_equal(np.round(image_pixels(image) * 255), expected)
     bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "room.blend"))
     bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "room.blend"))

@@ -74,39 +74,42 @@ def set_image_pixels(image: bpy.types.Image, pixels: np.ndarray, pack: bool = Tr
     """Write (H, W, 4) pixels, top row first, into an image of that size.
 
     Packing stores them in the .blend file, so edits of generated images survive a save and
-    can be undone (see reload_undone_images). `png`, the 8-bit PNG of exactly these pixels
-    (from eight_bit_png), is packed as it is instead of Blender encoding the image again,
-    which takes about a second for a floor.
+    can be undone (see reload_undone_images). `png`, the pixels' PNG (eight_bit_png), is
+    packed as it is instead of Blender encoding the image again, which takes about a second
+    for a floor; the image then holds the pixels rounded to 8 bits, as it does either way.
     """
     width, height = image.size
     if pixels.shape != (height, width, 4):
         raise RoomReconError(f"image {image.name!r} is {width}x{height} RGBA but the new "
                              f"pixels are {pixels.shape}")
-    image.pixels.foreach_set(np.ascontiguousarray(pixels[::-1], np.float32).ravel())
-    image.update()
-    if pack:
-        if png is not None and not image.is_float:
-            image.pack(data=png, data_len=len(png))
-            image.source = "FILE"  # as Blender's own packing leaves it: reload reads the PNG
-        else:
+    if pack and png is not None and not image.is_float:
+        # The buffer is read back from the packed PNG: it holds exactly those pixels, and the
+        # image is not dirty, so export copies the PNG's bytes instead of encoding it again.
+        image.pack(data=png, data_len=len(png))
+        image.source = "FILE"  # as Blender's own packing leaves it
+        image.reload()
+    else:
+        image.pixels.foreach_set(np.ascontiguousarray(pixels[::-1], np.float32).ravel())
+        image.update()
+        if pack:
             image.pack()
+    if pack:
         version = int(image.get("rr_pixels_version", 0)) + 1
         image["rr_pixels_version"] = version
         _buffer_versions[image.name] = version
 
 
-def eight_bit_png(pixels: np.ndarray) -> tuple[np.ndarray, bytes]:
-    """(H, W, 4) 0..1 pixels rounded to 8 bits, as floats an 8-bit image holds exactly, and
-    their PNG (fastest compression), for set_image_pixels. Any thread: OpenCV encodes
-    without the GIL, so several planes encode side by side."""
+def eight_bit_png(pixels: np.ndarray) -> bytes:
+    """The PNG (fastest compression) of (H, W, 4) 0..1 pixels rounded to 8 bits, for
+    set_image_pixels. Any thread: OpenCV encodes without the GIL, so several planes encode
+    side by side."""
     import cv2
 
-    rgba = eight_bit(pixels)
-    encoded, png = cv2.imencode(".png", cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGRA),
+    encoded, png = cv2.imencode(".png", cv2.cvtColor(eight_bit(pixels), cv2.COLOR_RGBA2BGRA),
                                 [cv2.IMWRITE_PNG_COMPRESSION, 1])
     if not encoded:
         raise RoomReconError("OpenCV could not encode a plane image as PNG")
-    return rgba.astype(np.float32) * np.float32(1.0 / 255.0), png.tobytes()
+    return png.tobytes()
 
 
 def eight_bit(pixels: np.ndarray) -> np.ndarray:

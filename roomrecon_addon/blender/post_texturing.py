@@ -175,8 +175,7 @@ def write_inpainted(filled: dict[str, InpaintedPlane]) -> None:
                                            names)))
     with undone_on_error():
         for name, plane in filled.items():
-            pixels, png = encoded[name]
-            set_image_pixels(bpy.data.images[name], pixels, png=png)
+            set_image_pixels(bpy.data.images[name], plane.pixels, png=encoded[name])
             _keep_estimate(bpy.data.images[name], plane.details)
 
 
