@@ -8,6 +8,7 @@ alpha is 1 where the plane is textured and 0 where it is not.
 
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 
 import bpy
@@ -83,11 +84,7 @@ def set_image_pixels(image: bpy.types.Image, pixels: np.ndarray, pack: bool = Tr
         raise RoomReconError(f"image {image.name!r} is {width}x{height} RGBA but the new "
                              f"pixels are {pixels.shape}")
     if pack and png is not None and not image.is_float:
-        # The buffer is read back from the packed PNG: it holds exactly those pixels, and the
-        # image is not dirty, so export copies the PNG's bytes instead of encoding it again.
-        image.pack(data=png, data_len=len(png))
-        image.source = "FILE"  # as Blender's own packing leaves it
-        image.reload()
+        _pack_png(image, png)
     else:
         image.pixels.foreach_set(np.ascontiguousarray(pixels[::-1], np.float32).ravel())
         image.update()
@@ -97,6 +94,23 @@ def set_image_pixels(image: bpy.types.Image, pixels: np.ndarray, pack: bool = Tr
         version = int(image.get("rr_pixels_version", 0)) + 1
         image["rr_pixels_version"] = version
         _buffer_versions[image.name] = version
+
+
+def _pack_png(image: bpy.types.Image, png: bytes) -> None:
+    """Make `png` the image's packed file and its pixels: read from a scratch copy and packed
+    from it, the image holds exactly the PNG's pixels and is not dirty, so export copies the
+    PNG's bytes instead of encoding it again. (Packing bytes directly leaves the old buffer,
+    and reloading that warns of a missing source file.)"""
+    with tempfile.TemporaryDirectory() as scratch:
+        path = Path(scratch) / "plane.png"
+        path.write_bytes(png)
+        if image.packed_file is not None:
+            image.unpack(method="REMOVE")
+        kept = image.filepath_raw
+        image.source, image.filepath_raw = "FILE", str(path)
+        image.reload()
+        image.pack()
+        image.filepath_raw = kept
 
 
 def eight_bit_png(pixels: np.ndarray) -> bytes:
