@@ -105,14 +105,15 @@ def _window(pixels: np.ndarray, frame: Frame) -> tuple[int, int, int, int]:
     return x0, y0, x1, y1
 
 
-def _rectified(mesh: TriangleMesh, faces: np.ndarray, frame: Frame, pixels: np.ndarray
+def _rectified(mesh: TriangleMesh, face_normals: np.ndarray, faces: np.ndarray, frame: Frame,
+               pixels: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, tuple[int, int, int, int], np.ndarray] | None:
     """A flat patch's texel grid: its corners' texel coordinates (n, 3, 2), the homography
     from texels to the view's pixels, the grid's window and the affine map from texels to
     world points; None when the patch is not flat.
     The grid's spacing is the view's resolution at the patch's median depth (capped by
     RECTIFIED_GROWTH); rows run down the plane's up axis, as an image's do."""
-    normals = mesh.face_normals()[faces]
+    normals = face_normals[faces]
     normal = normals.sum(axis=0)
     normal /= max(np.linalg.norm(normal), 1e-12)
     points = mesh.vertices[mesh.faces[faces]].reshape(-1, 3)
@@ -208,9 +209,11 @@ def build_atlas(mesh: TriangleMesh, labels: np.ndarray, frames: list[Frame],
             k = frames[label - 1].intrinsics
             pixels[faces] = np.clip(pixels[faces], 0.0, [k.width - 1.0, k.height - 1.0])
     patches = []
+    normals = mesh.face_normals()
     for label, faces in texture_patches(mesh, labels):
         frame = frames[label - 1]
-        grid = None if shifts is not None else _rectified(mesh, faces, frame, pixels[faces])
+        grid = None if shifts is not None else _rectified(mesh, normals, faces, frame,
+                                                          pixels[faces])
         if grid is None:
             patches.append(Patch(label, faces, _window(pixels[faces], frame)))
         else:

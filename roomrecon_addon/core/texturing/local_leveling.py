@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..pipeline.lazy_import import lazy_module
+from ..pipeline.parallel import parallel_map
 from .atlas import PADDING_PX
 from .patch_texels import PatchTexels, nearest_target
 from .seam_edges import Seams, edge_samples
@@ -44,14 +45,19 @@ def level_locally(seams: Seams, texels: dict[int, PatchTexels], images: list[np.
     patch_of = seams.face_patch[seams.face[own]]
     order = np.argsort(patch_of, kind="stable")
     sorted_patches = patch_of[order]
-    solved = 0
-    for index, patch in texels.items():
+
+    def edit(index: int) -> int:
+        patch = texels[index]
         chosen = order[np.searchsorted(sorted_patches, index):
                        np.searchsorted(sorted_patches, index, side="right")]
-        if patch.inside.any():
-            solved += _edit_patch(patch, patch.region(images[patch.atlas]), points[chosen],
-                                  seam[chosen], change[chosen], strip_px)
-    return solved
+        if not patch.inside.any():
+            return 0
+        return _edit_patch(patch, patch.region(images[patch.atlas]), points[chosen],
+                           seam[chosen], change[chosen], strip_px)
+
+    # Every patch edits its own rectangle of the atlas, and the changes were all measured
+    # first, so the patches are edited side by side.
+    return sum(parallel_map(edit, list(texels)))
 
 
 def _edit_patch(patch: PatchTexels, region: np.ndarray, points: np.ndarray, seam: np.ndarray,

@@ -115,12 +115,13 @@ def hidden_face_areas(atlas: TextureAtlas, face_count: int) -> np.ndarray:
     if not atlas.hidden:
         return areas
     for patch in atlas.patches:
-        if patch.texel_to_world is None:
-            continue
         width, height = patch.size
         ox, oy = patch.offset
+        window = atlas.hidden[patch.atlas][oy:oy + height, ox:ox + width]
+        if patch.texel_to_world is None or not window.any():
+            continue
         texels, triangle, _ = rasterise(_window_corners(atlas, patch), width, height)
-        hidden = atlas.hidden[patch.atlas][oy:oy + height, ox:ox + width].ravel()[texels]
+        hidden = window.ravel()[texels]
         texel_m2 = float(np.prod(np.linalg.norm(patch.texel_to_world[:, :2], axis=0)))
         areas[patch.faces] += np.bincount(triangle[hidden], minlength=len(patch.faces)) * texel_m2
     return areas
