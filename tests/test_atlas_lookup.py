@@ -98,12 +98,15 @@ def test_a_plane_without_textured_triangles_is_all_transparent():
     assert image.shape == (100, 200, 4) and not image.any()
 
 
-def test_texels_an_alpha_marks_unseen_are_left_out_as_holes():
+@pytest.mark.parametrize("eight_bit", [False, True])
+def test_texels_an_alpha_marks_unseen_are_left_out_as_holes(eight_bit):
     """An atlas alpha of 0 over a block (texels its view saw furniture at) gives holes,
-    transparent black, exactly where the block maps; the rest keeps its colour."""
+    transparent black, exactly where the block maps; the rest keeps its colour (float and
+    8-bit atlases alike)."""
     alpha = np.full((256, 512), 255, np.uint8)
     alpha[64:192, 128:256] = 0
-    image = plane_image_from_atlases(_wall(), _two_triangles(), [_atlas()], PIXELS_PER_METRE,
+    atlas = np.round(_atlas() * 255).astype(np.uint8) if eight_bit else _atlas()
+    image = plane_image_from_atlases(_wall(), _two_triangles(), [atlas], PIXELS_PER_METRE,
                                      [alpha])
     rows, columns = np.mgrid[0:100, 0:200]
     atlas_x = (columns + 0.5) / 200 * 512 - 0.5
@@ -112,4 +115,5 @@ def test_texels_an_alpha_marks_unseen_are_left_out_as_holes():
     outside = (atlas_x < 126.5) | (atlas_x > 256.5) | (atlas_y < 62.5) | (atlas_y > 192.5)
     assert (image[inside] == 0).all()
     assert (image[outside, 3] == 1).all()
-    assert image[outside, :3].min() > 0.0
+    everything = plane_image_from_atlases(_wall(), _two_triangles(), [atlas], PIXELS_PER_METRE)
+    np.testing.assert_array_equal(image[outside], everything[outside])

@@ -64,18 +64,36 @@ def sampled_image(lookup: "AtlasLookup", atlases: list[np.ndarray],
                   alphas: list[np.ndarray | None] = ()) -> np.ndarray:
     """The plane's image from its lookup: each covered pixel bilinearly from its atlas,
     except the pixels `alphas` mark unseen (unseen_pixels), left out as holes."""
+    used = np.flatnonzero(np.bincount(lookup.atlas.ravel() + 1,
+                                      minlength=len(atlases) + 1)[1:])
+    seen = lookup.atlas >= 0
+    if any(alpha is not None for alpha in alphas):
+        seen &= ~unseen_pixels(lookup, alphas)
+    if all(atlases[number].dtype == np.uint8 for number in used):
+        return _sampled_from_bytes(lookup, atlases, used, seen)
     image = np.zeros(lookup.atlas.shape + (4,), np.float32)
-    used = np.bincount(lookup.atlas.ravel() + 1, minlength=len(atlases) + 1)[1:]
-    for number in np.flatnonzero(used):
+    for number in used:
         sampled = cv2.remap(atlases[number], lookup.atlas_x, lookup.atlas_y, cv2.INTER_LINEAR,
                             borderMode=cv2.BORDER_REPLICATE)
         scale = np.float32(1.0 / 255.0 if sampled.dtype == np.uint8 else 1.0)
-        mine = (lookup.atlas == number)[..., None]
-        np.copyto(image[..., :3], sampled * scale, where=mine)
-    image[..., 3] = lookup.atlas >= 0
-    if any(alpha is not None for alpha in alphas):
-        image[unseen_pixels(lookup, alphas)] = 0.0
+        np.copyto(image[..., :3], sampled * scale, where=(lookup.atlas == number)[..., None])
+    image[..., 3] = seen
+    image[~seen] = 0.0
     return image
+
+
+def _sampled_from_bytes(lookup: "AtlasLookup", atlases: list[np.ndarray], used: np.ndarray,
+                        seen: np.ndarray) -> np.ndarray:
+    """sampled_image from 8-bit atlases: composed in 8 bits, then made floats once (numpy's
+    masked float copies took six times as long as the sampling itself)."""
+    rgb = np.zeros(lookup.atlas.shape + (3,), np.uint8)
+    for number in used:
+        sampled = cv2.remap(atlases[number], lookup.atlas_x, lookup.atlas_y, cv2.INTER_LINEAR,
+                            borderMode=cv2.BORDER_REPLICATE)
+        cv2.copyTo(sampled, (lookup.atlas == number).astype(np.uint8), rgb)
+    rgba = cv2.cvtColor(rgb, cv2.COLOR_RGB2RGBA)
+    rgba = cv2.copyTo(rgba, seen.astype(np.uint8))  # zero where nothing is seen
+    return cv2.multiply(rgba, (1.0 / 255.0,) * 4, dtype=cv2.CV_32F)
 
 
 def unseen_pixels(lookup: "AtlasLookup", alphas: list[np.ndarray | None]) -> np.ndarray:
