@@ -54,6 +54,20 @@ def test_the_size_and_angle_of_tiles_are_found_from_the_photographed_part(size_m
     assert abs(turn) < 1.0, found
 
 
+def test_a_door_of_planks_does_not_make_a_painted_wall_periodic():
+    """Planks repeat strongly, but a door's worth of them on a paint wall is not the wall's
+    period: no lattice (no SampleMode tile). Planks over the whole wall still are one."""
+    paint = material({"pattern": "paint", "color": [0.86, 0.83, 0.76], "seed": 1}, (4.0, 2.5))
+    planks = material({"pattern": "planks", "color": [0.5, 0.35, 0.2], "plank_width": 0.09,
+                       "seed": 3}, (4.0, 2.5), 90.0)
+    wall = paint.copy()
+    wall[100:500, 300:480] = planks[100:500, 300:480]  # a 0.9 x 2 m door
+    known = ~hole(wall.shape[:2])
+    weights = np.array([0.3, 0.6, 0.1])
+    assert find_lattice(wall @ weights, known, PIXELS_PER_METRE) is None
+    assert find_lattice(planks @ weights, known, PIXELS_PER_METRE) is not None
+
+
 def test_a_periodic_pattern_continues_across_a_hole_and_photographed_pixels_stay():
     texture = {"pattern": "checker", "colors": [[0.2, 0.3, 0.4], [0.9, 0.8, 0.7]],
                "tile_size": 0.15}

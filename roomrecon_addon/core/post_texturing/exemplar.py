@@ -62,6 +62,13 @@ KNOWN_SHARE = 0.99
 MAX_PERIOD_M = 1.5
 #: A lattice's repetition must correlate at least this well to count as a period.
 PERIODIC_STRENGTH = 0.35
+#: ... and hold over at least this share of the photographed pixels: a door's planks or a
+#: picture on a plain wall repeat strongly, but only where they are.
+PERIODIC_SUPPORT = 0.5
+#: The neighbourhood (m, a Gaussian's sigma) over which a repetition must hold locally.
+SUPPORT_SIGMA_M = 0.15
+#: A neighbourhood repeats when it correlates at least this well with itself one period on.
+SUPPORT_CORRELATION = 0.3
 
 
 @dataclass(frozen=True)
@@ -133,8 +140,41 @@ def repetitions(grey: np.ndarray, known: np.ndarray, pixels_per_metre: float,
     correlation = masked_autocorrelation(small, small_known, max_shift)
     peaks = _peaks(correlation, max_shift, MIN_OFFSET_M * pixels_per_metre * scale)
     offsets = [offset / scale * sign for _, offset in peaks[:count // 2] for sign in (1, -1)]
-    return _lattice(correlation, peaks, max_shift, max_period_m * pixels_per_metre * scale,
-                    scale), offsets
+    lattice = _lattice(correlation, peaks, max_shift, max_period_m * pixels_per_metre * scale,
+                       scale)
+    if lattice is not None and repeating_share(small, small_known, lattice.first * scale,
+                                               SUPPORT_SIGMA_M * pixels_per_metre * scale
+                                               ) < PERIODIC_SUPPORT:
+        lattice = None
+    return lattice, offsets
+
+
+def repeating_share(detail: np.ndarray, known: np.ndarray, offset: np.ndarray, sigma: float
+                    ) -> float:
+    """The share of the known pixels whose neighbourhood (a Gaussian of `sigma` pixels)
+    correlates with itself `offset` (x, y) away at least SUPPORT_CORRELATION: where a
+    repetition actually holds, so that a door's planks do not make a paint wall periodic."""
+    dx, dy = (int(round(value)) for value in offset)
+    height, width = detail.shape
+    if abs(dx) >= width or abs(dy) >= height:
+        return 0.0
+    shifted = np.zeros_like(detail)
+    shifted_known = np.zeros_like(known)
+    rows = slice(max(0, -dy), min(height, height - dy))
+    columns = slice(max(0, -dx), min(width, width - dx))
+    source = (slice(rows.start + dy, rows.stop + dy), slice(columns.start + dx, columns.stop + dx))
+    shifted[rows, columns], shifted_known[rows, columns] = detail[source], known[source]
+    both = (known & shifted_known).astype(np.float64)
+    if not both.any():
+        return 0.0
+
+    def local(values: np.ndarray) -> np.ndarray:
+        return cv2.GaussianBlur(values * both, (0, 0), sigma)
+
+    products = local(detail * shifted)
+    energy = np.sqrt(np.maximum(local(detail ** 2) * local(shifted ** 2), 1e-18))
+    repeats = products / energy >= SUPPORT_CORRELATION
+    return float(repeats[both > 0].mean())
 
 
 def _lattice(correlation: np.ndarray, peaks: list, max_shift: int, max_period: float,
