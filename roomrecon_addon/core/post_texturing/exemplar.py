@@ -131,8 +131,10 @@ def repetitions(grey: np.ndarray, known: np.ndarray, pixels_per_metre: float,
                 max_period_m: float = MAX_PERIOD_M, count: int = 16
                 ) -> tuple[Lattice | None, list[np.ndarray]]:
     """From one autocorrelation of the known pixels: the lattice of their periodic pattern
-    (None when nothing repeats well enough, PERIODIC_STRENGTH), and the `count` strongest
-    translations (both signs) under which they look most like themselves."""
+    (None when nothing repeats well enough, PERIODIC_STRENGTH, or over too little of them,
+    PERIODIC_SUPPORT), and the translations to copy along: the `count` strongest (both
+    signs) under which they look most like themselves, or those of a lattice that holds
+    only in part."""
     scale = min(1.0, ANALYSIS_PIXELS_PER_METRE / pixels_per_metre)
     small, small_known = _reduced(grey, known, scale)
     max_shift = int(min(2.2 * max_period_m * pixels_per_metre * scale,
@@ -145,7 +147,9 @@ def repetitions(grey: np.ndarray, known: np.ndarray, pixels_per_metre: float,
     if lattice is not None and repeating_share(small, small_known, lattice.first * scale,
                                                SUPPORT_SIGMA_M * pixels_per_metre * scale
                                                ) < PERIODIC_SUPPORT:
-        lattice = None
+        # Something on the plane repeats (a door's planks), not the plane's material: no
+        # tile for SampleMode, but its short translations still carry detail into holes.
+        offsets, lattice = lattice_offsets(lattice), None
     return lattice, offsets
 
 
@@ -164,17 +168,23 @@ def repeating_share(detail: np.ndarray, known: np.ndarray, offset: np.ndarray, s
     columns = slice(max(0, -dx), min(width, width - dx))
     source = (slice(rows.start + dy, rows.stop + dy), slice(columns.start + dx, columns.stop + dx))
     shifted[rows, columns], shifted_known[rows, columns] = detail[source], known[source]
-    both = (known & shifted_known).astype(np.float64)
+    both = (known & shifted_known).astype(np.float32)
     if not both.any():
         return 0.0
+    # The neighbourhoods are wide: their sums are taken on a grid `step` times coarser.
+    step = max(1, int(sigma / 3))
+    coarse = (max(1, width // step), max(1, height // step))
 
     def local(values: np.ndarray) -> np.ndarray:
-        return cv2.GaussianBlur(values * both, (0, 0), sigma)
+        summed = cv2.resize((values * both).astype(np.float32), coarse,
+                            interpolation=cv2.INTER_AREA)
+        return cv2.GaussianBlur(summed, (0, 0), sigma / step)
 
     products = local(detail * shifted)
     energy = np.sqrt(np.maximum(local(detail ** 2) * local(shifted ** 2), 1e-18))
     repeats = products / energy >= SUPPORT_CORRELATION
-    return float(repeats[both > 0].mean())
+    weight = cv2.resize(both, coarse, interpolation=cv2.INTER_AREA)
+    return float((repeats * weight).sum() / max(float(weight.sum()), 1e-12))
 
 
 def _lattice(correlation: np.ndarray, peaks: list, max_shift: int, max_period: float,
