@@ -5,7 +5,9 @@ photos along the plan), then every plane image's holes are filled with each inpa
 method. Printed per plane: whether the finished image reads as its material (LBP chi-square
 against gt/planes over the plane, and over the hidden-by-furniture pixels of the walls), the
 PSNR there, how much of the hidden part photos textured with the furniture's colour
-(bleeding), and the whole room's post-texturing time, each beside its target.
+(bleeding; also as it would be if view selection's per-face decision alone kept furniture
+off the planes, without the per-texel occlusion), and the whole room's post-texturing time,
+each beside its target.
 """
 
 from __future__ import annotations
@@ -31,10 +33,15 @@ def run_finish(args: argparse.Namespace) -> int:
     """The finish benchmark over `args.rooms` and `args.methods`."""
     for room in args.rooms.split(","):
         scan_dir = cached_room_scan(room)
-        pending = _plane_images(scan_dir)
+        pending, layout = _plane_images(scan_dir)
+        per_face = _per_face_plane_images(pending, layout)
         truth = scan_dir / "gt" / "planes"
         for name, plane in pending.items():
-            print(f"{room} {name}: {_bleeding(plane, truth, name)}", flush=True)
+            line = _bleeding(plane.pixels, truth, name)
+            if "bleeding" in line:
+                line += (f"; deciding per face only, bleeding "
+                         f"{_bled_share(per_face[name], truth, name):.2%}")
+            print(f"{room} {name}: {line}", flush=True)
         for method in args.methods.split(","):
             start = time.perf_counter()
             filled = _filled(pending, method)
@@ -48,8 +55,9 @@ def run_finish(args: argparse.Namespace) -> int:
     return 0
 
 
-def _plane_images(scan_dir: Path) -> dict:
-    """The room's plane images after Plane2Image, by plane name, as PendingPlane."""
+def _plane_images(scan_dir: Path) -> tuple[dict, object]:
+    """The room's plane images after Plane2Image, by plane name, as PendingPlane, and the
+    layout they were made for."""
     import bpy
 
     from roomrecon_addon.blender.pipeline import PipelineState, RunOptions, run_steps
@@ -61,11 +69,30 @@ def _plane_images(scan_dir: Path) -> dict:
     if not (photos / "scan.json").is_file():
         texturing_inputs(scan_dir)  # the photos along the plan, simulated once and cached
     empty_scene(bpy)
-    run_steps(["import", "mesh", "capture", "texturing", "plane2image"], bpy.context.scene,
-              PipelineState(), Settings(), StepClock(), RunOptions(scan_dir, photos=photos))
+    state = run_steps(["import", "mesh", "capture", "texturing", "plane2image"],
+                      bpy.context.scene, PipelineState(), Settings(), StepClock(),
+                      RunOptions(scan_dir, photos=photos))
     pending, _ = planes_to_inpaint()
     return {str(bpy.data.images[name].get("rr_plane", name)): plane
-            for name, plane in pending.items()}
+            for name, plane in pending.items()}, state.layout
+
+
+def _per_face_plane_images(pending: dict, layout) -> dict[str, np.ndarray]:
+    """The same plane images with the texels their view did not see put back (the atlases'
+    alpha ignored): what view selection's per-face decision alone gives, for comparison."""
+    from roomrecon_addon.blender.plane2image import TexturedFaces, textured_object
+    from roomrecon_addon.core.plane2image.atlas_lookup import plane_lookup, sampled_image
+    from roomrecon_addon.core.plane2image.cameras import plane_labels
+    from roomrecon_addon.core.plane_frames import layout_plane_frames
+
+    faces = TexturedFaces.read(textured_object())
+    frames = layout_plane_frames(layout)
+    labels, sizes = plane_labels(frames), faces.atlas_sizes()
+    atlases = faces.atlases()[0]
+    return {frame.name: sampled_image(plane_lookup(frame, faces.triangles(labels[frame.name]),
+                                                   sizes, pending[frame.name].pixels_per_metre),
+                                      atlases)
+            for frame in frames if frame.name in pending}
 
 
 def _filled(pending: dict, method: str) -> dict:
@@ -102,22 +129,31 @@ def _scores(filled: np.ndarray, plane, truth: Path, name: str) -> str:
     return "; ".join(parts)
 
 
-def _bleeding(plane, truth: Path, name: str) -> str:
+def _bleeding(pixels: np.ndarray, truth: Path, name: str) -> str:
     """The share of the pixels furniture hides that are textured and differ from the truth by
-    more than BLEEDING_DELTA_E: the furniture painted onto the plane."""
+    more than BLEEDING_DELTA_E (the furniture painted onto the plane), with the target."""
+    rgb, inside, hidden = _truth(truth, name)
+    hidden &= inside
+    if not hidden.any():
+        return "no pixel hidden by furniture"
+    covered = float((hidden & (pixels[..., 3] >= 0.5)).sum() / hidden.sum())
+    return (f"{hidden.mean():.1%} hidden by furniture, {covered:.1%} of it textured, "
+            f"bleeding {_bled_share(pixels, truth, name):.2%} (target < {BLEEDING_TARGET:.0%})")
+
+
+def _bled_share(pixels: np.ndarray, truth: Path, name: str) -> float:
+    """Of the pixels furniture hides, the share textured and more than BLEEDING_DELTA_E from
+    the truth (0 where furniture hides none)."""
     import cv2
 
     rgb, inside, hidden = _truth(truth, name)
     hidden &= inside
     if not hidden.any():
-        return "no pixel hidden by furniture"
-    textured = plane.pixels[..., 3] >= 0.5
+        return 0.0
 
     def lab(image: np.ndarray) -> np.ndarray:
         return cv2.cvtColor(np.ascontiguousarray(image[..., :3], np.float32), cv2.COLOR_RGB2Lab)
 
-    delta = np.linalg.norm(lab(plane.pixels) - lab(rgb), axis=-1)
-    bled = float((hidden & textured & (delta > BLEEDING_DELTA_E)).sum() / hidden.sum())
-    covered = float((hidden & textured).sum() / hidden.sum())
-    return (f"{hidden.mean():.1%} hidden by furniture, {covered:.1%} of it textured, "
-            f"bleeding {bled:.2%} (target < {BLEEDING_TARGET:.0%})")
+    delta = np.linalg.norm(lab(pixels) - lab(rgb), axis=-1)
+    return float((hidden & (pixels[..., 3] >= 0.5) & (delta > BLEEDING_DELTA_E)).sum()
+                 / hidden.sum())
