@@ -37,11 +37,8 @@ def run_finish(args: argparse.Namespace) -> int:
         per_face = _per_face_plane_images(pending, layout)
         truth = scan_dir / "gt" / "planes"
         for name, plane in pending.items():
-            line = _bleeding(plane.pixels, truth, name)
-            if "bleeding" in line:
-                line += (f"; deciding per face only, bleeding "
-                         f"{_bled_share(per_face[name], truth, name):.2%}")
-            print(f"{room} {name}: {line}", flush=True)
+            print(f"{room} {name}: {_bleeding(plane.pixels, per_face[name], truth, name)}",
+                  flush=True)
         for method in args.methods.split(","):
             start = time.perf_counter()
             filled = _filled(pending, method)
@@ -129,27 +126,24 @@ def _scores(filled: np.ndarray, plane, truth: Path, name: str) -> str:
     return "; ".join(parts)
 
 
-def _bleeding(pixels: np.ndarray, truth: Path, name: str) -> str:
+def _bleeding(pixels: np.ndarray, per_face: np.ndarray, truth: Path, name: str) -> str:
     """The share of the pixels furniture hides that are textured and differ from the truth by
-    more than BLEEDING_DELTA_E (the furniture painted onto the plane), with the target."""
+    more than BLEEDING_DELTA_E (the furniture painted onto the plane), with the target, and
+    the same share in the `per_face` image (view selection's decision alone)."""
     rgb, inside, hidden = _truth(truth, name)
     hidden &= inside
     if not hidden.any():
         return "no pixel hidden by furniture"
     covered = float((hidden & (pixels[..., 3] >= 0.5)).sum() / hidden.sum())
     return (f"{hidden.mean():.1%} hidden by furniture, {covered:.1%} of it textured, "
-            f"bleeding {_bled_share(pixels, truth, name):.2%} (target < {BLEEDING_TARGET:.0%})")
+            f"bleeding {_bled_share(pixels, rgb, hidden):.2%} (target < {BLEEDING_TARGET:.0%}); "
+            f"deciding per face only, bleeding {_bled_share(per_face, rgb, hidden):.2%}")
 
 
-def _bled_share(pixels: np.ndarray, truth: Path, name: str) -> float:
-    """Of the pixels furniture hides, the share textured and more than BLEEDING_DELTA_E from
-    the truth (0 where furniture hides none)."""
+def _bled_share(pixels: np.ndarray, rgb: np.ndarray, hidden: np.ndarray) -> float:
+    """Of the `hidden` pixels, the share textured and more than BLEEDING_DELTA_E from the
+    true `rgb`."""
     import cv2
-
-    rgb, inside, hidden = _truth(truth, name)
-    hidden &= inside
-    if not hidden.any():
-        return 0.0
 
     def lab(image: np.ndarray) -> np.ndarray:
         return cv2.cvtColor(np.ascontiguousarray(image[..., :3], np.float32), cv2.COLOR_RGB2Lab)

@@ -39,7 +39,7 @@ from ..core.plane2image.cameras import (bake_quad, orthographic_view, plane_labe
 from ..core.pipeline.timing import StepClock
 from ..core.plane_frames import PIXELS_PER_METRE, PlaneFrame, layout_plane_frames
 from .datablocks import remove_created_since, snapshot, undone_on_error
-from .plane_images import eight_bit, image_pixels, new_plane_image, plane_image_from_file
+from .plane_images import eight_bit_png, image_pixels, new_plane_image, plane_image_from_file
 from .simulation import quiet_stdout
 from .texturing import TEXTURED_OBJECT, UNTEXTURED_MATERIAL
 
@@ -461,12 +461,12 @@ def _copy_png(source: Path, path: Path) -> None:
 
 
 def _write_png(pixels: np.ndarray, path: Path, fast: bool = False) -> Path:
-    """An (H, W, 4) 0..1 image as an 8-bit RGBA PNG; `fast` compresses least (level 1: a
-    scratch file, encoded in a fifth of the time)."""
-    rgba = eight_bit(pixels)
-    options = [cv2.IMWRITE_PNG_COMPRESSION, 1] if fast else []
-    if not cv2.imwrite(str(path), cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGRA), options):
-        raise OSError(f"{path}: could not write the plane image")
+    """An (H, W, 4) 0..1 image as an 8-bit RGBA PNG; `fast` compresses least (a scratch
+    file)."""
+    try:
+        path.write_bytes(eight_bit_png(pixels, fastest=fast))
+    except OSError as error:
+        raise OSError(f"{path}: could not write the plane image ({error.strerror})") from None
     return path
 
 

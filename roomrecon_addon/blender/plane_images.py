@@ -113,14 +113,15 @@ def _pack_png(image: bpy.types.Image, png: bytes) -> None:
         image.filepath_raw = kept
 
 
-def eight_bit_png(pixels: np.ndarray) -> bytes:
-    """The PNG (fastest compression) of (H, W, 4) 0..1 pixels rounded to 8 bits, for
-    set_image_pixels. Any thread: OpenCV encodes without the GIL, so several planes encode
-    side by side."""
+def eight_bit_png(pixels: np.ndarray, fastest: bool = True) -> bytes:
+    """The PNG of (H, W, 4) 0..1 pixels rounded to 8 bits, at the fastest compression
+    (level 1, a fifth of the default's time) unless `fastest` is False. Any thread: OpenCV
+    encodes without the GIL, so several planes encode side by side."""
     import cv2
 
+    options = [cv2.IMWRITE_PNG_COMPRESSION, 1] if fastest else []
     encoded, png = cv2.imencode(".png", cv2.cvtColor(eight_bit(pixels), cv2.COLOR_RGBA2BGRA),
-                                [cv2.IMWRITE_PNG_COMPRESSION, 1])
+                                options)
     if not encoded:
         raise RoomReconError("OpenCV could not encode a plane image as PNG")
     return png.tobytes()

@@ -22,6 +22,7 @@ from ..camera import sample_depth_map
 from ..pipeline.parallel import parallel_map
 from ..scan import Frame
 from .atlas import Patch, TextureAtlas
+from .patch_texels import covered_mask, rasterise
 from .views import RayBlocked, ViewSettings, sees_camera
 
 
@@ -100,8 +101,6 @@ def _window_corners(atlas: TextureAtlas, patch: Patch) -> np.ndarray:
 
 def _covered(atlas: TextureAtlas, patch: Patch) -> np.ndarray:
     """(h, w) bool over the patch's window: the texels its faces cover."""
-    from .patch_texels import covered_mask
-
     width, height = patch.size
     return covered_mask(_window_corners(atlas, patch), width, height)
 
@@ -109,8 +108,6 @@ def _covered(atlas: TextureAtlas, patch: Patch) -> np.ndarray:
 def hidden_face_areas(atlas: TextureAtlas, face_count: int) -> np.ndarray:
     """Per face (F,), the area (m2) of its texels marked hidden: what view selection gave a
     view that the furniture then kept from texturing."""
-    from .patch_texels import rasterise
-
     areas = np.zeros(face_count)
     if not atlas.hidden:
         return areas
