@@ -7,13 +7,16 @@ against gt/planes over the plane, and over the hidden-by-furniture pixels of the
 PSNR there, how much of the hidden part photos textured with the furniture's colour
 (bleeding; also as it would be if view selection's per-face decision alone kept furniture
 off the planes, without the per-texel occlusion), and the whole room's post-texturing time,
-each beside its target.
+each beside its target. Per room, the walls' hidden pixels are also judged as one region
+(the issue's "on the room's walls, in the pixels the mask marks hidden"): each method's
+PSNR and LBP there, and whether the first method beats the others on both.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +42,7 @@ def run_finish(args: argparse.Namespace) -> int:
         for name, plane in pending.items():
             print(f"{room} {name}: {_bleeding(plane.pixels, per_face[name], truth, name)}",
                   flush=True)
+        pooled = {}
         for method in args.methods.split(","):
             start = time.perf_counter()
             filled = _filled(pending, method)
@@ -46,10 +50,67 @@ def run_finish(args: argparse.Namespace) -> int:
             for name, pixels in filled.items():
                 print(f"{room} {name:8s} {method:8s} {_scores(pixels, pending[name], truth, name)}",
                       flush=True)
+            pooled[method] = _walls_hidden(filled, pending, truth)
             print(f"{room}: post-texturing with {method} {seconds:.2f} s for {len(filled)} "
                   f"planes; target <= {POST_TEXTURING_TARGET_S} s "
                   f"({'meets' if seconds <= POST_TEXTURING_TARGET_S else 'MISSES'})", flush=True)
+        print(f"{room}: {_pooled_verdict(pooled)}", flush=True)
     return 0
+
+
+@dataclass
+class HiddenRegion:
+    """The walls' hidden-by-furniture pixels of one room, pooled: squared error summed over
+    them, their count, and the LBP histograms of the filled images and of the truth."""
+
+    squared_error: float = 0.0
+    pixels: int = 0
+    walls: int = 0
+    filled_lbp: np.ndarray | float = 0.0
+    truth_lbp: np.ndarray | float = 0.0
+
+    def add(self, filled: np.ndarray, rgb: np.ndarray, hidden: np.ndarray,
+            pixels_per_metre: float) -> None:
+        from roomrecon_addon.core.evaluation.metrics import lbp_histograms
+
+        self.squared_error += float(np.sum((filled[..., :3][hidden] - rgb[hidden]) ** 2))
+        self.pixels += int(hidden.sum()) * 3
+        self.walls += 1
+        self.filled_lbp = self.filled_lbp + lbp_histograms(filled, hidden, pixels_per_metre)
+        self.truth_lbp = self.truth_lbp + lbp_histograms(rgb, hidden, pixels_per_metre)
+
+    def psnr(self) -> float:
+        return float(10 * np.log10(self.pixels / max(self.squared_error, 1e-12)))
+
+    def lbp(self) -> float:
+        from roomrecon_addon.core.evaluation.metrics import lbp_histogram_distance
+
+        return lbp_histogram_distance(self.filled_lbp, self.truth_lbp)
+
+
+def _walls_hidden(filled: dict, pending: dict, truth: Path) -> HiddenRegion:
+    """The walls' hidden pixels of the filled plane images as one region."""
+    region = HiddenRegion()
+    for name, pixels in filled.items():
+        rgb, inside, hidden = _truth(truth, name)
+        if name not in ("floor", "ceiling") and (hidden & inside).any():
+            region.add(pixels, rgb, hidden & inside, pending[name].pixels_per_metre)
+    return region
+
+
+def _pooled_verdict(pooled: dict[str, HiddenRegion]) -> str:
+    """Each method's PSNR and LBP over the walls' hidden pixels, and whether the first beats
+    every other on both."""
+    if not pooled or not next(iter(pooled.values())).walls:
+        return "no wall pixel hidden by furniture"
+    (first, ours), *others = pooled.items()
+    figures = ", ".join(f"{method} PSNR {region.psnr():.2f} dB, LBP {region.lbp():.3f}"
+                        for method, region in pooled.items())
+    beats = all(ours.psnr() > region.psnr() and ours.lbp() < region.lbp()
+                for _, region in others)
+    return (f"walls' hidden pixels ({ours.walls} walls, {ours.pixels // 3} px): {figures}; "
+            f"{first} beats {'/'.join(m for m, _ in others) or 'nothing'} on both: "
+            f"{'yes' if beats else 'NO'}")
 
 
 def _plane_images(scan_dir: Path) -> tuple[dict, object]:

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from roomrecon_addon.core.evaluation.metrics import lbp_chi_square, psnr
+from roomrecon_addon.core.evaluation.metrics import (lbp_chi_square, lbp_histogram_distance,
+                                                     lbp_histograms, psnr)
 from roomrecon_addon.core.post_texturing.exemplar import (exemplar_fill, fill_plane,
                                                            find_lattice, lattice_offsets,
                                                            membrane_fill)
@@ -140,6 +141,26 @@ def test_the_lbp_distance_tells_a_material_from_a_smear():
     assert lbp_chi_square(shifted, truth, everywhere, PIXELS_PER_METRE) < 0.01
     flat = np.broadcast_to(truth.mean(axis=(0, 1)), truth.shape)
     assert lbp_chi_square(flat, truth, everywhere, PIXELS_PER_METRE) > 0.5
+
+
+def test_lbp_histograms_of_two_regions_add_up_to_their_union():
+    """The benchmark judges the hidden parts of several walls as one region by adding their
+    histograms: that must equal the histogram of the union, and the distance of a region to
+    itself is 0 whichever way it is split."""
+    truth = material({"pattern": "planks", "color": [0.55, 0.38, 0.22], "plank_width": 0.2,
+                      "plank_length": 1.4, "seed": 3}, (2.5, 2.0))
+    left = np.zeros(truth.shape[:2], bool)
+    left[:, :200] = True
+    right = hole(truth.shape[:2]) & ~left
+    union = lbp_histograms(truth, left | right, PIXELS_PER_METRE)
+    summed = (lbp_histograms(truth, left, PIXELS_PER_METRE)
+              + lbp_histograms(truth, right, PIXELS_PER_METRE))
+    np.testing.assert_array_equal(summed, union)
+    flat = np.broadcast_to(truth.mean(axis=(0, 1)), truth.shape)
+    assert lbp_histogram_distance(summed, union) == 0.0
+    assert lbp_histogram_distance(lbp_histograms(flat, left | right, PIXELS_PER_METRE),
+                                  union) == pytest.approx(
+        lbp_chi_square(flat, truth, left | right, PIXELS_PER_METRE))
 
 
 def test_exemplar_is_an_inpainting_method_that_reports_the_tile():

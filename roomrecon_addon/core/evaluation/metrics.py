@@ -38,25 +38,36 @@ def lbp_chi_square(image: np.ndarray, truth: np.ndarray, mask: np.ndarray,
     truth over the mask, averaged over LBP_RADII, both at LBP_PIXELS_PER_METRE. Pixel
     positions do not matter, only the local structure: a floor tiled from a crop of itself
     scores near 0, a smear or a flat colour near 0.6-0.8."""
+    return lbp_histogram_distance(lbp_histograms(image, mask, pixels_per_metre),
+                                  lbp_histograms(truth, mask, pixels_per_metre))
+
+
+def lbp_histograms(image: np.ndarray, mask: np.ndarray, pixels_per_metre: float
+                   ) -> np.ndarray:
+    """(len(LBP_RADII), 10) counts of the uniform LBP codes of the masked pixels, at
+    LBP_PIXELS_PER_METRE. Counts of several images add up, so that regions of several planes
+    can be compared as one (`lbp_histogram_distance`)."""
     import cv2
     from skimage.feature import local_binary_pattern
 
     scale = LBP_PIXELS_PER_METRE / pixels_per_metre
     size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))
     kept = cv2.resize(np.asarray(mask, np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
+    grey = cv2.resize(_grey(image).astype(np.float32), size, interpolation=cv2.INTER_AREA)
+    quantised = np.rint(grey * 255).astype(np.uint8)
+    return np.array([np.bincount(local_binary_pattern(quantised, 8, radius, "uniform")[kept]
+                                 .astype(int), minlength=10)[:10] for radius in LBP_RADII],
+                    float)
+
+
+def lbp_histogram_distance(first: np.ndarray, second: np.ndarray) -> float:
+    """The chi-square distance of two `lbp_histograms` (each normalised per radius), averaged
+    over the radii."""
     distances = []
-    for radius in LBP_RADII:
-        histograms = []
-        for picture in (image, truth):
-            grey = cv2.resize(_grey(picture).astype(np.float32), size,
-                              interpolation=cv2.INTER_AREA)
-            codes = local_binary_pattern(np.rint(grey * 255).astype(np.uint8), 8, radius,
-                                         "uniform")
-            counts = np.bincount(codes[kept].astype(int), minlength=10)[:10].astype(float)
-            histograms.append(counts / max(counts.sum(), 1.0))
-        first, second = histograms
-        total = first + second
-        distances.append(0.5 * float(np.sum(np.where(total > 0, (first - second) ** 2
+    for one, other in zip(first, second):
+        one, other = one / max(one.sum(), 1.0), other / max(other.sum(), 1.0)
+        total = one + other
+        distances.append(0.5 * float(np.sum(np.where(total > 0, (one - other) ** 2
                                                      / np.maximum(total, 1e-12), 0.0))))
     return float(np.mean(distances))
 
