@@ -30,8 +30,8 @@ BLENDER_EXT = (Path(sysconfig.get_paths()["purelib"]) / "bpy" / "5.0" / "scripts
 BLENDER_PYTHON = "3.11"
 
 #: What the add-on imports at run time; their versions come from requirements.txt.
-ADDON_PACKAGES = ("opencv-python-headless", "open3d", "scipy", "threadpoolctl", "scikit-image",
-                  "onnxruntime")
+ADDON_PACKAGES = ("opencv-python-headless", "open3d", "pyfqmr", "scipy", "threadpoolctl",
+                  "scikit-image", "onnxruntime")
 
 #: What Blender's own Python already holds (Blender 4.2-5.0); a second copy would shadow it.
 BLENDER_BUNDLED = frozenset(("numpy", "requests", "urllib3", "idna", "certifi",

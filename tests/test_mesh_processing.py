@@ -20,7 +20,8 @@ from roomrecon_addon.core.mesh_processing.process import (MeshProcessingSettings
 from roomrecon_addon.core.simulation.room import load_room
 from roomrecon_addon.core.pipeline.timing import StepClock
 from roomrecon_addon.core.triangle_mesh import (TriangleMesh, boundary_edge_count,
-                                                canonical_order, euler_characteristic)
+                                                canonical_order, euler_characteristic,
+                                                unique_rows)
 
 bpy = pytest.importorskip("bpy")
 from roomrecon_addon.blender.mesh_processing import mathutils_cdt  # noqa: E402
@@ -195,6 +196,41 @@ def test_canonical_order_lists_a_reordered_mesh_the_same_way(small_sample_fused)
     assert np.array_equal(shuffled.faces, canonical.faces)
     normals = canonical.face_normals()
     assert np.allclose(np.sort(normals, axis=0), np.sort(original.face_normals(), axis=0))
+
+
+def test_unique_rows_is_numpys_unique_along_rows():
+    rng = np.random.default_rng(5)
+    values = np.round(rng.uniform(-1, 1, (5000, 3)), 2)
+    values = np.vstack([values, values[:700], [[0.0, -0.0, 0.5], [-0.0, 0.0, 0.5]]])
+    rng.shuffle(values)
+    expected, expected_inverse = np.unique(values, axis=0, return_inverse=True)
+    rows, inverse = unique_rows(values)
+    assert np.array_equal(rows, expected)
+    assert np.array_equal(inverse, expected_inverse.reshape(-1))
+    assert unique_rows(np.zeros((0, 3)))[0].shape == (0, 3)
+
+
+def test_simplification_halves_the_faces_and_stays_on_the_fused_surface(small_sample_fused):
+    """The paper's 50 % of the faces, with every fused vertex within a few millimetres of the
+    simplified surface (20 mm voxels): no folded collapse pulls the mesh off the walls, as
+    Open3D's quadric decimation did (58 mm on this scan)."""
+    import open3d as o3d
+
+    from roomrecon_addon.core.mesh_processing.fusion import fuse_depth, simplify
+
+    scan, _ = small_sample_fused
+    fused = fuse_depth(scan.frames)
+    simplified = simplify(fused, 0.5)
+    assert abs(simplified.face_count - fused.face_count / 2) <= 0.01 * fused.face_count
+    referenced = np.zeros(len(simplified.vertices), bool)
+    referenced[simplified.faces.ravel()] = True
+    assert referenced.all()
+    surface = o3d.t.geometry.RaycastingScene()
+    surface.add_triangles(o3d.core.Tensor(simplified.vertices.astype(np.float32)),
+                          o3d.core.Tensor(simplified.faces.astype(np.uint32)))
+    distance = surface.compute_distance(o3d.core.Tensor(fused.vertices.astype(np.float32)))
+    distance = distance.numpy()
+    assert np.percentile(distance, 99) < 0.004 and distance.max() < 0.03  # Open3D: 6.9, 58 mm
 
 
 def test_fusing_the_same_scan_twice_gives_the_same_mesh(small_sample_fused):
