@@ -10,7 +10,9 @@ from conftest import realdata_path
 from roomrecon_addon.core.errors import RoomReconError
 from roomrecon_addon.core.layout import Layout, layout_from_corners, signed_area
 from roomrecon_addon.core.mesh_processing.layout_estimation import (ESTIMATED_SOURCE,
-                                                                    estimate_layout)
+                                                                    WallCandidate,
+                                                                    estimate_layout,
+                                                                    room_outline)
 from roomrecon_addon.core.triangle_mesh import TriangleMesh, concatenate
 
 
@@ -125,6 +127,25 @@ def test_a_room_that_is_not_manhattan_and_its_furniture():
     assert estimated.closed and len(estimated.walls) == 5
     assert corner_errors(estimated, truth).max() < 0.01
     assert abs(estimated.floor_height) < 0.01 and abs(estimated.ceiling_height - 2.5) < 0.01
+
+
+def test_a_wall_found_twice_at_two_angles_does_not_open_the_room():
+    """The real scan's east wall is found as two lines 10 degrees apart, and the shorter one
+    meets the next wall more tightly; a one-to-one choice of successors then left the true
+    wall without one and the room open. Every loop is looked at instead."""
+    def wall(point, direction, span):
+        direction = np.asarray(direction, float)
+        return WallCandidate(np.asarray(point, float), direction / np.linalg.norm(direction),
+                             span, 2.0)
+
+    square = [wall((0, 0), (0, 1), (0.1, 3.9)), wall((0, 4), (1, 0), (0.1, 3.9)),
+              wall((4, 4), (0, -1), (0.1, 3.8)), wall((4, 0), (-1, 0), (0.1, 3.9))]
+    twice = wall((3.8, 2.0), (0.2, -1.95), (0.0, 1.95))
+    cameras = np.array([[2.0, 2.0], [1.0, 3.0]])
+    corners, closed = room_outline(square + [twice], cameras)
+    assert closed
+    np.testing.assert_allclose(np.sort(corners, axis=0),
+                               np.sort([[0, 0], [0, 4], [4, 4], [4, 0]], axis=0), atol=1e-9)
 
 
 def test_a_mesh_with_no_walls_is_refused_with_a_reason():

@@ -144,10 +144,26 @@ def test_a_jog_that_the_scan_does_not_show_keeps_a_short_wall_and_says_so():
     layout = layout_from_corners(corners, 0.0, 2.5)
     fitted, fits = fit_layout(layout, mesh, LayoutFitSettings(min_faces=1))
     lengths = [wall.length for wall in fitted.walls]
-    assert min(lengths) == pytest.approx(0.05, abs=1e-6)
+    assert min(lengths) == pytest.approx(0.05, abs=2e-4)
     assert any("keeps 5 cm" in fit.status for fit in fits.values())
     assert all(wall.direction @ given.direction > 0.99
                for wall, given in zip(fitted.walls, layout.walls))
+
+
+def test_a_long_jog_the_scan_does_not_show_keeps_a_fifth_and_the_rest_is_fitted():
+    """A 30 cm jog collapses below a fifth of its length (6 cm), not 5 cm: opening it to 5 cm
+    left it collapsed, and after a few rounds the whole room went back to its given walls.
+    The far wall, 12 cm off, must still land on its surface."""
+    mesh = room_surfaces(4.0, 3.0, 2.5)
+    corners = [(0.0, 0.0), (0.0, 1.5), (0.3, 1.5), (0.3, 3.0), (4.12, 3.0), (4.12, 0.0)]
+    layout = layout_from_corners(corners, 0.0, 2.5)
+    fitted, fits = fit_layout(layout, mesh, LayoutFitSettings(min_faces=1))
+    lengths = [wall.length for wall in fitted.walls]
+    assert min(lengths) == pytest.approx(0.06, abs=2e-4)
+    assert any("keeps 6 cm" in fit.status for fit in fits.values())
+    far = max(fitted.walls, key=lambda wall: wall.start[0] + wall.end[0])
+    assert far.start[0] == pytest.approx(4.0, abs=0.01) and far.end[0] == pytest.approx(4.0,
+                                                                                         abs=0.01)
 
 
 def test_a_wall_of_surfaces_at_several_depths_stays_and_says_so():

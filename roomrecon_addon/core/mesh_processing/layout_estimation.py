@@ -6,9 +6,10 @@ around the cameras. Walls are the vertical surfaces that reach the ceiling, foun
 furniture: the faces' normal directions (no Manhattan assumption) and, per direction, their
 distances along it give candidate planes, each fitted robustly and cut into the spans the
 scan covers. Walls follow each other where one's line meets the next one's near both their
-ends, walking clockwise with the room on the right (a minimum-cost assignment of successors);
-the loop of walls around the cameras is the room, and with no loop the longest chain is an
-open room that ends where its walls end.
+ends, walking clockwise with the room on the right: every such loop is looked at, and the one
+around the most cameras is the room (a wall found twice, at two slightly different angles,
+cannot break it). With no loop, a minimum-cost assignment of successors gives the longest
+chain, an open room that ends where its walls end.
 """
 
 from __future__ import annotations
@@ -45,6 +46,9 @@ BEHIND_M = 3.0
 MIN_CORNER_DEG = 20.0
 #: Cost of a wall with no successor: an open end of the room.
 OPEN_END_COST_M = 3.0
+#: The most wall loops looked at: candidate walls meet only near their ends, so a room has a
+#: handful; this only bounds a pathological mesh.
+MAX_LOOPS = 10_000
 
 
 @dataclass(frozen=True)
@@ -309,14 +313,15 @@ def room_outline(walls: list[WallCandidate], cameras: np.ndarray,
                  settings: LayoutEstimationSettings = LayoutEstimationSettings()
                  ) -> tuple[np.ndarray, bool]:
     """The room's corners, clockwise from above, and whether they close: the loop of clear
-    walls that holds the most cameras; else the longest chain of them closed by one faint
-    wall; else that chain open, its two ends where its end walls' spans end."""
+    walls that holds the most cameras (the largest of those); else the longest chain of
+    them closed by one faint wall; else that chain open, its two ends where its end walls'
+    spans end."""
     clear = [i for i, wall in enumerate(walls) if not wall.faint]
-    loops, chains = _loops_and_chains(_successors(walls, clear, settings), clear)
-    outlines = [_corners(walls, loop, True) for loop in loops]
+    outlines = [_corners(walls, loop, True) for loop in _wall_loops(walls, clear, settings)]
     outlines = [c for c in outlines if len(c) >= 3 and signed_area(c) < 0]
     if outlines:
         return max(outlines, key=lambda c: (_cameras_inside(c, cameras), -signed_area(c))), True
+    _, chains = _loops_and_chains(_successors(walls, clear, settings), clear)
     if not chains:
         return np.zeros((0, 2)), False
     chain = max(chains, key=lambda c: sum(walls[i].span[1] - walls[i].span[0] for i in c))
@@ -326,6 +331,29 @@ def room_outline(walls: list[WallCandidate], cameras: np.ndarray,
         if signed_area(corners) < 0:
             return corners, True
     return _corners(walls, chain, False), False
+
+
+def _wall_loops(walls: list[WallCandidate], among: list[int],
+                settings: LayoutEstimationSettings, limit: int = MAX_LOOPS) -> list[list[int]]:
+    """Every loop of the walls `among` in which each wall's line meets the next one's near
+    both their ends (a finite `_junction_cost`), each once, from its smallest wall; at most
+    `limit` of them, found within 20 `limit` steps of the walk."""
+    following = {i: [j for j in among if j != i
+                     and np.isfinite(_junction_cost(walls[i], walls[j], settings))]
+                 for i in among}
+    loops: list[list[int]] = []
+    steps = 0
+    for start in sorted(among):
+        stack = [(start, [start])]
+        while stack and len(loops) < limit and steps < 20 * limit:
+            node, path = stack.pop()
+            steps += 1
+            for after in following[node]:
+                if after == start and len(path) >= 3:
+                    loops.append(path)
+                elif after > start and after not in path:
+                    stack.append((after, path + [after]))
+    return loops[:limit]
 
 
 def _closing_wall(walls: list[WallCandidate], chain: list[int],

@@ -29,6 +29,9 @@ PARALLEL_DEG = 5.0
 _ON_SURFACE = "kept: on its surface already ({:+.3f} m, {:+.2f} deg)"
 #: A fitted wall shorter than this (or than a fifth of its given length) has collapsed.
 MIN_FITTED_WALL_M = 0.05
+#: A jog opened to its shortest length gets this much more (m), so that rounding cannot leave
+#: it a hair too short and collapsed again.
+JOG_MARGIN_M = 1e-4
 #: Faces this far beyond a wall's ends still count for it (its corners move too).
 END_MARGIN_M = 0.3
 #: Above this height over the floor a wall's surface is rarely hidden by furniture (tables,
@@ -98,14 +101,15 @@ def _kept_whole(layout: Layout, lines: list, fits: dict, floor: float, ceiling: 
                 ) -> list[Wall]:
     """The walls between the fitted lines, with no wall collapsed or turned round. A short
     jog between two walls fitted onto nearly one line (the annotation's jog hardly exists)
-    keeps MIN_FITTED_WALL_M, its neighbours moved apart by half the shortfall each; any
-    other collapse keeps the less supported neighbour's line as given, then the other's."""
+    keeps its `shortest_fitted_length`, the less supported neighbour moved by the shortfall;
+    any other collapse keeps the less supported neighbour's line as given, then the
+    other's."""
     given = [(wall.start, wall.direction) for wall in layout.walls]
     count = len(lines)
     for _ in range(2 * count):
         walls = intersected_walls(layout, lines, floor, ceiling)
         collapsed = [index for index, (new, old) in enumerate(zip(walls, layout.walls))
-                     if new.length < max(MIN_FITTED_WALL_M, 0.2 * old.length)
+                     if new.length < shortest_fitted_length(old)
                      or new.direction @ old.direction < 0]
         if not collapsed:
             return walls
@@ -117,14 +121,15 @@ def _kept_whole(layout: Layout, lines: list, fits: dict, floor: float, ceiling: 
 
 def _open_jog(lines: list, fits: dict, index: int, given: Wall, fitted: Wall) -> bool:
     """Move the less supported of the two near-parallel neighbours of wall `index` away from
-    the other, so that the wall keeps MIN_FITTED_WALL_M; False where they are not near
-    parallel."""
+    the other, so that the wall keeps its `shortest_fitted_length`; False where they are not
+    near parallel."""
     count = len(lines)
     before, after = (index - 1) % count, (index + 1) % count
     (_, d), (_, e) = lines[before], lines[after]
     if abs(d[0] * e[1] - d[1] * e[0]) >= np.sin(np.radians(PARALLEL_DEG)):
         return False
-    shortfall = MIN_FITTED_WALL_M - float((fitted.end - fitted.start) @ given.direction)
+    needed = shortest_fitted_length(given) + JOG_MARGIN_M
+    shortfall = needed - float((fitted.end - fitted.start) @ given.direction)
     moved = min((before, after), key=lambda i: fits[wall_plane_name(i)].support_m2)
     point, direction = lines[moved]
     normal = np.array([direction[1], -direction[0]])
@@ -138,8 +143,14 @@ def _open_jog(lines: list, fits: dict, index: int, given: Wall, fitted: Wall) ->
     fits[wall_plane_name(moved)] = replace(
         fit, offset_m=fit.offset_m + sign * shortfall * across,
         status=f"fitted, {shortfall * 100:.1f} cm off its surface so that "
-               f"{wall_plane_name(index)} keeps {MIN_FITTED_WALL_M * 100:.0f} cm")
+               f"{wall_plane_name(index)} keeps {needed * 100:.0f} cm")
     return True
+
+
+def shortest_fitted_length(wall: Wall) -> float:
+    """How short a fitted wall may become before it counts as collapsed: MIN_FITTED_WALL_M,
+    or a fifth of its given length."""
+    return max(MIN_FITTED_WALL_M, 0.2 * wall.length)
 
 
 def _keep_a_neighbour(lines: list, given: list, fits: dict, index: int) -> None:
