@@ -46,3 +46,53 @@ def test_pixels_packed_from_their_own_png_survive_a_save_and_reload(clean_blende
     bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "room.blend"))
     reopened = bpy.data.images["RR plane wall_00"]
     np.testing.assert_array_equal(np.round(image_pixels(reopened) * 255), expected)
+
+
+def test_a_packed_png_gives_its_size_without_blender_decoding_it(clean_blender):
+    """Plane2Image asks the atlases' sizes; Blender would decode a 4096 x 4096 atlas to say
+    it, so the size of a clean packed PNG is read from its header."""
+    from roomrecon_addon.blender.plane_images import eight_bit_png, image_size, packed_png_image
+
+    image = packed_png_image("RR atlas test.png", eight_bit_png(np.zeros((30, 50, 3))))
+    assert not image.has_data  # not decoded
+    assert image_size(image) == (50, 30)
+    assert not image.has_data
+    assert tuple(image.size) == (50, 30)
+    image.scale(20, 10)  # now dirty: Blender's own size
+    assert image_size(image) == (20, 10)
+
+
+def test_the_atlases_texturing_packs_are_read_back_exactly_and_without_decoding(
+        clean_blender, monkeypatch):
+    """Texturing keeps the 8-bit pixels of the atlases it just packed, and Plane2Image takes
+    them without decoding; an atlas edited since (dirty) is read from Blender instead."""
+    import cv2
+
+    from roomrecon_addon.blender import plane2image
+    from roomrecon_addon.blender.plane_images import (packed_png_image, png_bytes,
+                                                      remember_decoded)
+    from roomrecon_addon.blender.texturing import atlas_pixels, emission_material
+
+    rng = np.random.default_rng(2)
+    rgb = rng.random((40, 60, 3)).astype(np.float32)
+    hidden = np.zeros((40, 60), bool)
+    hidden[5:15, 10:30] = True
+    pixels = atlas_pixels(rgb, hidden)
+    png = png_bytes(pixels)
+    remember_decoded([png], [pixels])
+    material = emission_material("RR atlas 00", packed_png_image("RR atlas 00.png", png))
+    decoded = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_UNCHANGED)
+
+    def no_decoding(*args, **kwargs):
+        raise AssertionError("decoded again")
+
+    with monkeypatch.context() as patched:
+        patched.setattr(plane2image.cv2, "imdecode", no_decoding)
+        colour, alpha = plane2image._material_image_pixels(material)
+    np.testing.assert_array_equal(colour, cv2.cvtColor(decoded, cv2.COLOR_BGRA2RGB))
+    np.testing.assert_array_equal(alpha == 0, hidden)
+    np.testing.assert_array_equal(colour, np.rint(rgb * 255).astype(np.uint8))
+    image = material.node_tree.nodes.active.image
+    image.pixels[0] = 1.0  # an edit in Blender: the image is dirty
+    colour, _ = plane2image._material_image_pixels(material)
+    assert colour[-1, 0, 0] == 255  # Blender's first pixel is the bottom-left one

@@ -39,7 +39,8 @@ from ..core.plane2image.cameras import (bake_quad, orthographic_view, plane_labe
 from ..core.pipeline.timing import StepClock
 from ..core.plane_frames import PIXELS_PER_METRE, PlaneFrame, layout_plane_frames
 from .datablocks import remove_created_since, snapshot, undone_on_error
-from .plane_images import eight_bit_png, image_pixels, new_plane_image, plane_image_from_file
+from .plane_images import (eight_bit_png, image_pixels, image_size, new_plane_image,
+                           plane_image_from_file, remembered_pixels)
 from .simulation import quiet_stdout
 from .texturing import TEXTURED_OBJECT, UNTEXTURED_MATERIAL
 
@@ -109,7 +110,7 @@ class TexturedFaces:
 
     def atlas_sizes(self) -> list[tuple[int, int]]:
         """(width, height) of each material slot's image (1 x 1 for a slot without one)."""
-        return [tuple(node.image.size) if node else (1, 1)
+        return [image_size(node.image) if node else (1, 1)
                 for node in map(_image_node, self.materials)]
 
     def atlases(self) -> tuple[list[np.ndarray], list[np.ndarray | None]]:
@@ -131,16 +132,22 @@ def _material_image_pixels(material: bpy.types.Material | None
                            ) -> tuple[np.ndarray, np.ndarray | None]:
     """A material's image as the direct lookup samples it: (H, W, 3) RGB, top row first,
     uint8 for an 8-bit image (its exact values, a quarter of the memory), float32 otherwise;
-    and its alpha (H, W), 0 at texels their view did not see (None when it has none)."""
+    and its alpha (H, W), 0 at texels their view did not see (None when it has none). A
+    packed PNG is decoded by OpenCV, or not at all when texturing has just made it."""
     node = _image_node(material)
     if node is None:
         return np.zeros((1, 1, 3), np.uint8), None
     packed = node.image.packed_file
-    if packed is not None and not node.image.is_dirty and not node.image.is_float:
-        decoded = cv2.imdecode(np.frombuffer(packed.data, np.uint8), cv2.IMREAD_UNCHANGED)
-        if (decoded is not None and decoded.dtype == np.uint8 and decoded.ndim == 3
-                and decoded.shape[1::-1] == tuple(node.image.size)):
-            return _split_decoded(decoded)  # the packed PNG: 10x faster
+    if packed is not None and not node.image.is_dirty:
+        data = packed.data
+        remembered = remembered_pixels(data)
+        if remembered is not None:  # the atlas texturing just packed: not even Blender loads it
+            return _split_decoded(remembered)
+        if not node.image.is_float:
+            decoded = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+            if (decoded is not None and decoded.dtype == np.uint8 and decoded.ndim == 3
+                    and decoded.shape[1::-1] == image_size(node.image)):
+                return _split_decoded(decoded)  # the packed PNG: 10x faster
     rgba = image_pixels(node.image)
     if not node.image.is_float:
         rgba = np.round(rgba * 255.0).astype(np.uint8)

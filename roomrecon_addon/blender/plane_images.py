@@ -8,6 +8,7 @@ alpha is 1 where the plane is textured and 0 where it is not.
 
 from __future__ import annotations
 
+import hashlib
 import tempfile
 from pathlib import Path
 
@@ -114,17 +115,81 @@ def _pack_png(image: bpy.types.Image, png: bytes) -> None:
 
 
 def eight_bit_png(pixels: np.ndarray, fastest: bool = True) -> bytes:
-    """The PNG of (H, W, 4) 0..1 pixels rounded to 8 bits, at the fastest compression
-    (level 1, a fifth of the default's time) unless `fastest` is False. Any thread: OpenCV
-    encodes without the GIL, so several planes encode side by side."""
+    """The PNG of (H, W, 4) RGBA or (H, W, 3) RGB 0..1 pixels rounded to 8 bits, at the
+    fastest compression unless `fastest` is False. Any thread: OpenCV encodes without the
+    GIL, so several images encode side by side."""
+    return png_bytes(opencv_order(eight_bit(pixels)), fastest)
+
+
+def opencv_order(rgb8: np.ndarray) -> np.ndarray:
+    """8-bit RGB(A) pixels in OpenCV's BGR(A) channel order, as `png_bytes` encodes them and
+    `cv2.imdecode` gives them back."""
     import cv2
 
-    options = [cv2.IMWRITE_PNG_COMPRESSION, 1] if fastest else []
-    encoded, png = cv2.imencode(".png", cv2.cvtColor(eight_bit(pixels), cv2.COLOR_RGBA2BGRA),
-                                options)
+    return cv2.cvtColor(rgb8, cv2.COLOR_RGBA2BGRA if rgb8.shape[2] == 4 else cv2.COLOR_RGB2BGR)
+
+
+def png_bytes(bgr8: np.ndarray, fastest: bool = True) -> bytes:
+    """The PNG of 8-bit BGR(A) pixels: by default at level 1 with run-length matching (a fifth
+    of the default level's time, and on plane images 7 % faster and 30 % smaller than level
+    1's default matching, whose long matches their texture hardly has)."""
+    import cv2
+
+    options = [cv2.IMWRITE_PNG_COMPRESSION, 1,
+               cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE] if fastest else []
+    encoded, png = cv2.imencode(".png", bgr8, options)
     if not encoded:
-        raise RoomReconError("OpenCV could not encode a plane image as PNG")
+        raise RoomReconError("OpenCV could not encode an image as PNG")
     return png.tobytes()
+
+
+def remember_decoded(pngs: list[bytes], decoded: list[np.ndarray]) -> None:
+    """Keep the pixels (BGR(A), as `cv2.imdecode` gives them) of PNGs just packed, in place of
+    those remembered before, so that the next step to read them (Plane2Image reading the
+    atlases texturing made) need not decode them again."""
+    _DECODED.clear()
+    _DECODED.update({_digest(png): pixels for png, pixels in zip(pngs, decoded)})
+
+
+def remembered_pixels(png: bytes) -> np.ndarray | None:
+    """The pixels `remember_decoded` keeps for this very PNG, or None."""
+    return _DECODED.get(_digest(png))
+
+
+def image_size(image: bpy.types.Image) -> tuple[int, int]:
+    """An image's (width, height); for a packed PNG that is not dirty, from the PNG's header,
+    since asking Blender makes it decode the whole image (0.3 s for a 4096 x 4096 atlas)."""
+    packed = image.packed_file
+    if packed is not None and not image.is_dirty:
+        header = packed.data[:24]
+        if header[:8] == PNG_SIGNATURE and header[12:16] == b"IHDR":
+            return (int.from_bytes(header[16:20], "big"), int.from_bytes(header[20:24], "big"))
+    return tuple(image.size)
+
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _digest(data: bytes) -> bytes:
+    return hashlib.blake2b(data, digest_size=16).digest()
+
+
+#: The decoded pixels of the PNGs `remember_decoded` was last given, by their bytes' digest.
+_DECODED: dict[bytes, np.ndarray] = {}
+
+
+def packed_png_image(name: str, png: bytes) -> bpy.types.Image:
+    """A new Blender image `name` holding a PNG's pixels, packed as those very bytes: read from
+    a scratch copy, so the image is not dirty and saving or exporting copies the bytes
+    instead of encoding them again (Blender's own packing encodes at its slow default)."""
+    with tempfile.TemporaryDirectory() as scratch:
+        path = Path(scratch) / "image.png"
+        path.write_bytes(png)
+        image = bpy.data.images.load(str(path), check_existing=False)
+        image.pack()
+    image.filepath_raw = f"//{name}"
+    image.name = name
+    return image
 
 
 def eight_bit(pixels: np.ndarray) -> np.ndarray:

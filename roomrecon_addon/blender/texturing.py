@@ -12,6 +12,7 @@ from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
 from ..core.layout import Layout
+from ..core.pipeline.parallel import parallel_map
 from ..core.pipeline.timing import StepClock
 from ..core.scan import Frame
 from ..core.settings import TexturingSettings
@@ -21,6 +22,8 @@ from ..core.texturing.views import RayBlocked
 from ..core.triangle_mesh import TriangleMesh
 from .datablocks import undone_on_error
 from .mesh_io import mesh_object
+from .plane_images import (eight_bit, opencv_order, packed_png_image, png_bytes,
+                           remember_decoded)
 from .scene_building import new_collection, replace_collection, roomrecon_collection
 
 TEXTURED_COLLECTION = "RoomRecon Textured"
@@ -52,18 +55,24 @@ def bvh_ray_blocker(mesh: TriangleMesh) -> RayBlocked:
 
 def atlas_image(name: str, pixels: np.ndarray, hidden: np.ndarray | None = None
                 ) -> bpy.types.Image:
-    """A packed Blender image holding an atlas (rows top-down, RGB 0..1); with `hidden`
-    texels (their view saw something in front of them), an alpha channel 0 there, else 1."""
-    height, width = pixels.shape[:2]
-    with_alpha = hidden is not None and bool(hidden.any())
-    image = bpy.data.images.new(name, width, height, alpha=with_alpha)
-    rgba = np.ones((height, width, 4), np.float32)
-    rgba[..., :3] = pixels[::-1]
-    if with_alpha:
-        rgba[..., 3] = ~hidden[::-1]
-    image.pixels.foreach_set(rgba.ravel())
-    image.pack()
-    return image
+    """A packed Blender image holding an atlas (rows top-down, RGB 0..1) as an 8-bit PNG;
+    with `hidden` texels (their view saw something in front of them), an alpha channel 0
+    there, else 1."""
+    return packed_png_image(name, png_bytes(atlas_pixels(pixels, hidden)))
+
+
+def atlas_pixels(pixels: np.ndarray, hidden: np.ndarray | None = None) -> np.ndarray:
+    """An atlas as the 8-bit pixels `atlas_image` encodes (OpenCV's BGR order): BGR, or BGRA
+    when some texels are hidden (alpha 0 there). Any thread."""
+    if hidden is None or not hidden.any():
+        return opencv_order(eight_bit(pixels))
+    return opencv_order(eight_bit(np.dstack([pixels, ~hidden]).astype(np.float32, copy=False)))
+
+
+def _encoded_atlas(atlas: tuple[np.ndarray, np.ndarray | None]) -> tuple[bytes, np.ndarray]:
+    """An (image, hidden) atlas pair's PNG and its 8-bit pixels (BGR order)."""
+    pixels = atlas_pixels(*atlas)
+    return png_bytes(pixels), pixels
 
 
 def emission_material(name: str, image: bpy.types.Image | None) -> bpy.types.Material:
@@ -94,9 +103,11 @@ def textured_objects(mesh: TriangleMesh, atlas: TextureAtlas,
     `RoomRecon Textured Objects` the object faces (when there are any). Both have the UV map
     `UVMap` and share one material per atlas plus `RR untextured` (the last slot)."""
     hidden = atlas.hidden or [None] * len(atlas.images)
+    encoded = parallel_map(_encoded_atlas, list(zip(atlas.images, hidden)))
+    remember_decoded([png for png, _ in encoded], [pixels for _, pixels in encoded])
     materials = [emission_material(f"RR atlas {index:02d}",
-                                   atlas_image(f"RR atlas {index:02d}.png", pixels, mask))
-                 for index, (pixels, mask) in enumerate(zip(atlas.images, hidden))]
+                                   packed_png_image(f"RR atlas {index:02d}.png", png))
+                 for index, (png, _) in enumerate(encoded)]
     materials.append(emission_material(UNTEXTURED_MATERIAL, None))
     labels = mesh.labels if mesh.labels is not None else np.zeros(mesh.face_count, int)
     objects = []
