@@ -79,7 +79,7 @@ def test_the_atlases_texturing_packs_are_read_back_exactly_and_without_decoding(
     hidden[5:15, 10:30] = True
     pixels = atlas_pixels(rgb, hidden)
     png = png_bytes(pixels)
-    remember_decoded([png], [pixels])
+    remember_decoded("atlases", [png], [pixels])
     material = emission_material("RR atlas 00", packed_png_image("RR atlas 00.png", png))
     decoded = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_UNCHANGED)
 
@@ -96,3 +96,26 @@ def test_the_atlases_texturing_packs_are_read_back_exactly_and_without_decoding(
     image.pixels[0] = 1.0  # an edit in Blender: the image is dirty
     colour, _ = plane2image._material_image_pixels(material)
     assert colour[-1, 0, 0] == 255  # Blender's first pixel is the bottom-left one
+
+
+def test_a_plane_image_just_packed_reads_back_as_blender_reads_it(clean_blender):
+    """Post-texturing reads the plane images Plane2Image has just packed from the pixels it
+    remembered, with exactly the values Blender's own decoding gives."""
+    from roomrecon_addon.blender import plane_images
+    from roomrecon_addon.blender.plane_images import (eight_bit, image_pixels, opencv_order,
+                                                      packed_png_image, png_bytes,
+                                                      remember_decoded)
+
+    rng = np.random.default_rng(4)
+    pixels = rng.random((30, 50, 4)).astype(np.float32)
+    eight_bits = opencv_order(eight_bit(pixels))
+    png = png_bytes(eight_bits)
+    image = packed_png_image("RR plane wall_00", png)
+    from_blender = image_pixels(image)
+    remember_decoded("plane images", [png], [eight_bits])
+    remembered = plane_images._remembered_image_pixels(image)
+    assert remembered is not None
+    np.testing.assert_array_equal(remembered, from_blender)
+    np.testing.assert_array_equal(image_pixels(image), from_blender)
+    remember_decoded("plane images", [], [])
+    assert plane_images._remembered_image_pixels(image) is None

@@ -39,8 +39,9 @@ from ..core.plane2image.cameras import (bake_quad, orthographic_view, plane_labe
 from ..core.pipeline.timing import StepClock
 from ..core.plane_frames import PIXELS_PER_METRE, PlaneFrame, layout_plane_frames
 from .datablocks import remove_created_since, snapshot, undone_on_error
-from .plane_images import (eight_bit_png, image_pixels, image_size, new_plane_image,
-                           plane_image_from_file, remembered_pixels)
+from .plane_images import (eight_bit, eight_bit_png, image_pixels, image_size, new_plane_image,
+                           opencv_order, plane_image_from_file, png_bytes, remember_decoded,
+                           remembered_pixels)
 from .simulation import quiet_stdout
 from .texturing import TEXTURED_OBJECT, UNTEXTURED_MATERIAL
 
@@ -344,6 +345,11 @@ def _plane_maker(engine: str, faces: TexturedFaces, frames: list[PlaneFrame],
         # The atlases are read while the first planes are rasterised, and the planes are
         # looked up side by side (OpenCV and numpy release the GIL); each is taken when its
         # turn comes, and closing `setup` drops the ones not yet begun.
+        # Their PNGs' pixels are remembered once the pool is done, for post-texturing.
+        encoded: dict[str, tuple[bytes, np.ndarray]] = {}
+        setup.callback(lambda: remember_decoded("plane images",
+                                                [png for png, _ in encoded.values()],
+                                                [pixels for _, pixels in encoded.values()]))
         pool = setup.enter_context(ThreadPoolExecutor(max_workers=worker_count()))
         setup.callback(pool.shutdown, wait=True, cancel_futures=True)
         atlases = pool.submit(faces.atlases)
@@ -353,7 +359,9 @@ def _plane_maker(engine: str, faces: TexturedFaces, frames: list[PlaneFrame],
             lookup = plane_lookup(frame, faces.triangles(labels[frame.name]), sizes,
                                   pixels_per_metre)
             pixels = sampled_image(lookup, *atlases.result())
-            return pixels, _write_png(pixels, scratch / f"{frame.name}.png", fast=True)
+            eight_bits = opencv_order(eight_bit(pixels))
+            encoded[frame.name] = (png_bytes(eight_bits), eight_bits)
+            return pixels, _write_bytes(encoded[frame.name][0], scratch / f"{frame.name}.png")
 
         planes = {frame.name: pool.submit(looked_up, frame) for frame in frames}
         return lambda frame: planes[frame.name].result()
@@ -467,11 +475,15 @@ def _copy_png(source: Path, path: Path) -> None:
         raise OSError(f"{path}: could not write the plane image ({error.strerror})") from None
 
 
-def _write_png(pixels: np.ndarray, path: Path, fast: bool = False) -> Path:
-    """An (H, W, 4) 0..1 image as an 8-bit RGBA PNG; `fast` compresses least (a scratch
-    file)."""
+def _write_png(pixels: np.ndarray, path: Path) -> Path:
+    """An (H, W, 4) 0..1 image as an 8-bit RGBA PNG."""
+    return _write_bytes(eight_bit_png(pixels), path)
+
+
+def _write_bytes(png: bytes, path: Path) -> Path:
+    """Write a plane image's PNG; an OSError (a full disk) names the file."""
     try:
-        path.write_bytes(eight_bit_png(pixels, fastest=fast))
+        path.write_bytes(png)
     except OSError as error:
         raise OSError(f"{path}: could not write the plane image ({error.strerror})") from None
     return path

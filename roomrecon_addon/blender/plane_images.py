@@ -56,7 +56,11 @@ def plane_pixels_per_metre(image: bpy.types.Image) -> float:
 
 def image_pixels(image: bpy.types.Image) -> np.ndarray:
     """An image's pixels as (H, W, 4) float32, top row first, as Blender holds them (8-bit
-    images: their sRGB values; float images: scene-linear)."""
+    images: their sRGB values; float images: scene-linear). A PNG this process just packed
+    is not decoded again."""
+    remembered = _remembered_image_pixels(image)
+    if remembered is not None:
+        return remembered
     width, height = image.size
     if width == 0 or height == 0:
         raise RoomReconError(f"image {image.name!r} has no pixels (its file may be missing)")
@@ -71,6 +75,22 @@ def image_pixels(image: bpy.types.Image) -> np.ndarray:
     return rgba
 
 
+def _remembered_image_pixels(image: bpy.types.Image) -> np.ndarray | None:
+    """A clean packed image's pixels from `remembered_pixels` (8-bit BGRA), as Blender gives
+    an 8-bit image's: each value / 255; None when they are not remembered."""
+    import cv2
+
+    packed = image.packed_file
+    if packed is None or image.is_dirty:
+        return None
+    bgra = remembered_pixels(packed.data)
+    if bgra is None or bgra.ndim != 3 or bgra.shape[2] != 4 or bgra.dtype != np.uint8:
+        return None
+    rgba = cv2.cvtColor(bgra, cv2.COLOR_BGRA2RGBA).astype(np.float32)
+    rgba *= np.float32(1.0 / 255.0)
+    return rgba
+
+
 def set_image_pixels(image: bpy.types.Image, pixels: np.ndarray, pack: bool = True,
                      png: bytes | None = None) -> None:
     """Write (H, W, 4) pixels, top row first, into an image of that size.
@@ -80,7 +100,7 @@ def set_image_pixels(image: bpy.types.Image, pixels: np.ndarray, pack: bool = Tr
     packed as it is instead of Blender encoding the image again, which takes about a second
     for a floor; the image then holds the pixels rounded to 8 bits, as it does either way.
     """
-    width, height = image.size
+    width, height = image_size(image)
     if pixels.shape != (height, width, 4):
         raise RoomReconError(f"image {image.name!r} is {width}x{height} RGBA but the new "
                              f"pixels are {pixels.shape}")
@@ -143,17 +163,18 @@ def png_bytes(bgr8: np.ndarray, fastest: bool = True) -> bytes:
     return png.tobytes()
 
 
-def remember_decoded(pngs: list[bytes], decoded: list[np.ndarray]) -> None:
+def remember_decoded(kind: str, pngs: list[bytes], decoded: list[np.ndarray]) -> None:
     """Keep the pixels (BGR(A), as `cv2.imdecode` gives them) of PNGs just packed, in place of
-    those remembered before, so that the next step to read them (Plane2Image reading the
-    atlases texturing made) need not decode them again."""
-    _DECODED.clear()
-    _DECODED.update({_digest(png): pixels for png, pixels in zip(pngs, decoded)})
+    those of the same `kind` remembered before ("atlases", "plane images"), so that the next
+    step to read them (Plane2Image the atlases texturing made, post-texturing the plane
+    images) need not decode them again."""
+    _DECODED[kind] = {_digest(png): pixels for png, pixels in zip(pngs, decoded)}
 
 
 def remembered_pixels(png: bytes) -> np.ndarray | None:
     """The pixels `remember_decoded` keeps for this very PNG, or None."""
-    return _DECODED.get(_digest(png))
+    digest = _digest(png)
+    return next((kept[digest] for kept in _DECODED.values() if digest in kept), None)
 
 
 def image_size(image: bpy.types.Image) -> tuple[int, int]:
@@ -174,8 +195,9 @@ def _digest(data: bytes) -> bytes:
     return hashlib.blake2b(data, digest_size=16).digest()
 
 
-#: The decoded pixels of the PNGs `remember_decoded` was last given, by their bytes' digest.
-_DECODED: dict[bytes, np.ndarray] = {}
+#: Per kind, the decoded pixels of the PNGs `remember_decoded` was last given, by their bytes'
+#: digest.
+_DECODED: dict[str, dict[bytes, np.ndarray]] = {}
 
 
 def packed_png_image(name: str, png: bytes) -> bpy.types.Image:

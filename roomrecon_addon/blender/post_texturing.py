@@ -19,9 +19,9 @@ from ..core.pipeline.progress import Progress, no_progress
 from ..core.post_texturing.inpainting import inpaint_with_details, untextured_mask
 from ..core.post_texturing.sample_mode import SampleSettings, cut_sample, fit_image, tile_sample
 from .datablocks import undone_on_error
-from .plane_images import (eight_bit_png, find_plane_image, image_pixels, plane_image_name,
-                           plane_images, plane_pixels_per_metre, read_image_file,
-                           set_image_pixels)
+from .plane_images import (eight_bit, find_plane_image, image_pixels, opencv_order,
+                           plane_image_name, plane_images, plane_pixels_per_metre, png_bytes,
+                           read_image_file, remember_decoded, set_image_pixels)
 
 SAMPLE_IMAGE_PREFIX = "RR sample "
 #: The live preview tiles at most this many pixels, then scales up to the image.
@@ -126,11 +126,14 @@ class PendingPlane:
 
 @dataclass(frozen=True)
 class InpaintedPlane:
-    """A plane image's filled pixels, how many were filled and what the method found."""
+    """A plane image's filled pixels, how many were filled and what the method found; and
+    the pixels as the PNG to pack and its 8-bit values (BGRA), encoded in the worker."""
 
     pixels: np.ndarray
     filled_px: int
     details: dict
+    png: bytes
+    eight_bits: np.ndarray
 
 
 def planes_to_inpaint() -> tuple[dict[str, PendingPlane], dict[str, str]]:
@@ -157,7 +160,9 @@ def inpaint_planes(pending: dict[str, PendingPlane], method: str, model_path: st
         plane = pending[name]
         pixels, details = inpaint_with_details(plane.pixels, None, method, model_path, radius,
                                                plane.pixels_per_metre)
-        return InpaintedPlane(pixels, int(untextured_mask(plane.pixels).sum()), details)
+        eight_bits = opencv_order(eight_bit(pixels))
+        return InpaintedPlane(pixels, int(untextured_mask(plane.pixels).sum()), details,
+                              png_bytes(eight_bits), eight_bits)
 
     def done(count: int, name: str) -> None:
         progress(count / max(1, len(pending)), f"Inpainted {name}")
@@ -168,15 +173,14 @@ def inpaint_planes(pending: dict[str, PendingPlane], method: str, model_path: st
 
 def write_inpainted(filled: dict[str, InpaintedPlane]) -> None:
     """Store inpainted pixels in their plane images, all of them or (on failure) none, with
-    the tile the exemplar method found (shown in SampleMode). The planes' PNGs are encoded
-    side by side first, so packing them costs no encoding on the main thread."""
-    names = list(filled)
-    encoded = dict(zip(names, parallel_map(lambda name: eight_bit_png(filled[name].pixels),
-                                           names)))
+    the tile the exemplar method found (shown in SampleMode). The planes' PNGs were encoded
+    by the workers, so packing them costs no encoding on the main thread."""
     with undone_on_error():
         for name, plane in filled.items():
-            set_image_pixels(bpy.data.images[name], plane.pixels, png=encoded[name])
+            set_image_pixels(bpy.data.images[name], plane.pixels, png=plane.png)
             _keep_estimate(bpy.data.images[name], plane.details)
+    remember_decoded("plane images", [plane.png for plane in filled.values()],
+                     [plane.eight_bits for plane in filled.values()])
 
 
 def inpainted_notes(filled: dict[str, InpaintedPlane], method: str) -> dict[str, str]:

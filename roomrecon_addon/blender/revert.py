@@ -23,7 +23,7 @@ from ..core.mesh_processing.mbb import MinimumBoundingBox
 from ..core.plane_frames import layout_plane_frames
 from .datablocks import undone_on_error
 from .mesh_processing import mathutils_cdt
-from .plane_images import plane_image_name, plane_pixels_per_metre
+from .plane_images import image_size, plane_image_name, plane_pixels_per_metre
 from .scene_building import new_collection, replace_collection, roomrecon_collection
 
 PLANES_COLLECTION = "RoomRecon Planes"
@@ -90,7 +90,7 @@ def revert_rooms(scene: bpy.types.Scene, rooms: list[RoomPlanes]) -> list[bpy.ty
 
 
 def _room_geometry(room: RoomPlanes, images: dict[str, bpy.types.Image]) -> list[PlaneGeometry]:
-    sizes = {name: tuple(image.size) for name, image in images.items()}
+    sizes = {name: image_size(image) for name, image in images.items()}
     densities = {name: plane_pixels_per_metre(image) for name, image in images.items()}
     return layout_plane_geometry(room.layout, mathutils_cdt, room.mbb, sizes, densities)
 

@@ -104,7 +104,8 @@ def textured_objects(mesh: TriangleMesh, atlas: TextureAtlas,
     `UVMap` and share one material per atlas plus `RR untextured` (the last slot)."""
     hidden = atlas.hidden or [None] * len(atlas.images)
     encoded = parallel_map(_encoded_atlas, list(zip(atlas.images, hidden)))
-    remember_decoded([png for png, _ in encoded], [pixels for _, pixels in encoded])
+    remember_decoded("atlases", [png for png, _ in encoded],
+                     [pixels for _, pixels in encoded])
     materials = [emission_material(f"RR atlas {index:02d}",
                                    packed_png_image(f"RR atlas {index:02d}.png", png))
                  for index, (png, _) in enumerate(encoded)]
