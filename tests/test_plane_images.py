@@ -51,6 +51,7 @@ def test_pixels_packed_from_their_own_png_survive_a_save_and_reload(clean_blende
 def test_a_packed_png_gives_its_size_without_blender_decoding_it(clean_blender):
     """Plane2Image asks the atlases' sizes; Blender would decode a 4096 x 4096 atlas to say
     it, so the size of a clean packed PNG is read from its header."""
+    from roomrecon_addon.blender import plane_images
     from roomrecon_addon.blender.plane_images import eight_bit_png, image_size, packed_png_image
 
     image = packed_png_image("RR atlas test.png", eight_bit_png(np.zeros((30, 50, 3))))
@@ -60,6 +61,8 @@ def test_a_packed_png_gives_its_size_without_blender_decoding_it(clean_blender):
     assert tuple(image.size) == (50, 30)
     image.scale(20, 10)  # now dirty: Blender's own size
     assert image_size(image) == (20, 10)
+    plane_images._pack_png(image, eight_bit_png(np.zeros((7, 9, 4))))  # packed again
+    assert image_size(image) == (9, 7) == tuple(image.size)
 
 
 def test_the_atlases_texturing_packs_are_read_back_exactly_and_without_decoding(

@@ -100,11 +100,12 @@ def set_image_pixels(image: bpy.types.Image, pixels: np.ndarray, pack: bool = Tr
     packed as it is instead of Blender encoding the image again, which takes about a second
     for a floor; the image then holds the pixels rounded to 8 bits, as it does either way.
     """
-    width, height = image_size(image)
+    header = _png_header(image)
+    width, height = image_size(image, header)
     if pixels.shape != (height, width, 4):
         raise RoomReconError(f"image {image.name!r} is {width}x{height} RGBA but the new "
                              f"pixels are {pixels.shape}")
-    if pack and png is not None and not image.is_float:
+    if pack and png is not None and not _holds_floats(image, header):
         _pack_png(image, png)
     else:
         image.pixels.foreach_set(np.ascontiguousarray(pixels[::-1], np.float32).ravel())
@@ -132,6 +133,7 @@ def _pack_png(image: bpy.types.Image, png: bytes) -> None:
         image.reload()
         image.pack()
         image.filepath_raw = kept
+    _remember_header(image, png)
 
 
 def eight_bit_png(pixels: np.ndarray, fastest: bool = True) -> bytes:
@@ -177,17 +179,44 @@ def remembered_pixels(png: bytes) -> np.ndarray | None:
     return next((kept[digest] for kept in _DECODED.values() if digest in kept), None)
 
 
-def image_size(image: bpy.types.Image) -> tuple[int, int]:
-    """An image's (width, height); for a packed PNG that is not dirty, from the PNG's header,
-    since asking Blender makes it decode the whole image (0.3 s for a 4096 x 4096 atlas)."""
-    packed = image.packed_file
-    if packed is not None and not image.is_dirty:
-        header = packed.data[:24]
-        if header[:8] == PNG_SIGNATURE and header[12:16] == b"IHDR":
-            return (int.from_bytes(header[16:20], "big"), int.from_bytes(header[20:24], "big"))
+def image_size(image: bpy.types.Image, header: bytes | None = None) -> tuple[int, int]:
+    """An image's (width, height); for a packed PNG that is not dirty, from the PNG's header
+    (`_png_header`, read here unless given), since asking Blender makes it decode the whole
+    image (0.3 s for a 4096 x 4096 atlas)."""
+    header = header or _png_header(image)
+    if header is not None:
+        return (int.from_bytes(header[16:20], "big"), int.from_bytes(header[20:24], "big"))
     return tuple(image.size)
 
 
+def _holds_floats(image: bpy.types.Image, header: bytes | None) -> bool:
+    """Whether Blender holds the image as floats (16-bit and float files); for a clean packed
+    PNG from its `_png_header`'s bit depth, without decoding the image (0.14 s for a wall)."""
+    return header[24] > 8 if header is not None else image.is_float
+
+
+def _png_header(image: bpy.types.Image) -> bytes | None:
+    """The signature and IHDR chunk (25 bytes) of a packed PNG that is not dirty, else None.
+    Blender copies the whole packed file to give any of it (0.04 s for a wall's 12 MB), so a
+    packed file's header is kept by its address and checked against its size."""
+    packed = image.packed_file
+    if packed is None or image.is_dirty:
+        return None
+    key, size = packed.as_pointer(), packed.size
+    known = _PACKED_HEADERS.get(key)
+    if known is None or known[0] != size:
+        known = _PACKED_HEADERS[key] = (size, packed.data[:25])
+    header = known[1]
+    return header if header[:8] == PNG_SIGNATURE and header[12:16] == b"IHDR" else None
+
+
+def _remember_header(image: bpy.types.Image, png: bytes) -> None:
+    """Note the header of the PNG just packed into `image` (see _png_header)."""
+    _PACKED_HEADERS[image.packed_file.as_pointer()] = (len(png), png[:25])
+
+
+#: Packed files' (size, first 25 bytes) by their address.
+_PACKED_HEADERS: dict[int, tuple[int, bytes]] = {}
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
@@ -209,6 +238,7 @@ def packed_png_image(name: str, png: bytes) -> bpy.types.Image:
         path.write_bytes(png)
         image = bpy.data.images.load(str(path), check_existing=False)
         image.pack()
+    _remember_header(image, png)
     image.filepath_raw = f"//{name}"
     image.name = name
     return image
