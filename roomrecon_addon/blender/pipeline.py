@@ -161,7 +161,8 @@ def prepare_mesh(scene, state, settings, clock, options) -> StepWork:
     work = mesh_processing_work(scan, settings.mesh.processing(), clock)
 
     def apply(result) -> None:
-        show_mesh_processing(scene, scan, result, settings.mesh.separate_objects)
+        with clock.step("mesh_processing"):
+            show_mesh_processing(scene, scan, result, settings.mesh.separate_objects)
         state.mesh, state.combined, state.obstacles = result, result.combined, result.filtered
         state.layout = result.layout
         if result.layout is not scan.layout:
@@ -211,7 +212,8 @@ def prepare_texturing(scene, state, settings, clock, options) -> StepWork:
 
     def apply(result) -> None:
         state.acquisition, state.textured = result
-        show_textured(scene, layout, state.textured)
+        with clock.step("texturing"):  # the atlases' PNGs are encoded here, part of the step
+            show_textured(scene, layout, state.textured)
         state.report["texturing"] = state.textured.summary()
 
     return StepWork(work, apply)
