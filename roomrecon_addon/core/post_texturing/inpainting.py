@@ -66,25 +66,45 @@ def inpaint_with_details(image: np.ndarray, mask: np.ndarray | None = None,
                              f"{image.shape[1::-1]}")
     if method not in INPAINT_METHODS:
         raise RoomReconError(f"unknown inpainting method {method!r}; known: {INPAINT_METHODS}")
-    result = image.copy()
     if not fill.any():
-        return result, {"filled_px": 0}
+        return image.copy(), {"filled_px": 0}
     if fill.all():
         raise RoomReconError("the whole image is masked: there is nothing to inpaint from")
-    rgb = image[..., :3]
+    cv2 = _import("cv2", "inpainting", "opencv-python-headless")
+    rgb = cv2.cvtColor(image, cv2.COLOR_RGBA2RGB) if image.shape[2] == 4 else image
     details = {"filled_px": int(fill.sum())}
     if method == "exemplar":
         from .exemplar import fill_plane
 
-        filled, details = fill_plane(np.ascontiguousarray(rgb), fill, pixels_per_metre)
-    elif method == "onnx":
+        filled, details = fill_plane(rgb, fill, pixels_per_metre)  # exact outside `fill`
+        return _with_alpha(image, filled, fill), details
+    if method == "onnx":
         filled = _model_inpaint(rgb, fill, model_path)
     else:
         filled = _opencv_inpaint(rgb, fill, method, radius)
-    np.copyto(result[..., :3], filled, where=fill[..., None])
-    if image.shape[2] == 4:
-        np.copyto(result[..., 3], 1.0, where=fill)
-    return result, details
+    return _with_alpha(image, _kept_where_known(rgb, filled, fill), fill), details
+
+
+def _kept_where_known(rgb: np.ndarray, filled: np.ndarray, fill: np.ndarray) -> np.ndarray:
+    """`rgb` with its `fill` pixels taken from `filled`, every other pixel exactly as it was
+    (OpenCV: a masked numpy copy of a floor took 0.1 s)."""
+    cv2 = _import("cv2", "inpainting", "opencv-python-headless")
+    colour = np.array(rgb, np.float32, copy=True)
+    cv2.copyTo(np.ascontiguousarray(filled, np.float32), fill.astype(np.uint8), colour)
+    return colour
+
+
+def _with_alpha(image: np.ndarray, colour: np.ndarray, fill: np.ndarray) -> np.ndarray:
+    """The filled colour with the image's alpha, made opaque on the `fill` pixels (or the
+    colour alone for an RGB image)."""
+    cv2 = _import("cv2", "inpainting", "opencv-python-headless")
+    colour = np.ascontiguousarray(colour, np.float32)
+    if image.shape[2] == 3:
+        return colour
+    alpha = cv2.max(np.ascontiguousarray(image[..., 3]), fill.astype(np.float32))
+    rgba = np.empty(image.shape, np.float32)
+    cv2.mixChannels([colour, alpha], [rgba], [0, 0, 1, 1, 2, 2, 3, 3])
+    return rgba
 
 
 def _opencv_inpaint(rgb: np.ndarray, fill: np.ndarray, method: str, radius: float
