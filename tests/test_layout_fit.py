@@ -136,13 +136,21 @@ def room_surfaces(width: float, depth: float, height: float) -> TriangleMesh:
     return TriangleMesh(np.concatenate(vertices), np.concatenate(faces))
 
 
+def fitted_jogged_room(jog_m: float, far_wall_x: float):
+    """A 4 x 3 m room's surfaces, and a layout of it with a jog of `jog_m` in the wall x = 0
+    (which the scan shows as one plane) and its far wall at `far_wall_x`: the layout, the
+    fitted layout and the fits."""
+    mesh = room_surfaces(4.0, 3.0, 2.5)
+    corners = [(0.0, 0.0), (0.0, 1.5), (jog_m, 1.5), (jog_m, 3.0), (far_wall_x, 3.0),
+               (far_wall_x, 0.0)]
+    layout = layout_from_corners(corners, 0.0, 2.5)
+    return (layout, *fit_layout(layout, mesh, LayoutFitSettings(min_faces=1)))
+
+
 def test_a_jog_that_the_scan_does_not_show_keeps_a_short_wall_and_says_so():
     """The annotation puts a 10 cm jog in the wall x = 0 that the scan shows as one plane:
     both parts land on it, but the jog keeps 5 cm rather than collapse to nothing."""
-    mesh = room_surfaces(4.0, 3.0, 2.5)
-    corners = [(0.0, 0.0), (0.0, 1.5), (0.1, 1.5), (0.1, 3.0), (4.0, 3.0), (4.0, 0.0)]
-    layout = layout_from_corners(corners, 0.0, 2.5)
-    fitted, fits = fit_layout(layout, mesh, LayoutFitSettings(min_faces=1))
+    layout, fitted, fits = fitted_jogged_room(jog_m=0.1, far_wall_x=4.0)
     lengths = [wall.length for wall in fitted.walls]
     assert min(lengths) == pytest.approx(0.05, abs=2e-4)
     assert any("keeps 5 cm" in fit.status for fit in fits.values())
@@ -154,10 +162,7 @@ def test_a_long_jog_the_scan_does_not_show_keeps_a_fifth_and_the_rest_is_fitted(
     """A 30 cm jog collapses below a fifth of its length (6 cm), not 5 cm: opening it to 5 cm
     left it collapsed, and after a few rounds the whole room went back to its given walls.
     The far wall, 12 cm off, must still land on its surface."""
-    mesh = room_surfaces(4.0, 3.0, 2.5)
-    corners = [(0.0, 0.0), (0.0, 1.5), (0.3, 1.5), (0.3, 3.0), (4.12, 3.0), (4.12, 0.0)]
-    layout = layout_from_corners(corners, 0.0, 2.5)
-    fitted, fits = fit_layout(layout, mesh, LayoutFitSettings(min_faces=1))
+    _, fitted, fits = fitted_jogged_room(jog_m=0.3, far_wall_x=4.12)
     lengths = [wall.length for wall in fitted.walls]
     assert min(lengths) == pytest.approx(0.06, abs=2e-4)
     assert any("keeps 6 cm" in fit.status for fit in fits.values())
