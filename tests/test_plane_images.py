@@ -103,7 +103,9 @@ def test_the_atlases_texturing_packs_are_read_back_exactly_and_without_decoding(
 
 def test_a_plane_image_just_packed_reads_back_as_blender_reads_it(clean_blender):
     """Post-texturing reads the plane images Plane2Image has just packed from the pixels it
-    remembered, with exactly the values Blender's own decoding gives."""
+    remembered, with exactly the values Blender's own decoding gives; loading a file forgets
+    them."""
+    from roomrecon_addon.blender.pipeline import forget_scene_states
     from roomrecon_addon.blender import plane_images
     from roomrecon_addon.blender.plane_images import (eight_bit, image_pixels, opencv_order,
                                                       packed_png_image, png_bytes,
@@ -122,3 +124,6 @@ def test_a_plane_image_just_packed_reads_back_as_blender_reads_it(clean_blender)
     np.testing.assert_array_equal(image_pixels(image), from_blender)
     remember_decoded("plane images", [], [])
     assert plane_images._remembered_image_pixels(image) is None
+    remember_decoded("plane images", [png], [eight_bits])
+    forget_scene_states()  # what loading a file does
+    assert plane_images.remembered_pixels(png) is None

@@ -28,6 +28,7 @@ from ..core.pipeline.timing import StepClock
 from ..core.settings import Settings
 from .capture_plan import acquire_images, mark_captured, show_guides
 from .mesh_processing import mesh_processing_work, show_mesh_processing
+from .plane_images import forget_packed
 from .scan_import import import_scan, read_scan, resolve_scan_path
 from .scene_building import replace_layout_objects
 from .scene_reading import layout_object_edits, object_faces, object_triangles
@@ -327,8 +328,10 @@ def scene_state(scene: bpy.types.Scene) -> PipelineState:
 
 
 def forget_scene_states() -> None:
-    """Forget every scene's results (a file was loaded: they belong to the old one)."""
+    """Forget every scene's results and the plane images' remembered pixels (a file was
+    loaded: they belong to the old one)."""
     _scene_states.clear()
+    forget_packed()
 
 
 def scene_settings(scene: bpy.types.Scene) -> Settings:

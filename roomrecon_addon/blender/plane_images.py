@@ -173,6 +173,13 @@ def remember_decoded(kind: str, pngs: list[bytes], decoded: list[np.ndarray]) ->
     _DECODED[kind] = {_digest(png): pixels for png, pixels in zip(pngs, decoded)}
 
 
+def forget_packed() -> None:
+    """Forget the remembered pixels and packed headers (a file was loaded: they belong to the
+    old one, and its packed files' addresses may be reused)."""
+    _DECODED.clear()
+    _PACKED_HEADERS.clear()
+
+
 def remembered_pixels(png: bytes) -> np.ndarray | None:
     """The pixels `remember_decoded` keeps for this very PNG, or None."""
     digest = _digest(png)
