@@ -70,15 +70,16 @@ def write_json_atomically(path: Path, document: dict) -> None:
     write_json(path, document)
 
 
-def progress_line(name: str, milliseconds: float | None) -> None:
+def progress_line(name: str, milliseconds: float | None, part: str | None = None) -> None:
     """Print one line when a timed part of a step starts and one when it ends."""
     from roomrecon_addon.core.pipeline.steps import TIMINGS
 
     number = f"[{TIMINGS.index(name) + 1}/{len(TIMINGS)}]" if name in TIMINGS else "[-]"
+    label = f"{name}: {part}" if part else name
     if milliseconds is None:
-        print(f"{number} {name} ...", flush=True)
+        print(f"{number} {label} ...", flush=True)
     else:
-        print(f"{number} {name} done in {milliseconds:.0f} ms", flush=True)
+        print(f"{number} {label} done in {milliseconds:.0f} ms", flush=True)
 
 
 #: Where --stop-after ends the run: after that step of core.pipeline.steps.PIPELINE.

@@ -39,6 +39,8 @@ def test_real_scan_runs_end_to_end_and_writes_the_room_and_the_report(tmp_path):
     steps = [step for step in TIMINGS if step not in ("layout_estimation", "localisation")]
     for step in steps:
         assert f"[{TIMINGS.index(step) + 1}/{len(TIMINGS)}] {step} done in" in result.stdout
+    texturing = TIMINGS.index("texturing") + 1
+    assert f"[{texturing}/{len(TIMINGS)}] texturing: showing the result done in" in result.stdout
     assert "layout_estimation" not in result.stdout and "localisation" not in result.stdout
     report = json.loads((out / "report.json").read_text())
     scan = report["scan"]

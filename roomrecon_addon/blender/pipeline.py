@@ -162,7 +162,7 @@ def prepare_mesh(scene, state, settings, clock, options) -> StepWork:
     work = mesh_processing_work(scan, settings.mesh.processing(), clock)
 
     def apply(result) -> None:
-        with clock.step("mesh_processing"):
+        with clock.step("mesh_processing", "showing the result"):
             show_mesh_processing(scene, scan, result, settings.mesh.separate_objects)
         state.mesh, state.combined, state.obstacles = result, result.combined, result.filtered
         state.layout = result.layout
@@ -213,7 +213,7 @@ def prepare_texturing(scene, state, settings, clock, options) -> StepWork:
 
     def apply(result) -> None:
         state.acquisition, state.textured = result
-        with clock.step("texturing"):  # the atlases' PNGs are encoded here, part of the step
+        with clock.step("texturing", "showing the result"):  # the atlases' PNGs are encoded
             show_textured(scene, layout, state.textured)
         state.report["texturing"] = state.textured.summary()
 

@@ -8,17 +8,18 @@ from typing import Callable, Iterator
 
 
 class StepClock:
-    """Times named steps; `listener(name, milliseconds or None)` hears starts and ends."""
+    """Times named steps; `listener(name, milliseconds or None, part)` hears starts and ends."""
 
-    def __init__(self, listener: Callable[[str, float | None], None] | None = None):
+    def __init__(self, listener: Callable[[str, float | None, str | None], None] | None = None):
         self.timings_ms: dict[str, float] = {}
         self._listener = listener
 
     @contextmanager
-    def step(self, name: str) -> Iterator[None]:
-        """Time the block as `name` (adding to earlier time under the same name)."""
+    def step(self, name: str, part: str | None = None) -> Iterator[None]:
+        """Time the block as `name` (adding to earlier time under the same name); `part` says
+        which part of the step it is, for the listener (e.g. "showing the result")."""
         if self._listener:
-            self._listener(name, None)
+            self._listener(name, None, part)
         start = time.perf_counter()
         try:
             yield
@@ -26,4 +27,4 @@ class StepClock:
             elapsed = (time.perf_counter() - start) * 1000.0
             self.timings_ms[name] = round(self.timings_ms.get(name, 0.0) + elapsed, 3)
             if self._listener:
-                self._listener(name, elapsed)
+                self._listener(name, elapsed, part)
