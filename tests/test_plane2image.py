@@ -306,7 +306,7 @@ def test_atlas_texels_marked_hidden_come_out_as_holes(room, small_sample_scan, e
     import bpy
 
     from roomrecon_addon.blender.plane2image import render_plane_images
-    from roomrecon_addon.blender.texturing import atlas_image
+    from roomrecon_addon.blender.texturing import atlas_images
 
     frames, truth, _ = room
     textured = _ground_truth_textured(bpy, small_sample_scan, frames)
@@ -317,7 +317,7 @@ def test_atlas_texels_marked_hidden_come_out_as_holes(room, small_sample_scan, e
     hidden[40:90, 100:180] = True
     material = textured.data.materials[label]
     node = next(n for n in material.node_tree.nodes if n.type == "TEX_IMAGE")
-    node.image = atlas_image("RR atlas hidden.png", rgb, hidden)
+    node.image = atlas_images([rgb], [hidden])[0]
     try:
         image = render_plane_images(textured, frames, engine, PIXELS_PER_METRE)[name]
     finally:

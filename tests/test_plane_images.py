@@ -72,18 +72,14 @@ def test_the_atlases_texturing_packs_are_read_back_exactly_and_without_decoding(
     import cv2
 
     from roomrecon_addon.blender import plane2image
-    from roomrecon_addon.blender.plane_images import (packed_png_image, png_bytes,
-                                                      remember_decoded)
-    from roomrecon_addon.blender.texturing import atlas_pixels, emission_material
+    from roomrecon_addon.blender.texturing import atlas_images, emission_material
 
     rng = np.random.default_rng(2)
     rgb = rng.random((40, 60, 3)).astype(np.float32)
     hidden = np.zeros((40, 60), bool)
     hidden[5:15, 10:30] = True
-    pixels = atlas_pixels(rgb, hidden)
-    png = png_bytes(pixels)
-    remember_decoded("atlases", [png], [pixels])
-    material = emission_material("RR atlas 00", packed_png_image("RR atlas 00.png", png))
+    material = emission_material("RR atlas 00", atlas_images([rgb], [hidden])[0])
+    png = material.node_tree.nodes.active.image.packed_file.data
     decoded = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_UNCHANGED)
 
     def no_decoding(*args, **kwargs):
@@ -107,14 +103,12 @@ def test_a_plane_image_just_packed_reads_back_as_blender_reads_it(clean_blender)
     them."""
     from roomrecon_addon.blender.pipeline import forget_scene_states
     from roomrecon_addon.blender import plane_images
-    from roomrecon_addon.blender.plane_images import (eight_bit, image_pixels, opencv_order,
-                                                      packed_png_image, png_bytes,
-                                                      remember_decoded)
+    from roomrecon_addon.blender.plane_images import (encoded_png, image_pixels,
+                                                      packed_png_image, remember_decoded)
 
     rng = np.random.default_rng(4)
     pixels = rng.random((30, 50, 4)).astype(np.float32)
-    eight_bits = opencv_order(eight_bit(pixels))
-    png = png_bytes(eight_bits)
+    png, eight_bits = encoded_png(pixels)
     image = packed_png_image("RR plane wall_00", png)
     from_blender = image_pixels(image)
     remember_decoded("plane images", [png], [eight_bits])

@@ -39,8 +39,8 @@ from ..core.plane2image.cameras import (bake_quad, orthographic_view, plane_labe
 from ..core.pipeline.timing import StepClock
 from ..core.plane_frames import PIXELS_PER_METRE, PlaneFrame, layout_plane_frames
 from .datablocks import remove_created_since, snapshot, undone_on_error
-from .plane_images import (eight_bit, eight_bit_png, image_pixels, image_size, new_plane_image,
-                           opencv_order, plane_image_from_file, png_bytes, remember_decoded,
+from .plane_images import (eight_bit_png, encoded_png, image_pixels, image_size,
+                           new_plane_image, plane_image_from_file, remember_decoded,
                            remembered_pixels)
 from .simulation import quiet_stdout
 from .texturing import TEXTURED_OBJECT, UNTEXTURED_MATERIAL
@@ -359,8 +359,7 @@ def _plane_maker(engine: str, faces: TexturedFaces, frames: list[PlaneFrame],
             lookup = plane_lookup(frame, faces.triangles(labels[frame.name]), sizes,
                                   pixels_per_metre)
             pixels = sampled_image(lookup, *atlases.result())
-            eight_bits = opencv_order(eight_bit(pixels))
-            encoded[frame.name] = (png_bytes(eight_bits), eight_bits)
+            encoded[frame.name] = encoded_png(pixels)
             return pixels, _write_bytes(encoded[frame.name][0], scratch / f"{frame.name}.png")
 
         planes = {frame.name: pool.submit(looked_up, frame) for frame in frames}

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import hashlib
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Iterator
 
 import bpy
 import numpy as np
@@ -123,9 +125,7 @@ def _pack_png(image: bpy.types.Image, png: bytes) -> None:
     from it, the image holds exactly the PNG's pixels and is not dirty, so export copies the
     PNG's bytes instead of encoding it again. (Packing bytes directly leaves the old buffer,
     and reloading that warns of a missing source file.)"""
-    with tempfile.TemporaryDirectory() as scratch:
-        path = Path(scratch) / "plane.png"
-        path.write_bytes(png)
+    with _scratch_file(png) as path:
         if image.packed_file is not None:
             image.unpack(method="REMOVE")
         kept = image.filepath_raw
@@ -136,22 +136,51 @@ def _pack_png(image: bpy.types.Image, png: bytes) -> None:
     _remember_header(image, png)
 
 
+def packed_png_image(name: str, png: bytes) -> bpy.types.Image:
+    """A new Blender image `name` holding a PNG's pixels, packed as those very bytes (like
+    _pack_png), so the image is not dirty and saving or exporting copies the bytes instead of
+    encoding them again (Blender's own packing encodes at its slow default)."""
+    with _scratch_file(png) as path:
+        image = bpy.data.images.load(str(path), check_existing=False)
+        image.pack()
+    _remember_header(image, png)
+    image.filepath_raw = f"//{name}"
+    image.name = name
+    return image
+
+
+@contextmanager
+def _scratch_file(png: bytes) -> Iterator[Path]:
+    """A PNG's bytes in a temporary file, for Blender to read and pack."""
+    with tempfile.TemporaryDirectory() as scratch:
+        path = Path(scratch) / "image.png"
+        path.write_bytes(png)
+        yield path
+
+
 def eight_bit_png(pixels: np.ndarray, fastest: bool = True) -> bytes:
     """The PNG of (H, W, 4) RGBA or (H, W, 3) RGB 0..1 pixels rounded to 8 bits, at the
     fastest compression unless `fastest` is False. Any thread: OpenCV encodes without the
     GIL, so several images encode side by side."""
-    return png_bytes(opencv_order(eight_bit(pixels)), fastest)
+    return _png_bytes(_opencv_order(eight_bit(pixels)), fastest)
 
 
-def opencv_order(rgb8: np.ndarray) -> np.ndarray:
-    """8-bit RGB(A) pixels in OpenCV's BGR(A) channel order, as `png_bytes` encodes them and
+def encoded_png(pixels: np.ndarray) -> tuple[bytes, np.ndarray]:
+    """The fastest PNG of (H, W, 4) RGBA or (H, W, 3) RGB 0..1 pixels, and its 8-bit pixels as
+    `cv2.imdecode` would give them back (BGR(A)), for `remember_decoded`. Any thread."""
+    eight_bits = _opencv_order(eight_bit(pixels))
+    return _png_bytes(eight_bits), eight_bits
+
+
+def _opencv_order(rgb8: np.ndarray) -> np.ndarray:
+    """8-bit RGB(A) pixels in OpenCV's BGR(A) channel order, as `_png_bytes` encodes them and
     `cv2.imdecode` gives them back."""
     import cv2
 
     return cv2.cvtColor(rgb8, cv2.COLOR_RGBA2BGRA if rgb8.shape[2] == 4 else cv2.COLOR_RGB2BGR)
 
 
-def png_bytes(bgr8: np.ndarray, fastest: bool = True) -> bytes:
+def _png_bytes(bgr8: np.ndarray, fastest: bool = True) -> bytes:
     """The PNG of 8-bit BGR(A) pixels: by default at level 1 with run-length matching (a fifth
     of the default level's time, and on plane images 7 % faster and 30 % smaller than level
     1's default matching, whose long matches their texture hardly has)."""
@@ -234,21 +263,6 @@ def _digest(data: bytes) -> bytes:
 #: Per kind, the decoded pixels of the PNGs `remember_decoded` was last given, by their bytes'
 #: digest.
 _DECODED: dict[str, dict[bytes, np.ndarray]] = {}
-
-
-def packed_png_image(name: str, png: bytes) -> bpy.types.Image:
-    """A new Blender image `name` holding a PNG's pixels, packed as those very bytes: read from
-    a scratch copy, so the image is not dirty and saving or exporting copies the bytes
-    instead of encoding them again (Blender's own packing encodes at its slow default)."""
-    with tempfile.TemporaryDirectory() as scratch:
-        path = Path(scratch) / "image.png"
-        path.write_bytes(png)
-        image = bpy.data.images.load(str(path), check_existing=False)
-        image.pack()
-    _remember_header(image, png)
-    image.filepath_raw = f"//{name}"
-    image.name = name
-    return image
 
 
 def eight_bit(pixels: np.ndarray) -> np.ndarray:

@@ -19,9 +19,9 @@ from ..core.pipeline.progress import Progress, no_progress
 from ..core.post_texturing.inpainting import inpaint_with_details, untextured_mask
 from ..core.post_texturing.sample_mode import SampleSettings, cut_sample, fit_image, tile_sample
 from .datablocks import undone_on_error
-from .plane_images import (eight_bit, find_plane_image, image_pixels, opencv_order,
-                           plane_image_name, plane_images, plane_pixels_per_metre, png_bytes,
-                           read_image_file, remember_decoded, set_image_pixels)
+from .plane_images import (encoded_png, find_plane_image, image_pixels, plane_image_name,
+                           plane_images, plane_pixels_per_metre, read_image_file,
+                           remember_decoded, set_image_pixels)
 
 SAMPLE_IMAGE_PREFIX = "RR sample "
 #: The live preview tiles at most this many pixels, then scales up to the image.
@@ -160,9 +160,8 @@ def inpaint_planes(pending: dict[str, PendingPlane], method: str, model_path: st
         plane = pending[name]
         pixels, details = inpaint_with_details(plane.pixels, None, method, model_path, radius,
                                                plane.pixels_per_metre)
-        eight_bits = opencv_order(eight_bit(pixels))
         return InpaintedPlane(pixels, int(untextured_mask(plane.pixels).sum()), details,
-                              png_bytes(eight_bits), eight_bits)
+                              *encoded_png(pixels))
 
     def done(count: int, name: str) -> None:
         progress(count / max(1, len(pending)), f"Inpainted {name}")

@@ -22,8 +22,7 @@ from ..core.texturing.views import RayBlocked
 from ..core.triangle_mesh import TriangleMesh
 from .datablocks import undone_on_error
 from .mesh_io import mesh_object
-from .plane_images import (eight_bit, opencv_order, packed_png_image, png_bytes,
-                           remember_decoded)
+from .plane_images import encoded_png, packed_png_image, remember_decoded
 from .scene_building import new_collection, replace_collection, roomrecon_collection
 
 TEXTURED_COLLECTION = "RoomRecon Textured"
@@ -53,26 +52,24 @@ def bvh_ray_blocker(mesh: TriangleMesh) -> RayBlocked:
     return blocked
 
 
-def atlas_image(name: str, pixels: np.ndarray, hidden: np.ndarray | None = None
-                ) -> bpy.types.Image:
-    """A packed Blender image holding an atlas (rows top-down, RGB 0..1) as an 8-bit PNG;
-    with `hidden` texels (their view saw something in front of them), an alpha channel 0
-    there, else 1."""
-    return packed_png_image(name, png_bytes(atlas_pixels(pixels, hidden)))
+def atlas_images(images: list[np.ndarray], hidden: list[np.ndarray | None]
+                 ) -> list[bpy.types.Image]:
+    """Atlases (rows top-down, RGB 0..1) as packed Blender images `RR atlas NN.png` holding
+    8-bit PNGs: RGB, or RGBA with alpha 0 at the `hidden` texels (their view saw something in
+    front of them). They are encoded side by side, and their pixels remembered so that
+    Plane2Image need not decode them."""
+    encoded = parallel_map(lambda pair: encoded_png(_with_hidden_alpha(*pair)),
+                           list(zip(images, hidden)))
+    remember_decoded("atlases", [png for png, _ in encoded], [pixels for _, pixels in encoded])
+    return [packed_png_image(f"RR atlas {index:02d}.png", png)
+            for index, (png, _) in enumerate(encoded)]
 
 
-def atlas_pixels(pixels: np.ndarray, hidden: np.ndarray | None = None) -> np.ndarray:
-    """An atlas as the 8-bit pixels `atlas_image` encodes (OpenCV's BGR order): BGR, or BGRA
-    when some texels are hidden (alpha 0 there). Any thread."""
+def _with_hidden_alpha(pixels: np.ndarray, hidden: np.ndarray | None) -> np.ndarray:
+    """An atlas's RGB, with an alpha channel 0 at its hidden texels when it has any."""
     if hidden is None or not hidden.any():
-        return opencv_order(eight_bit(pixels))
-    return opencv_order(eight_bit(np.dstack([pixels, ~hidden]).astype(np.float32, copy=False)))
-
-
-def _encoded_atlas(atlas: tuple[np.ndarray, np.ndarray | None]) -> tuple[bytes, np.ndarray]:
-    """An (image, hidden) atlas pair's PNG and its 8-bit pixels (BGR order)."""
-    pixels = atlas_pixels(*atlas)
-    return png_bytes(pixels), pixels
+        return pixels
+    return np.dstack([pixels, ~hidden]).astype(np.float32, copy=False)
 
 
 def emission_material(name: str, image: bpy.types.Image | None) -> bpy.types.Material:
@@ -102,13 +99,9 @@ def textured_objects(mesh: TriangleMesh, atlas: TextureAtlas,
     """M_textured split by semantic label: `RoomRecon Textured` holds the layout planes and
     `RoomRecon Textured Objects` the object faces (when there are any). Both have the UV map
     `UVMap` and share one material per atlas plus `RR untextured` (the last slot)."""
-    hidden = atlas.hidden or [None] * len(atlas.images)
-    encoded = parallel_map(_encoded_atlas, list(zip(atlas.images, hidden)))
-    remember_decoded("atlases", [png for png, _ in encoded],
-                     [pixels for _, pixels in encoded])
-    materials = [emission_material(f"RR atlas {index:02d}",
-                                   packed_png_image(f"RR atlas {index:02d}.png", png))
-                 for index, (png, _) in enumerate(encoded)]
+    images = atlas_images(atlas.images, atlas.hidden or [None] * len(atlas.images))
+    materials = [emission_material(f"RR atlas {index:02d}", image)
+                 for index, image in enumerate(images)]
     materials.append(emission_material(UNTEXTURED_MATERIAL, None))
     labels = mesh.labels if mesh.labels is not None else np.zeros(mesh.face_count, int)
     objects = []
