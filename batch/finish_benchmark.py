@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -61,31 +61,32 @@ def run_finish(args: argparse.Namespace) -> int:
 @dataclass
 class HiddenRegion:
     """The walls' hidden-by-furniture pixels of one room, pooled: squared error summed over
-    them, their count, and the LBP histograms of the filled images and of the truth."""
+    their colour values, how many pixels and walls, and the LBP histograms (summed over the
+    walls) of the filled images and of the truth."""
 
     squared_error: float = 0.0
     pixels: int = 0
     walls: int = 0
-    filled_lbp: np.ndarray | float = 0.0
-    truth_lbp: np.ndarray | float = 0.0
+    filled_lbp: list = field(default_factory=list)
+    truth_lbp: list = field(default_factory=list)
 
     def add(self, filled: np.ndarray, rgb: np.ndarray, hidden: np.ndarray,
             pixels_per_metre: float) -> None:
         from roomrecon_addon.core.evaluation.metrics import lbp_histograms
 
         self.squared_error += float(np.sum((filled[..., :3][hidden] - rgb[hidden]) ** 2))
-        self.pixels += int(hidden.sum()) * 3
+        self.pixels += int(hidden.sum())
         self.walls += 1
-        self.filled_lbp = self.filled_lbp + lbp_histograms(filled, hidden, pixels_per_metre)
-        self.truth_lbp = self.truth_lbp + lbp_histograms(rgb, hidden, pixels_per_metre)
+        self.filled_lbp.append(lbp_histograms(filled, hidden, pixels_per_metre))
+        self.truth_lbp.append(lbp_histograms(rgb, hidden, pixels_per_metre))
 
     def psnr(self) -> float:
-        return float(10 * np.log10(self.pixels / max(self.squared_error, 1e-12)))
+        return float(10 * np.log10(3 * self.pixels / max(self.squared_error, 1e-12)))
 
     def lbp(self) -> float:
         from roomrecon_addon.core.evaluation.metrics import lbp_histogram_distance
 
-        return lbp_histogram_distance(self.filled_lbp, self.truth_lbp)
+        return lbp_histogram_distance(sum(self.filled_lbp), sum(self.truth_lbp))
 
 
 def _walls_hidden(filled: dict, pending: dict, truth: Path) -> HiddenRegion:
@@ -108,7 +109,7 @@ def _pooled_verdict(pooled: dict[str, HiddenRegion]) -> str:
                         for method, region in pooled.items())
     beats = all(ours.psnr() > region.psnr() and ours.lbp() < region.lbp()
                 for _, region in others)
-    return (f"walls' hidden pixels ({ours.walls} walls, {ours.pixels // 3} px): {figures}; "
+    return (f"walls' hidden pixels ({ours.walls} walls, {ours.pixels} px): {figures}; "
             f"{first} beats {'/'.join(m for m, _ in others) or 'nothing'} on both: "
             f"{'yes' if beats else 'NO'}")
 

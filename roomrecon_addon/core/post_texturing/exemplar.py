@@ -158,16 +158,9 @@ def repeating_share(detail: np.ndarray, known: np.ndarray, offset: np.ndarray, s
     """The share of the known pixels whose neighbourhood (a Gaussian of `sigma` pixels)
     correlates with itself `offset` (x, y) away at least SUPPORT_CORRELATION: where a
     repetition actually holds, so that a door's planks do not make a paint wall periodic."""
-    dx, dy = (int(round(value)) for value in offset)
+    step = tuple(int(round(value)) for value in offset)
     height, width = detail.shape
-    if abs(dx) >= width or abs(dy) >= height:
-        return 0.0
-    shifted = np.zeros_like(detail)
-    shifted_known = np.zeros_like(known)
-    rows = slice(max(0, -dy), min(height, height - dy))
-    columns = slice(max(0, -dx), min(width, width - dx))
-    source = (slice(rows.start + dy, rows.stop + dy), slice(columns.start + dx, columns.stop + dx))
-    shifted[rows, columns], shifted_known[rows, columns] = detail[source], known[source]
+    shifted, shifted_known = _shifted(detail, step), _shifted(known, step)
     both = (known & shifted_known).astype(np.float32)
     if not both.any():
         return 0.0
@@ -242,21 +235,20 @@ def exemplar_fill(image: np.ndarray, fill: np.ndarray, offsets: list[np.ndarray]
     while changed and not done.all():
         changed = False
         for step in steps:
-            ready = _source_done(done.reshape(height, width), step) & ~done.reshape(height,
-                                                                                    width)
+            ready = _shifted(done.reshape(height, width), step) & ~done.reshape(height, width)
             changed |= _flood(result, done, np.flatnonzero(ready), step, width, height)
     return result.reshape(image.shape), ~done.reshape(height, width)
 
 
-def _source_done(done: np.ndarray, step: tuple[int, int]) -> np.ndarray:
-    """Per pixel, whether the pixel `step` (dx, dy) away is inside the image and done."""
+def _shifted(values: np.ndarray, step: tuple[int, int]) -> np.ndarray:
+    """Per pixel, the value `step` (dx, dy) pixels away, or zero (False) beyond the image."""
     dx, dy = step
-    height, width = done.shape
-    ready = np.zeros_like(done)
+    height, width = values.shape
+    result = np.zeros_like(values)
     if abs(dx) < width and abs(dy) < height:
-        ready[max(0, -dy):height - max(0, dy), max(0, -dx):width - max(0, dx)] = \
-            done[max(0, dy):height + min(0, dy), max(0, dx):width + min(0, dx)]
-    return ready
+        result[max(0, -dy):height - max(0, dy), max(0, -dx):width - max(0, dx)] = \
+            values[max(0, dy):height + min(0, dy), max(0, dx):width + min(0, dx)]
+    return result
 
 
 def _flood(result: np.ndarray, done: np.ndarray, candidates: np.ndarray,

@@ -20,7 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MissingDependencyError, RoomReconError
+from ..pipeline.lazy_import import lazy_module
 from ..plane_frames import PIXELS_PER_METRE
+
+cv2 = lazy_module("cv2", "opencv-python-headless")
 
 INPAINT_METHODS = ("exemplar", "telea", "ns", "onnx")
 #: LaMa exports downsample by 8, so free input sizes are padded to a multiple of this.
@@ -70,7 +73,6 @@ def inpaint_with_details(image: np.ndarray, mask: np.ndarray | None = None,
         return image.copy(), {"filled_px": 0}
     if fill.all():
         raise RoomReconError("the whole image is masked: there is nothing to inpaint from")
-    cv2 = _import("cv2", "inpainting", "opencv-python-headless")
     rgb = cv2.cvtColor(image, cv2.COLOR_RGBA2RGB) if image.shape[2] == 4 else image
     details = {"filled_px": int(fill.sum())}
     if method == "exemplar":
@@ -88,7 +90,6 @@ def inpaint_with_details(image: np.ndarray, mask: np.ndarray | None = None,
 def _kept_where_known(rgb: np.ndarray, filled: np.ndarray, fill: np.ndarray) -> np.ndarray:
     """`rgb` with its `fill` pixels taken from `filled`, every other pixel exactly as it was
     (OpenCV: a masked numpy copy of a floor took 0.1 s)."""
-    cv2 = _import("cv2", "inpainting", "opencv-python-headless")
     colour = np.array(rgb, np.float32, copy=True)
     cv2.copyTo(np.ascontiguousarray(filled, np.float32), fill.astype(np.uint8), colour)
     return colour
@@ -97,7 +98,6 @@ def _kept_where_known(rgb: np.ndarray, filled: np.ndarray, fill: np.ndarray) -> 
 def _with_alpha(image: np.ndarray, colour: np.ndarray, fill: np.ndarray) -> np.ndarray:
     """The filled colour with the image's alpha, made opaque on the `fill` pixels (or the
     colour alone for an RGB image)."""
-    cv2 = _import("cv2", "inpainting", "opencv-python-headless")
     colour = np.ascontiguousarray(colour, np.float32)
     if image.shape[2] == 3:
         return colour
@@ -112,10 +112,9 @@ def _opencv_inpaint(rgb: np.ndarray, fill: np.ndarray, method: str, radius: floa
     """Telea or Navier-Stokes. A large hole (a floor no photo saw) is filled coarse to fine:
     inpainted on a smaller copy, scaled up, and only the band along the known pixels is
     inpainted again at full resolution, so the cost stays bounded."""
-    cv2 = _import("cv2", "OpenCV inpainting", "opencv-python-headless")
     scale = np.sqrt(_COARSE_PIXELS / max(1, int(fill.sum())))
     if scale >= 0.5:
-        return _opencv_levels(cv2, rgb, fill, method, radius)
+        return _opencv_levels(rgb, fill, method, radius)
     height, width = fill.shape
     size = (max(1, round(width * scale)), max(1, round(height * scale)))
     known = (~fill).astype(np.float32)
@@ -123,15 +122,15 @@ def _opencv_inpaint(rgb: np.ndarray, fill: np.ndarray, method: str, radius: floa
     summed = cv2.resize(rgb * known[..., None], size, interpolation=cv2.INTER_AREA)
     small_fill = share < 0.999
     small = np.where(small_fill[..., None], 0.0, summed / np.maximum(share, 1e-6)[..., None])
-    small = _opencv_levels(cv2, small.astype(np.float32), small_fill, method, radius)
+    small = _opencv_levels(small.astype(np.float32), small_fill, method, radius)
     coarse = cv2.resize(small, (width, height), interpolation=cv2.INTER_LINEAR)
     composed = np.where(fill[..., None], coarse, rgb)
     distance = cv2.distanceTransform(fill.astype(np.uint8), cv2.DIST_L2, 3)
     band = fill & (distance <= _BAND_PX)
-    return _opencv_levels(cv2, composed, band, method, radius)
+    return _opencv_levels(composed, band, method, radius)
 
 
-def _opencv_levels(cv2, rgb: np.ndarray, fill: np.ndarray, method: str, radius: float
+def _opencv_levels(rgb: np.ndarray, fill: np.ndarray, method: str, radius: float
                    ) -> np.ndarray:
     """One OpenCV pass, channel by channel in 16 bits (OpenCV takes 16-bit images one
     channel at a time, and its float32 Telea path returns garbage on smooth gradients)."""
@@ -227,7 +226,6 @@ def _nchw(image: np.ndarray) -> np.ndarray:
 
 def _resized(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """An (H, W, C) image resized to (height, width), bilinearly."""
-    cv2 = _import("cv2", "Resizing for a fixed-size model", "opencv-python-headless")
     resized = cv2.resize(np.ascontiguousarray(image, np.float32), (size[1], size[0]),
                          interpolation=cv2.INTER_LINEAR)
     return resized.reshape(*size, image.shape[2])
