@@ -29,15 +29,15 @@ def test_pixels_packed_from_their_own_png_survive_a_save_and_reload(clean_blende
     in memory and after the .blend is saved and opened again."""
     import bpy
 
-    from roomrecon_addon.blender.plane_images import (eight_bit_png, image_pixels,
-                                                      new_plane_image, set_image_pixels)
+    from roomrecon_addon.blender.plane_images import (encoded_png, image_pixels,
+                                                      new_plane_image, set_image_png)
 
     rng = np.random.default_rng(5)
     pixels = rng.random((30, 40, 4)).astype(np.float32)
     pixels[..., 3] = rng.random((30, 40)) > 0.3
     image = new_plane_image("wall_00", np.zeros_like(pixels), 100.0)
-    png = eight_bit_png(pixels)
-    set_image_pixels(image, pixels, png=png)
+    png, eight_bits = encoded_png(pixels)
+    set_image_png(image, png, eight_bits)
     image.use_fake_user = True  # saved though no material uses it yet
     expected = np.round(pixels * 255)
     assert bytes(image.packed_file.data) == png and not image.is_dirty
@@ -112,12 +112,13 @@ def test_a_plane_image_just_packed_reads_back_as_blender_reads_it(clean_blender)
     image = packed_png_image("RR plane wall_00", png)
     from_blender = image_pixels(image)
     remember_decoded("plane images", [png], [eight_bits])
-    remembered = plane_images._remembered_image_pixels(image)
-    assert remembered is not None
-    np.testing.assert_array_equal(remembered, from_blender)
+    held = plane_images.held_pixels(image)
+    assert held.eight_bits is not None and held.floats is None
+    np.testing.assert_array_equal(held.pixels(), from_blender)
+    np.testing.assert_array_equal(held.untextured(), from_blender[..., 3] < 0.5)
     np.testing.assert_array_equal(image_pixels(image), from_blender)
     remember_decoded("plane images", [], [])
-    assert plane_images._remembered_image_pixels(image) is None
+    assert plane_images.held_pixels(image).eight_bits is None
     remember_decoded("plane images", [png], [eight_bits])
     forget_scene_states()  # what loading a file does
     assert plane_images.remembered_pixels(png) is None

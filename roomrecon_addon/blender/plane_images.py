@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import tempfile
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
@@ -18,8 +19,10 @@ import bpy
 import numpy as np
 
 from ..core.errors import RoomReconError, ScanFormatError
+from ..core.formats.png import PNG_SIGNATURE, png_bytes
 from ..core.plane2image.cameras import srgb_from_linear
 from ..core.plane_frames import PIXELS_PER_METRE
+from ..core.post_texturing.inpainting import untextured_mask
 
 PLANE_IMAGE_PREFIX = "RR plane "
 #: The packed-pixels version each image's in-memory buffer holds (runtime only: undo does not
@@ -60,9 +63,37 @@ def image_pixels(image: bpy.types.Image) -> np.ndarray:
     """An image's pixels as (H, W, 4) float32, top row first, as Blender holds them (8-bit
     images: their sRGB values; float images: scene-linear). A PNG this process just packed
     is not decoded again."""
-    remembered = _remembered_image_pixels(image)
+    return held_pixels(image).pixels()
+
+
+@dataclass(frozen=True)
+class HeldPixels:
+    """An image's pixels as read on the main thread, for work in any thread: a PNG this
+    process just packed keeps its 8-bit BGRA values until a worker asks for floats (a floor's
+    20 million values take 0.1-0.2 s to convert, better spent beside the other planes than on
+    the main thread); any other image holds the floats Blender gave."""
+
+    eight_bits: np.ndarray | None = None  # BGRA, or BGR for an opaque image
+    floats: np.ndarray | None = None
+
+    def pixels(self) -> np.ndarray:
+        """image_pixels' values: (H, W, 4) float32, top row first."""
+        return self.floats if self.floats is not None else floats_of_eight_bits(self.eight_bits)
+
+    def untextured(self) -> np.ndarray:
+        """The pixels no view textured (alpha below one half), without converting."""
+        if self.floats is not None:
+            return untextured_mask(self.floats)
+        if self.eight_bits.shape[2] == 3:
+            return np.zeros(self.eight_bits.shape[:2], bool)
+        return self.eight_bits[..., 3] < 128
+
+
+def held_pixels(image: bpy.types.Image) -> HeldPixels:
+    """An image's pixels, read now (main thread: bpy), converted to floats when asked."""
+    remembered = _remembered_eight_bits(image)
     if remembered is not None:
-        return remembered
+        return HeldPixels(eight_bits=remembered)
     width, height = image.size
     if width == 0 or height == 0:
         raise RoomReconError(f"image {image.name!r} has no pixels (its file may be missing)")
@@ -71,53 +102,77 @@ def image_pixels(image: bpy.types.Image) -> np.ndarray:
     channels = flat.size // (width * height)
     pixels = flat.reshape(height, width, channels)[::-1]
     if channels == 4:
-        return np.ascontiguousarray(pixels)
+        return HeldPixels(floats=np.ascontiguousarray(pixels))
     rgba = np.ones((height, width, 4), np.float32)
     rgba[..., :3] = pixels[..., :3] if channels >= 3 else pixels[..., :1]
-    return rgba
+    return HeldPixels(floats=rgba)
 
 
-def _remembered_image_pixels(image: bpy.types.Image) -> np.ndarray | None:
-    """A clean packed image's pixels from `remembered_pixels` (8-bit BGRA), as Blender gives
-    an 8-bit image's: each value / 255; None when they are not remembered."""
-    import cv2
-
+def _remembered_eight_bits(image: bpy.types.Image) -> np.ndarray | None:
+    """A clean packed image's 8-bit BGR(A) pixels from `remembered_pixels`; None when they
+    are not remembered."""
     packed = image.packed_file
     if packed is None or image.is_dirty:
         return None
     bgra = remembered_pixels(packed.data)
-    if bgra is None or bgra.ndim != 3 or bgra.shape[2] != 4 or bgra.dtype != np.uint8:
+    if bgra is None or bgra.ndim != 3 or bgra.shape[2] not in (3, 4) or bgra.dtype != np.uint8:
         return None
-    rgba = cv2.cvtColor(bgra, cv2.COLOR_BGRA2RGBA).astype(np.float32)
-    rgba *= np.float32(1.0 / 255.0)
-    return rgba
+    return bgra
 
 
-def set_image_pixels(image: bpy.types.Image, pixels: np.ndarray, pack: bool = True,
-                     png: bytes | None = None) -> None:
+def floats_of_eight_bits(bgra: np.ndarray) -> np.ndarray:
+    """8-bit BGRA (or opaque BGR) pixels as Blender gives an 8-bit image's: RGBA float32,
+    each value / 255 (a lookup table: exact, and a third faster than numpy's conversion)."""
+    import cv2
+
+    to_rgba = cv2.COLOR_BGRA2RGBA if bgra.shape[2] == 4 else cv2.COLOR_BGR2RGBA
+    return cv2.LUT(cv2.cvtColor(bgra, to_rgba), _EIGHT_BIT_FLOATS)
+
+
+_EIGHT_BIT_FLOATS = (np.arange(256, dtype=np.float32) * np.float32(1.0 / 255.0)).reshape(256, 1)
+
+
+def set_image_pixels(image: bpy.types.Image, pixels: np.ndarray, pack: bool = True) -> None:
     """Write (H, W, 4) pixels, top row first, into an image of that size.
 
     Packing stores them in the .blend file, so edits of generated images survive a save and
-    can be undone (see reload_undone_images). `png`, the pixels' PNG (eight_bit_png), is
-    packed as it is instead of Blender encoding the image again, which takes about a second
-    for a floor; the image then holds the pixels rounded to 8 bits, as it does either way.
+    can be undone (see reload_undone_images).
     """
-    header = _png_header(image)
-    width, height = image_size(image, header)
-    if pixels.shape != (height, width, 4):
-        raise RoomReconError(f"image {image.name!r} is {width}x{height} RGBA but the new "
-                             f"pixels are {pixels.shape}")
-    if pack and png is not None and not _holds_floats(image, header):
-        _pack_png(image, png)
-    else:
-        image.pixels.foreach_set(np.ascontiguousarray(pixels[::-1], np.float32).ravel())
-        image.update()
-        if pack:
-            image.pack()
+    _check_size(image, pixels.shape, None)
+    image.pixels.foreach_set(np.ascontiguousarray(pixels[::-1], np.float32).ravel())
+    image.update()
     if pack:
-        version = int(image.get("rr_pixels_version", 0)) + 1
-        image["rr_pixels_version"] = version
-        _buffer_versions[image.name] = version
+        image.pack()
+        _count_version(image)
+
+
+def set_image_png(image: bpy.types.Image, png: bytes, eight_bits: np.ndarray) -> None:
+    """Make a PNG (encoded_png's: its bytes and 8-bit BGR(A) pixels) an image's packed pixels,
+    packed as it is instead of Blender encoding the image again (about a second for a floor);
+    the image then holds the PNG's 8-bit pixels. A float image takes them as floats."""
+    header = _png_header(image)
+    _check_size(image, (*eight_bits.shape[:2], 4), header)
+    if _holds_floats(image, header):
+        set_image_pixels(image, floats_of_eight_bits(eight_bits))
+        return
+    _pack_png(image, png)
+    _count_version(image)
+
+
+def _check_size(image: bpy.types.Image, shape: tuple[int, ...], header: bytes | None
+                ) -> None:
+    """A RoomReconError unless new (H, W, 4) pixels of this shape fit the image."""
+    width, height = image_size(image, header)
+    if tuple(shape) != (height, width, 4):
+        raise RoomReconError(f"image {image.name!r} is {width}x{height} RGBA but the new "
+                             f"pixels are {tuple(shape)}")
+
+
+def _count_version(image: bpy.types.Image) -> None:
+    """A new packed version of the image's pixels (undo compares it, reload_undone_images)."""
+    version = int(image.get("rr_pixels_version", 0)) + 1
+    image["rr_pixels_version"] = version
+    _buffer_versions[image.name] = version
 
 
 def _pack_png(image: bpy.types.Image, png: bytes) -> None:
@@ -158,40 +213,30 @@ def _scratch_file(png: bytes) -> Iterator[Path]:
         yield path
 
 
-def eight_bit_png(pixels: np.ndarray, fastest: bool = True) -> bytes:
-    """The PNG of (H, W, 4) RGBA or (H, W, 3) RGB 0..1 pixels rounded to 8 bits, at the
-    fastest compression unless `fastest` is False. Any thread: OpenCV encodes without the
-    GIL, so several images encode side by side."""
-    return _png_bytes(_opencv_order(eight_bit(pixels)), fastest)
+def eight_bit_png(pixels: np.ndarray) -> bytes:
+    """The PNG of (H, W, 4) RGBA or (H, W, 3) RGB 0..1 pixels rounded to 8 bits (core's
+    fast encoder). Any thread: zlib compresses without the GIL, so several images encode
+    side by side."""
+    return png_bytes(eight_bit(pixels))
 
 
-def encoded_png(pixels: np.ndarray) -> tuple[bytes, np.ndarray]:
-    """The fastest PNG of (H, W, 4) RGBA or (H, W, 3) RGB 0..1 pixels, and its 8-bit pixels as
-    `cv2.imdecode` would give them back (BGR(A)), for `remember_decoded`. Any thread."""
-    eight_bits = _opencv_order(eight_bit(pixels))
-    return _png_bytes(eight_bits), eight_bits
-
-
-def _opencv_order(rgb8: np.ndarray) -> np.ndarray:
-    """8-bit RGB(A) pixels in OpenCV's BGR(A) channel order, as `_png_bytes` encodes them and
-    `cv2.imdecode` gives them back."""
+def encoded_png(pixels: np.ndarray, alpha: np.ndarray | None = None
+                ) -> tuple[bytes, np.ndarray]:
+    """The PNG of (H, W, 4) RGBA or (H, W, 3) RGB 0..1 pixels (with `alpha`, (H, W), as the
+    RGB's fourth channel), and its 8-bit pixels as `cv2.imdecode` would give them back
+    (BGR(A)), for `remember_decoded`. An opaque image is written as RGB: a quarter less to
+    encode and to store, and Blender reads it as RGBA with alpha 1. Any thread."""
     import cv2
 
-    return cv2.cvtColor(rgb8, cv2.COLOR_RGBA2BGRA if rgb8.shape[2] == 4 else cv2.COLOR_RGB2BGR)
-
-
-def _png_bytes(bgr8: np.ndarray, fastest: bool = True) -> bytes:
-    """The PNG of 8-bit BGR(A) pixels: by default at level 1 with run-length matching (a fifth
-    of the default level's time, and on plane images 7 % faster and 30 % smaller than level
-    1's default matching, whose long matches their texture hardly has)."""
-    import cv2
-
-    options = [cv2.IMWRITE_PNG_COMPRESSION, 1,
-               cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE] if fastest else []
-    encoded, png = cv2.imencode(".png", bgr8, options)
-    if not encoded:
-        raise RoomReconError("OpenCV could not encode an image as PNG")
-    return png.tobytes()
+    if alpha is None:
+        rgb8 = eight_bit(pixels)
+    else:
+        rgb8 = np.empty((*pixels.shape[:2], 4), np.uint8)
+        cv2.mixChannels([eight_bit(pixels), eight_bit(alpha)], [rgb8], [0, 0, 1, 1, 2, 2, 3, 3])
+    if rgb8.shape[2] == 4 and rgb8[..., 3].min() == 255:
+        rgb8 = cv2.cvtColor(rgb8, cv2.COLOR_RGBA2RGB)
+    opencv_order = cv2.COLOR_RGBA2BGRA if rgb8.shape[2] == 4 else cv2.COLOR_RGB2BGR
+    return png_bytes(rgb8), cv2.cvtColor(rgb8, opencv_order)
 
 
 def remember_decoded(kind: str, pngs: list[bytes], decoded: list[np.ndarray]) -> None:
@@ -253,7 +298,6 @@ def _remember_header(image: bpy.types.Image, png: bytes) -> None:
 
 #: Packed files' (size, first 25 bytes) by their address.
 _PACKED_HEADERS: dict[int, tuple[int, bytes]] = {}
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 def _digest(data: bytes) -> bytes:

@@ -16,12 +16,13 @@ import numpy as np
 from ..core.errors import RoomReconError
 from ..core.pipeline.parallel import parallel_map
 from ..core.pipeline.progress import Progress, no_progress
-from ..core.post_texturing.inpainting import inpaint_with_details, untextured_mask
+from ..core.post_texturing.inpainting import inpainted_alpha, inpainted_colour
 from ..core.post_texturing.sample_mode import SampleSettings, cut_sample, fit_image, tile_sample
 from .datablocks import undone_on_error
-from .plane_images import (encoded_png, find_plane_image, image_pixels, plane_image_name,
-                           plane_images, plane_pixels_per_metre, read_image_file,
-                           remember_decoded, set_image_pixels)
+from .plane_images import (HeldPixels, encoded_png, find_plane_image, floats_of_eight_bits,
+                           held_pixels, image_pixels, plane_image_name, plane_images,
+                           plane_pixels_per_metre, read_image_file, remember_decoded,
+                           set_image_pixels, set_image_png)
 
 SAMPLE_IMAGE_PREFIX = "RR sample "
 #: The live preview tiles at most this many pixels, then scales up to the image.
@@ -49,13 +50,10 @@ def reload_plane_image(image: bpy.types.Image) -> None:
 def inpaint_plane_image(image: bpy.types.Image, method: str = "exemplar",
                         model_path: str | None = None, radius: float = 3.0) -> int:
     """Fill a plane image's untextured pixels; returns how many were filled."""
-    pixels = image_pixels(image)
-    filled = int(untextured_mask(pixels).sum())
-    result, details = inpaint_with_details(pixels, None, method, model_path, radius,
-                                           plane_pixels_per_metre(image))
-    set_image_pixels(image, result)
-    _keep_estimate(image, details)
-    return filled
+    plane = PendingPlane(held_pixels(image), plane_pixels_per_metre(image))
+    filled = inpainted_plane(plane, method, model_path, radius)
+    write_inpainted({image.name: filled})
+    return filled.filled_px
 
 
 def sample_from_plane(image: bpy.types.Image, left_m: float, top_m: float, width_m: float,
@@ -118,22 +116,32 @@ def post_texture_planes(inpaint_method: str | None = "exemplar", model_path: str
 
 @dataclass(frozen=True)
 class PendingPlane:
-    """A plane image's (H, W, 4) pixels to inpaint and its resolution."""
+    """A plane image's pixels to inpaint, as read on the main thread, and its resolution."""
 
-    pixels: np.ndarray
+    held: HeldPixels
     pixels_per_metre: float
+
+    @property
+    def pixels(self) -> np.ndarray:
+        """The (H, W, 4) float32 pixels (converted on each call)."""
+        return self.held.pixels()
 
 
 @dataclass(frozen=True)
 class InpaintedPlane:
-    """A plane image's filled pixels, how many were filled and what the method found; and
-    the pixels as the PNG to pack and its 8-bit values (BGRA), encoded in the worker."""
+    """A plane image inpainted: how many pixels were filled, what the method found, and the
+    result as the PNG to pack and its 8-bit values (BGR, or BGRA while some pixels stay
+    untextured), encoded in the worker."""
 
-    pixels: np.ndarray
     filled_px: int
     details: dict
     png: bytes
     eight_bits: np.ndarray
+
+    @property
+    def pixels(self) -> np.ndarray:
+        """The (H, W, 4) float32 pixels the image holds once written (converted on each call)."""
+        return floats_of_eight_bits(self.eight_bits)
 
 
 def planes_to_inpaint() -> tuple[dict[str, PendingPlane], dict[str, str]]:
@@ -141,12 +149,12 @@ def planes_to_inpaint() -> tuple[dict[str, PendingPlane], dict[str, str]]:
     (main thread); and a note for each plane with no texture at all."""
     pending, notes = {}, {}
     for image in plane_images():
-        pixels = image_pixels(image)
-        holes = untextured_mask(pixels)
+        held = held_pixels(image)
+        holes = held.untextured()
         if holes.all():
             notes[image.name] = "no texture to inpaint from: give it a sample (SampleMode)"
         elif holes.any():
-            pending[image.name] = PendingPlane(pixels, plane_pixels_per_metre(image))
+            pending[image.name] = PendingPlane(held, plane_pixels_per_metre(image))
     return pending, notes
 
 
@@ -156,18 +164,23 @@ def inpaint_planes(pending: dict[str, PendingPlane], method: str, model_path: st
     """The pending planes with their holes filled (no bpy calls: any thread)."""
     progress(0.0, f"Inpainting {len(pending)} plane images")
 
-    def filled(name: str) -> InpaintedPlane:
-        plane = pending[name]
-        pixels, details = inpaint_with_details(plane.pixels, None, method, model_path, radius,
-                                               plane.pixels_per_metre)
-        return InpaintedPlane(pixels, int(untextured_mask(plane.pixels).sum()), details,
-                              *encoded_png(pixels))
-
     def done(count: int, name: str) -> None:
         progress(count / max(1, len(pending)), f"Inpainted {name}")
 
     names = list(pending)
-    return dict(zip(names, parallel_map(filled, names, done)))
+    filled = parallel_map(lambda name: inpainted_plane(pending[name], method, model_path,
+                                                       radius), names, done)
+    return dict(zip(names, filled))
+
+
+def inpainted_plane(plane: PendingPlane, method: str, model_path: str | None, radius: float
+                    ) -> InpaintedPlane:
+    """One plane's holes filled and encoded as the PNG to pack (no bpy calls: any thread)."""
+    pixels, fill = plane.held.pixels(), plane.held.untextured()
+    colour, details = inpainted_colour(pixels, fill, method, model_path, radius,
+                                       plane.pixels_per_metre)
+    return InpaintedPlane(int(fill.sum()), details,
+                          *encoded_png(colour, inpainted_alpha(pixels, fill)))
 
 
 def write_inpainted(filled: dict[str, InpaintedPlane]) -> None:
@@ -176,7 +189,7 @@ def write_inpainted(filled: dict[str, InpaintedPlane]) -> None:
     by the workers, so packing them costs no encoding on the main thread."""
     with undone_on_error():
         for name, plane in filled.items():
-            set_image_pixels(bpy.data.images[name], plane.pixels, png=plane.png)
+            set_image_png(bpy.data.images[name], plane.png, plane.eight_bits)
             _keep_estimate(bpy.data.images[name], plane.details)
     remember_decoded("plane images", [plane.png for plane in filled.values()],
                      [plane.eight_bits for plane in filled.values()])

@@ -67,24 +67,46 @@ def inpaint_with_details(image: np.ndarray, mask: np.ndarray | None = None,
     if fill.shape != image.shape[:2]:
         raise RoomReconError(f"the mask is {fill.shape[::-1]} pixels but the image is "
                              f"{image.shape[1::-1]}")
-    if method not in INPAINT_METHODS:
-        raise RoomReconError(f"unknown inpainting method {method!r}; known: {INPAINT_METHODS}")
     if not fill.any():
+        _check_method(method)
         return image.copy(), {"filled_px": 0}
+    colour, details = inpainted_colour(image, fill, method, model_path, radius,
+                                       pixels_per_metre)
+    return _with_alpha(image, colour, fill), details
+
+
+def inpainted_colour(image: np.ndarray, fill: np.ndarray, method: str = "telea",
+                     model_path: str | Path | None = None, radius: float = 3.0,
+                     pixels_per_metre: float = PIXELS_PER_METRE) -> tuple[np.ndarray, dict]:
+    """The (H, W, 3) colour of an RGB(A) image (0..1) with its `fill` pixels inpainted and
+    every other pixel exactly as it was, and what was done (see inpaint_with_details); for
+    callers that make the alpha themselves (inpainted_alpha)."""
+    _check_method(method)
     if fill.all():
         raise RoomReconError("the whole image is masked: there is nothing to inpaint from")
     rgb = cv2.cvtColor(image, cv2.COLOR_RGBA2RGB) if image.shape[2] == 4 else image
     details = {"filled_px": int(fill.sum())}
+    if not details["filled_px"]:
+        return rgb.copy(), details
     if method == "exemplar":
         from .exemplar import fill_plane
 
-        filled, details = fill_plane(rgb, fill, pixels_per_metre)  # exact outside `fill`
-        return _with_alpha(image, filled, fill), details
+        return fill_plane(rgb, fill, pixels_per_metre)  # exact outside `fill`
     if method == "onnx":
         filled = _model_inpaint(rgb, fill, model_path)
     else:
         filled = _opencv_inpaint(rgb, fill, method, radius)
-    return _with_alpha(image, _kept_where_known(rgb, filled, fill), fill), details
+    return _kept_where_known(rgb, filled, fill), details
+
+
+def inpainted_alpha(image: np.ndarray, fill: np.ndarray) -> np.ndarray:
+    """An RGBA image's alpha after inpainting its `fill` pixels: made opaque there."""
+    return cv2.max(np.ascontiguousarray(image[..., 3]), fill.astype(np.float32))
+
+
+def _check_method(method: str) -> None:
+    if method not in INPAINT_METHODS:
+        raise RoomReconError(f"unknown inpainting method {method!r}; known: {INPAINT_METHODS}")
 
 
 def _kept_where_known(rgb: np.ndarray, filled: np.ndarray, fill: np.ndarray) -> np.ndarray:
@@ -101,7 +123,7 @@ def _with_alpha(image: np.ndarray, colour: np.ndarray, fill: np.ndarray) -> np.n
     colour = np.ascontiguousarray(colour, np.float32)
     if image.shape[2] == 3:
         return colour
-    alpha = cv2.max(np.ascontiguousarray(image[..., 3]), fill.astype(np.float32))
+    alpha = inpainted_alpha(image, fill)
     rgba = np.empty(image.shape, np.float32)
     cv2.mixChannels([colour, alpha], [rgba], [0, 0, 1, 1, 2, 2, 3, 3])
     return rgba
