@@ -3,7 +3,8 @@
 Cold is how a user meets it: a fresh `batch/run.py` process per run (imports, first render,
 first use of every library included). Warm is the same run again in one process, after a
 first run that is not counted. Each step's median over the runs is printed beside its
-target (issue 9/9): fusion, blur and Plane2Image, and the sum of the steps after fusion.
+target (issues 9/9 and 6/9): fusion, blur, Plane2Image, post-texturing, and the sum of the
+steps after fusion.
 """
 
 from __future__ import annotations
@@ -21,9 +22,9 @@ from pathlib import Path
 from benchmark_rooms import cached_room_scan, recaptured_folder, texturing_inputs
 from cli_common import REPO
 
-#: Issue 9/9's targets in seconds: (cold, warm); None where the issue sets none.
+#: Issue 9/9's targets in seconds, (cold, warm), and issue 6/9's for post-texturing.
 TARGETS_S = {"fusion": (3.0, 3.0), "blur": (0.5, 0.5), "plane2image": (2.0, 2.0),
-             "after fusion": (6.0, 4.0)}
+             "post_texturing": (2.0, 2.0), "after fusion": (6.0, 4.0)}
 #: The timings that come before the steps after fusion (report.json `timings_ms`).
 BEFORE_FUSION_ENDS = ("import", "fusion")
 
