@@ -58,18 +58,18 @@ def atlas_images(images: list[np.ndarray], hidden: list[np.ndarray | None]
     8-bit PNGs: RGB, or RGBA with alpha 0 at the `hidden` texels (their view saw something in
     front of them). They are encoded side by side, and their pixels remembered so that
     Plane2Image need not decode them."""
-    encoded = parallel_map(lambda pair: encoded_png(_with_hidden_alpha(*pair)),
+    encoded = parallel_map(lambda pair: encoded_png(pair[0], _visible_alpha(pair[1])),
                            list(zip(images, hidden)))
     remember_decoded("atlases", [png for png, _ in encoded], [pixels for _, pixels in encoded])
     return [packed_png_image(f"RR atlas {index:02d}.png", png)
             for index, (png, _) in enumerate(encoded)]
 
 
-def _with_hidden_alpha(pixels: np.ndarray, hidden: np.ndarray | None) -> np.ndarray:
-    """An atlas's RGB, with an alpha channel 0 at its hidden texels when it has any."""
+def _visible_alpha(hidden: np.ndarray | None) -> np.ndarray | None:
+    """An atlas's alpha: 0 at its hidden texels, 1 elsewhere; None when none is hidden."""
     if hidden is None or not hidden.any():
-        return pixels
-    return np.dstack([pixels, ~hidden]).astype(np.float32, copy=False)
+        return None
+    return (~hidden).astype(np.float32)
 
 
 def emission_material(name: str, image: bpy.types.Image | None) -> bpy.types.Material:
