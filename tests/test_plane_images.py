@@ -122,3 +122,26 @@ def test_a_plane_image_just_packed_reads_back_as_blender_reads_it(clean_blender)
     remember_decoded("plane images", [png], [eight_bits])
     forget_scene_states()  # what loading a file does
     assert plane_images.remembered_pixels(png) is None
+
+
+def test_an_opaque_plane_given_holes_keeps_them_through_a_reload(clean_blender):
+    """An opaque plane image is packed as an RGB PNG; pixels written into it later with
+    untextured rows (a replacement image with transparency) must still read as untextured
+    after Blender reloads the packed file (undo, save and open, export)."""
+    from roomrecon_addon.blender.plane_images import (encoded_png, new_plane_image,
+                                                      set_image_pixels, set_image_png)
+
+    opaque = np.full((20, 30, 4), 0.6, np.float32)
+    opaque[..., 3] = 1.0
+    image = new_plane_image("wall_00", np.zeros_like(opaque), 100.0)
+    png, eight_bits = encoded_png(opaque)
+    assert png[25] == 2 and eight_bits.shape[2] == 3  # colour type RGB, no alpha
+    set_image_png(image, png, eight_bits)
+    holes = opaque.copy()
+    holes[:10, :, 3] = 0.0
+    set_image_pixels(image, holes)
+    image.reload()
+    flat = np.empty(len(image.pixels), np.float32)
+    image.pixels.foreach_get(flat)
+    alpha = flat.reshape(20, 30, -1)[::-1, :, 3]
+    np.testing.assert_array_equal(alpha < 0.5, holes[..., 3] < 0.5)

@@ -136,9 +136,16 @@ def set_image_pixels(image: bpy.types.Image, pixels: np.ndarray, pack: bool = Tr
     """Write (H, W, 4) pixels, top row first, into an image of that size.
 
     Packing stores them in the .blend file, so edits of generated images survive a save and
-    can be undone (see reload_undone_images).
+    can be undone (see reload_undone_images). An 8-bit image is packed as the PNG encoded_png
+    makes (set_image_png): faster than Blender's own packing, and with an alpha channel
+    whenever a pixel is not opaque. Blender would pack an image it read from an RGB PNG (an
+    opaque plane) as RGB again, and a reload would make its new holes opaque.
     """
-    _check_size(image, pixels.shape, None)
+    header = _png_header(image)
+    _check_size(image, pixels.shape, header)
+    if pack and not _holds_floats(image, header):
+        set_image_png(image, *encoded_png(pixels))
+        return
     image.pixels.foreach_set(np.ascontiguousarray(pixels[::-1], np.float32).ravel())
     image.update()
     if pack:
@@ -153,9 +160,11 @@ def set_image_png(image: bpy.types.Image, png: bytes, eight_bits: np.ndarray) ->
     header = _png_header(image)
     _check_size(image, (*eight_bits.shape[:2], 4), header)
     if _holds_floats(image, header):
-        set_image_pixels(image, floats_of_eight_bits(eight_bits))
-        return
-    _pack_png(image, png)
+        image.pixels.foreach_set(floats_of_eight_bits(eight_bits)[::-1].ravel())
+        image.update()
+        image.pack()
+    else:
+        _pack_png(image, png)
     _count_version(image)
 
 
@@ -228,6 +237,8 @@ def encoded_png(pixels: np.ndarray, alpha: np.ndarray | None = None
     encode and to store, and Blender reads it as RGBA with alpha 1. Any thread."""
     import cv2
 
+    if alpha is not None and pixels.shape[2] != 3:
+        raise ValueError(f"a separate alpha goes with RGB pixels, not {pixels.shape}")
     if alpha is None:
         rgb8 = eight_bit(pixels)
     else:

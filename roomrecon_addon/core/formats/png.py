@@ -6,8 +6,8 @@ leaves libpng to pick a filter per row by trying all five, much of its encoding 
 one filter serves the whole image, Sub or Up (each byte minus the same channel's one pixel
 to the left or one row above: one numpy subtraction), whichever compresses a sample of the
 rows smaller, and zlib compresses at level 1 with run-length matching. On the sample room's
-plane images: 1.7 times as fast as OpenCV's fastest settings, for files 16 % larger. zlib releases the GIL while it compresses, so several images encode side by
-side in threads.
+plane images: 1.7 times as fast as OpenCV's fastest settings, for files 16 % larger. zlib
+releases the GIL while it compresses, so several images encode side by side in threads.
 """
 
 from __future__ import annotations
@@ -50,7 +50,8 @@ def png_bytes(pixels: np.ndarray) -> bytes:
 
 def _best_filter(values: np.ndarray, channels: int) -> int:
     """Sub or Up, whichever compresses every SAMPLE_EVERY-th row smaller: tiles' grout and
-    planks' seams favour one or the other, and the choice costs a sixteenth of the work."""
+    planks' seams favour one or the other, and the choice (two samples of a sixteenth of the
+    rows) costs about an eighth of the work."""
     if len(values) < 2:
         return _SUB
     sizes = {kind: len(_compressed(_filtered(values, channels, kind, SAMPLE_EVERY)))
