@@ -145,3 +145,19 @@ def test_an_opaque_plane_given_holes_keeps_them_through_a_reload(clean_blender):
     image.pixels.foreach_get(flat)
     alpha = flat.reshape(20, 30, -1)[::-1, :, 3]
     np.testing.assert_array_equal(alpha < 0.5, holes[..., 3] < 0.5)
+
+
+def test_remembering_one_plane_image_keeps_the_others(clean_blender):
+    """Inpainting one plane (the Inpaint operator) replaces that plane's remembered pixels
+    only: the other planes Plane2Image packed are still read without decoding."""
+    from roomrecon_addon.blender.plane_images import (encoded_png, remember_plane_images,
+                                                      remembered_pixels)
+
+    rng = np.random.default_rng(6)
+    wall, floor, wall_again = (encoded_png(rng.random((8, 9, 4)).astype(np.float32))
+                               for _ in range(3))
+    remember_plane_images({"RR plane wall_00": wall, "RR plane floor": floor})
+    remember_plane_images({"RR plane wall_00": wall_again})
+    assert remembered_pixels(floor[0]) is floor[1]
+    assert remembered_pixels(wall_again[0]) is wall_again[1]
+    assert remembered_pixels(wall[0]) is None

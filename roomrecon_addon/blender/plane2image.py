@@ -40,8 +40,8 @@ from ..core.pipeline.timing import StepClock
 from ..core.plane_frames import PIXELS_PER_METRE, PlaneFrame, layout_plane_frames
 from .datablocks import remove_created_since, snapshot, undone_on_error
 from .plane_images import (eight_bit_png, encoded_png, image_pixels, image_size,
-                           new_plane_image, plane_image_from_file, remember_decoded,
-                           remembered_pixels)
+                           new_plane_image, plane_image_from_file, plane_image_name,
+                           remember_plane_images, remembered_pixels)
 from .simulation import quiet_stdout
 from .texturing import TEXTURED_OBJECT, UNTEXTURED_MATERIAL
 
@@ -347,9 +347,8 @@ def _plane_maker(engine: str, faces: TexturedFaces, frames: list[PlaneFrame],
         # turn comes, and closing `setup` drops the ones not yet begun.
         # Their PNGs' pixels are remembered once the pool is done, for post-texturing.
         encoded: dict[str, tuple[bytes, np.ndarray]] = {}
-        setup.callback(lambda: remember_decoded("plane images",
-                                                [png for png, _ in encoded.values()],
-                                                [pixels for _, pixels in encoded.values()]))
+        setup.callback(lambda: remember_plane_images(
+            {plane_image_name(name): pair for name, pair in encoded.items()}))
         pool = setup.enter_context(ThreadPoolExecutor(max_workers=worker_count()))
         setup.callback(pool.shutdown, wait=True, cancel_futures=True)
         atlases = pool.submit(faces.atlases)

@@ -258,6 +258,14 @@ def remember_decoded(kind: str, pngs: list[bytes], decoded: list[np.ndarray]) ->
     _DECODED[kind] = {_digest(png): pixels for png, pixels in zip(pngs, decoded)}
 
 
+def remember_plane_images(encoded: dict[str, tuple[bytes, np.ndarray]]) -> None:
+    """remember_decoded for plane images (by Blender image name: the PNG just packed and its
+    8-bit pixels), each in place of its own image's earlier ones only, so that inpainting one
+    plane keeps the other planes' remembered."""
+    for name, (png, pixels) in encoded.items():
+        remember_decoded(name, [png], [pixels])
+
+
 def forget_packed() -> None:
     """Forget the remembered pixels and packed headers (a file was loaded: they belong to the
     old one, and its packed files' addresses may be reused)."""

@@ -21,7 +21,7 @@ from ..core.post_texturing.sample_mode import SampleSettings, cut_sample, fit_im
 from .datablocks import undone_on_error
 from .plane_images import (HeldPixels, encoded_png, find_plane_image, floats_of_eight_bits,
                            held_pixels, image_pixels, plane_image_name, plane_images,
-                           plane_pixels_per_metre, read_image_file, remember_decoded,
+                           plane_pixels_per_metre, read_image_file, remember_plane_images,
                            set_image_pixels, set_image_png)
 
 SAMPLE_IMAGE_PREFIX = "RR sample "
@@ -191,8 +191,7 @@ def write_inpainted(filled: dict[str, InpaintedPlane]) -> None:
         for name, plane in filled.items():
             set_image_png(bpy.data.images[name], plane.png, plane.eight_bits)
             _keep_estimate(bpy.data.images[name], plane.details)
-    remember_decoded("plane images", [plane.png for plane in filled.values()],
-                     [plane.eight_bits for plane in filled.values()])
+    remember_plane_images({name: (plane.png, plane.eight_bits) for name, plane in filled.items()})
 
 
 def inpainted_notes(filled: dict[str, InpaintedPlane], method: str) -> dict[str, str]:

@@ -67,9 +67,6 @@ def inpaint_with_details(image: np.ndarray, mask: np.ndarray | None = None,
     if fill.shape != image.shape[:2]:
         raise RoomReconError(f"the mask is {fill.shape[::-1]} pixels but the image is "
                              f"{image.shape[1::-1]}")
-    if not fill.any():
-        _check_method(method)
-        return image.copy(), {"filled_px": 0}
     colour, details = inpainted_colour(image, fill, method, model_path, radius,
                                        pixels_per_metre)
     return _with_alpha(image, colour, fill), details
