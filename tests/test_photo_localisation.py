@@ -19,7 +19,7 @@ from roomrecon_addon.core.formats import load_scan
 from roomrecon_addon.core.formats.exif import (FILM_DIAGONAL_MM, exif_segment,
                                                read_exif_camera, with_exif)
 from roomrecon_addon.core.formats.plain_photos import is_plain_photo_folder, read_plain_photos
-from roomrecon_addon.core.texturing.pose_refinement import refine_poses
+from roomrecon_addon.core.texturing.pose_refinement import PoseRefinementSettings, refine_poses
 from test_pose_refinement import pose_error, recaptured  # noqa: F401  (the shared fixture)
 
 
@@ -78,6 +78,20 @@ def test_photos_without_exif_or_with_a_broken_block_have_no_focal(tmp_path):
         assert read_exif_camera(tmp_path / name).focal_pixels(8, 8) is None
 
 
+def test_photos_share_a_camera_when_their_size_and_exif_focal_tags_do(tmp_path):
+    """A turned photo is the same camera; another focal length (a zoom) is not; without an
+    EXIF focal length nothing says two photos share a camera."""
+    image = np.zeros((64, 48, 3), np.uint8)
+    write_jpeg(tmp_path / "a.jpg", image, 50.0)
+    write_jpeg(tmp_path / "b.jpg", image.transpose(1, 0, 2).copy(), 50.0)
+    write_jpeg(tmp_path / "c.jpg", image, 100.0)
+    write_jpeg(tmp_path / "d.jpg", image, None)
+    write_jpeg(tmp_path / "e.jpg", image, None)
+    ids = {photo.name: photo.camera_id() for photo in read_plain_photos(tmp_path)}
+    assert ids["a"] == ids["b"] != ids["c"] and ids["a"]
+    assert ids["d"] == ids["e"] == ""
+
+
 def test_a_folder_of_images_is_plain_photos_and_a_scan_is_not(small_sample_scan, tmp_path):
     assert not is_plain_photo_folder(small_sample_scan)
     assert not is_plain_photo_folder(tmp_path)
@@ -124,6 +138,44 @@ def test_refinement_makes_the_placed_photos_sharp_and_solves_their_focal_length(
         before = abs(frame.intrinsics.fx / photo.intrinsics.fx - 1)
         after = abs(result.frame.intrinsics.fx / photo.intrinsics.fx - 1)
         assert after < 0.008 and after < before + 0.002, (frame.name, before, after)
+
+
+def test_photos_of_one_camera_are_refined_with_one_focal_length(localised):
+    """Photos with the same EXIF focal tags and image size come from one camera: alone, each
+    photo trades its focal length against its distance to the wall it faces; their focal
+    lengths pooled (weighted by how well each photo pins its own) are sharper. Measured on
+    the sample room's six placed photos: 1.3-7.1 mm off alone, 0.4-1.9 mm shared; this small
+    scan's four: 2.1-15.2 mm alone, 1.4-5.3 mm shared."""
+    scan, photos, truth, localisations = localised
+    placed = [(entry.frame, true, photo) for entry, true, photo
+              in zip(localisations, truth, photos) if entry.frame]
+    frames = [frame for frame, _, _ in placed]
+    assert len({frame.camera_id for frame in frames}) == 1 and frames[0].camera_id
+    alone = refine_poses(frames, scan.layout, scan.frames,
+                         PoseRefinementSettings(share_focal_length=False))
+    shared = refine_poses(frames, scan.layout, scan.frames)
+    assert all(result.moved for result in shared), [result.reason for result in shared]
+    focals = {result.frame.intrinsics.fx for result in shared}
+    assert len(focals) == 1, focals
+    assert abs(focals.pop() / photos[0].intrinsics.fx - 1) < 0.002
+    errors = {name: [pose_error(result.frame.camera_to_world, true)[0] for result, (_, true, _)
+                     in zip(results, placed)] for name, results in (("alone", alone),
+                                                                    ("shared", shared))}
+    print({name: np.round(np.array(values) * 1000, 1) for name, values in errors.items()})
+    assert max(errors["shared"]) < max(errors["alone"]) and max(errors["shared"]) < 0.01
+    assert all("shared by the" in result.reason for result in shared)
+
+
+def test_photos_of_different_cameras_keep_their_own_focal_lengths(localised):
+    """Without a common camera id (other EXIF, or none) nothing is pooled."""
+    from dataclasses import replace
+
+    scan, _, _, localisations = localised
+    frames = [replace(entry.frame, camera_id=f"camera {number}")
+              for number, entry in enumerate(localisations) if entry.frame]
+    results = refine_poses(frames[:2], scan.layout, scan.frames)
+    assert len({result.frame.intrinsics.fx for result in results}) == 2
+    assert not any("shared" in result.reason for result in results)
 
 
 def test_a_calibrated_photo_keeps_its_focal_length(recaptured):  # noqa: F811

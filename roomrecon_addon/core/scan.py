@@ -84,6 +84,9 @@ class Frame:
     #: scan's), more for photos localised with EXIF's or an estimated focal length, whose
     #: pose refinement then solves the focal length too.
     focal_uncertainty: float = 0.0
+    #: Photos with the same non-empty camera id were taken by one camera at one zoom (the
+    #: same EXIF focal length and image size): pose refinement gives them one focal length.
+    camera_id: str = ""
 
     @property
     def image_size(self) -> tuple[int, int]:

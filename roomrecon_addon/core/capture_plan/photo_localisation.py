@@ -309,7 +309,7 @@ def localise_photo(photo: PlainPhoto, references: list[ReferenceFeatures],
     matched = np.concatenate([group[1] for group in groups])
     camera, pose = _focal_refined(photo, points, matched, camera, chosen, sigma, threshold)
     frame = Frame(photo.name, photo.image_path, camera, pose.camera_to_world(), 0.0,
-                  focal_uncertainty=sigma)
+                  focal_uncertainty=sigma, camera_id=photo.camera_id())
     return Localisation(photo, frame, pose.count, total, focal_source, agreement=agreement)
 
 

@@ -30,6 +30,17 @@ class PlainPhoto:
         """EXIF's focal length in pixels of this image, and which tags gave it."""
         return self.exif.focal_pixels(self.width, self.height)
 
+    def camera_id(self) -> str:
+        """What names this photo's camera and zoom: its image size (long by short side, so a
+        turned photo is the same camera) and EXIF's focal tags; "" without an EXIF focal
+        length, as then nothing says two photos share one."""
+        if self.focal_pixels() is None:
+            return ""
+        exif = self.exif
+        return (f"{max(self.width, self.height)}x{min(self.width, self.height)} px, focal "
+                f"{exif.focal_mm} mm, 35 mm equivalent {exif.focal_35mm}, focal plane "
+                f"{exif.focal_plane_px_per_mm} px/mm")
+
 
 def image_files(folder: Path) -> list[Path]:
     """The image files directly in `folder`, sorted by name."""

@@ -41,7 +41,7 @@ class StackedMatches:
 
 def solve_jointly(photo: Frame, matches: list[Matches], photo_prior: np.ndarray,
                   settings: PoseRefinementSettings, focal_sigma: float = 0.0
-                  ) -> tuple[np.ndarray, np.ndarray, float]:
+                  ) -> tuple[np.ndarray, np.ndarray, float, float]:
     """The photo's pose and its references' poses that best explain the matches.
 
     Gauss-Newton over all of them: each reference keeps its registration to the planes as a
@@ -52,8 +52,8 @@ def solve_jointly(photo: Frame, matches: list[Matches], photo_prior: np.ndarray,
     of the photo's starting pose. With `focal_sigma` > 0 the photo's focal length is solved
     too, held by a prior of that relative width (a photo localised with EXIF's rounded focal
     length: on a wall seen face-on a 1 % focal error shifts the pose by 1 % of the distance).
-    Returns the photo pose (4x4), every match's final reprojection error (N,, px) and the
-    focal length's scale.
+    Returns the photo pose (4x4), every match's final reprojection error (N,, px), the
+    focal length's scale and its posterior relative sigma (0 when the focal length is held).
     """
     stacked = StackedMatches.of(matches)
     count = len(matches)
@@ -93,6 +93,7 @@ def solve_jointly(photo: Frame, matches: list[Matches], photo_prior: np.ndarray,
             hessian[:free, block] = blocks[number, :free, free:]
             gradient[block] = sums[number, free:] + informations[number] @ offsets[block]
         step = -np.linalg.solve(hessian, gradient)
+        focal_spread = np.sqrt(np.linalg.inv(hessian)[6, 6]) if free == 7 else 0.0
         offsets += step
         pose = stepped_pose(pose, step[:6])
         log_focal += step[6] if free == 7 else 0.0
@@ -102,7 +103,8 @@ def solve_jointly(photo: Frame, matches: list[Matches], photo_prior: np.ndarray,
             break
     error, _ = _linearised(scaled_focal(photo.intrinsics, np.exp(log_focal)), pose, stacked,
                            references)
-    return pose, np.linalg.norm(error.reshape(-1, 2), axis=1), float(np.exp(log_focal))
+    return (pose, np.linalg.norm(error.reshape(-1, 2), axis=1), float(np.exp(log_focal)),
+            float(focal_spread))
 
 
 def scaled_focal(camera: Intrinsics, scale: float) -> Intrinsics:

@@ -76,8 +76,58 @@ def _refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
     progress(0.0, f"Refining the poses of {len(photos)} photos")
     results = parallel_map(refine, range(len(photos)), lambda count, number: progress(
         count / len(photos), f"Refined the pose of {photos[number].name}"))
+    shared = _shared_focals(photos, results) if settings.share_focal_length else {}
+    if shared:
+        progress(0.9, f"Refining {len(shared)} photos again with their camera's focal length")
+        again = parallel_map(lambda number: _with_shared_focal(
+            photos[number], results[number], shared[number],
+            [registered[i] for i in chosen[number]], planes, settings, images[number]),
+            list(shared))
+        for number, result in zip(shared, again):
+            results[number] = result
     progress(1.0, "Poses refined")
     return results
+
+
+def _shared_focals(photos: list[Frame], results: list[PoseRefinement]
+                   ) -> dict[int, tuple[float, int]]:
+    """The photos whose focal length was solved and that share a camera with another such
+    photo, by number: its camera's focal length (the mean of the refined photos' log focal
+    lengths, weighted by their posterior information: each photo alone confounds its focal
+    length with its distance to the wall it faces, together they pin the camera's) and how
+    many photos share it."""
+    cameras: dict[str, list[int]] = {}
+    for number, photo in enumerate(photos):
+        if photo.focal_uncertainty > 0 and photo.camera_id:
+            cameras.setdefault(photo.camera_id, []).append(number)
+    shared = {}
+    for members in cameras.values():
+        solved = [n for n in members if results[n].moved and results[n].focal_sigma > 0]
+        if len(members) < 2 or not solved:
+            continue
+        weights = np.array([results[n].focal_sigma ** -2 for n in solved])
+        focals = np.log([results[n].frame.intrinsics.fx for n in solved])
+        focal = float(np.exp(weights @ focals / weights.sum()))
+        shared.update({number: (focal, len(members)) for number in members})
+    return shared
+
+
+def _with_shared_focal(photo: Frame, first: PoseRefinement, camera: tuple[float, int],
+                       references: list[Reference], planes: LayoutPlanes,
+                       settings: PoseRefinementSettings, rgb: np.ndarray | None
+                       ) -> PoseRefinement:
+    """The photo refined again from its first refinement's pose with its camera's focal
+    length (pixels, and the photos sharing it) held; the first result when that fails."""
+    focal, sharing = camera
+    intrinsics = scaled_focal(photo.intrinsics, focal / photo.intrinsics.fx)
+    held = replace(photo, intrinsics=intrinsics, focal_uncertainty=0.0)
+    again = _refine_photo(held, references, planes, settings,
+                          replace(first.frame, intrinsics=intrinsics), rgb=rgb)
+    if not again.moved:
+        return first
+    return replace(again, frame=replace(again.frame, focal_uncertainty=photo.focal_uncertainty),
+                   reason=f"focal length {focal:.1f} px, shared by the {sharing} photos of its "
+                          "camera")
 
 
 def _photo_registrations(photos: list[Frame], candidates: list[Candidate],
@@ -162,8 +212,8 @@ def _refine_photo(photo: Frame, references: list[Reference], planes: LayoutPlane
             return kept(given, f"only {count} matches on the layout planes "
                                f"(need {settings.min_matches})", inliers=count,
                         references=names)
-        solved, norms, focal_scale = solve_jointly(start, matches, prior, settings,
-                                                   photo.focal_uncertainty)
+        solved, norms, focal_scale, focal_sigma = solve_jointly(start, matches, prior, settings,
+                                                                photo.focal_uncertainty)
         inliers = int(np.sum(norms < 3 * settings.robust_px))
         if inliers < settings.min_matches:
             return kept(given, f"only {inliers} consistent matches", inliers=inliers,
@@ -177,7 +227,7 @@ def _refine_photo(photo: Frame, references: list[Reference], planes: LayoutPlane
     result = refinement(replace(photo, camera_to_world=given.camera_to_world), pose, REFINED,
                         inliers=inliers,
                         residual_px=float(np.median(norms[norms < 3 * settings.robust_px])),
-                        references=names)
+                        references=names, focal_sigma=focal_sigma)
     if result.residual_px > settings.max_median_residual_px:
         return kept(given, f"refused: matches disagree ({result.residual_px:.1f} px median "
                            "reprojection error)", inliers=result.inliers, references=names)

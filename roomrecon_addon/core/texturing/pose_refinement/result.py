@@ -30,6 +30,9 @@ class PoseRefinement:
     #: The reference frames matched (or the planes seen, for a registration alone).
     references: list[str] = field(default_factory=list)
     reason: str = ""
+    #: The refined focal length's posterior relative sigma, for a photo whose focal length
+    #: was solved (0 otherwise).
+    focal_sigma: float = 0.0
 
     @property
     def moved(self) -> bool:

@@ -67,6 +67,10 @@ class PoseRefinementSettings:
     photo_prior_translation_m: float = 0.05
     photo_prior_rotation_deg: float = 2.0
     solve_iterations: int = 5
+    #: Photos of one camera (the same `Frame.camera_id`) whose focal lengths were solved are
+    #: refined again with one focal length, theirs pooled: a photo alone confounds its focal
+    #: length with its distance to the wall it faces.
+    share_focal_length: bool = True
     #: A change larger than this is refused (the matches are more likely wrong than the pose).
     max_translation_m: float = 0.15
     max_rotation_deg: float = 3.0
