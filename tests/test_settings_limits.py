@@ -43,6 +43,7 @@ def test_every_number_has_a_unit_and_a_range_that_holds_its_default():
     ("mesh", "floor_grid", -3, "mesh.floor_grid must be between 2 and 200, got -3"),
     ("capture", "max_distance", 0, "capture.max_distance must be between 0.3 and 50 m"),
     ("texturing", "max_angle_deg", 120.0, "between 1 and 89 degrees, got 120.0"),
+    ("plane2image", "pixels_per_metre", 10 ** 400, "got an integer of 401 digits"),
 ])
 def test_a_setting_out_of_range_is_refused_naming_it(tmp_path, section, key, value, message):
     path = tmp_path / "settings.json"

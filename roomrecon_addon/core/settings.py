@@ -79,6 +79,8 @@ class MeshSettings:
                                        limits=(1.0, 20.0), label="Truncation in Voxels")
     depth_max: float = setting(4.0, "Depth beyond this is not fused (m)",
                                limits=(0.3, 20.0), unit="m", label="Max Depth")
+    min_views: int = setting(3, "TSDF fusion keeps a surface where at least this many depth "
+                                "maps saw it", limits=(1, 50), label="Min Views")
     simplify_ratio: float = setting(0.5, "QEM simplification keeps this share of the faces",
                                     limits=(0.01, 1.0), unit="share", label="Faces Kept")
     filter_distance: float = setting(0.05, "Faces this close to a layout plane are removed (m)",
@@ -108,7 +110,7 @@ class MeshSettings:
 
         return MeshProcessingSettings(
             FusionSettings(self.voxel_size, self.truncation_voxels, self.depth_max,
-                           self.simplify_ratio),
+                           self.simplify_ratio, min_views=self.min_views),
             FilterSettings(self.filter_distance, self.normal_band, self.normal_angle_deg,
                            self.loop_filter),
             RemeshSettings(self.wall_points_per_metre, self.floor_grid),
@@ -397,6 +399,7 @@ def out_of_range(settings_field: dataclasses.Field, value) -> str:
         settings_field.metadata.get("unit", ""), "")
     low, high = limits
     if (isinstance(value, float) and not math.isfinite(value)) or not low <= value <= high:
-        shown = f"{value!r}" if len(repr(value)) <= 20 else f"{value:.3g}"
+        shown = f"{value!r}" if len(repr(value)) <= 20 else f"{value:.3g}" \
+            if isinstance(value, float) else f"an integer of {len(str(abs(value)))} digits"
         return f"must be between {low:g} and {high:g}{unit}, got {shown}"
     return ""
