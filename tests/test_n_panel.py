@@ -200,7 +200,7 @@ def test_fusion_settings_are_greyed_when_the_scan_brings_its_own_mesh(
     assert bpy.context.scene.roomrecon.scan_has_mesh
     greyed = _greyed(panel)
     assert all(greyed[name] for name in ("voxel_size", "truncation_voxels", "depth_max",
-                                         "simplify_ratio"))
+                                         "min_views", "simplify_ratio"))
     assert not greyed["filter_distance"] and not greyed["estimate_layout"]
     assert "The scan brings its own mesh" in draw(panel, bpy.context)
 

@@ -173,7 +173,8 @@ class ROOMRECON_PT_mesh_processing(StepPanel, bpy.types.Panel):
                          inactive_reason="" if settings.fit_layout else
                          "Fit Layout to Scan is off")
         settings_section(layout, "ROOMRECON_mesh_fusion", "Fusion", settings,
-                         ("voxel_size", "truncation_voxels", "depth_max", "simplify_ratio"),
+                         ("voxel_size", "truncation_voxels", "depth_max", "min_views",
+                          "simplify_ratio"),
                          inactive_reason="The scan brings its own mesh"
                          if props.scan_has_mesh else "")
         settings_section(layout, "ROOMRECON_mesh_filtering", "Filtering", settings,

@@ -34,6 +34,13 @@ class FusionSettings:
     #: needs more. A room of 20 m2 uses about 1500; reserving 60000 up front cost 2.9 s of
     #: zero-filling 2 GB.
     block_count: int = 2048
+    #: A voxel is part of the surface once this many depth maps have seen it. Open3D's
+    #: default (weight above 3: four views) suits 30 fps video; a scan's keyframes see
+    #: furniture in few frames each. On the sample room's 120 frames four views kept 0.02 m2
+    #: of a 0.5 x 0.9 x 1.2 m box, three 0.1 m2, two 0.54 m2; ours-mvstex's walls gained
+    #: 0.7 dB with three or two. The real iPhone scan's 60 keyframes give 47, 61 and 83 m2 of
+    #: surface: three is the middle way between dropping furniture and keeping one map's noise.
+    min_views: int = 3
 
 
 def _open3d():
@@ -78,7 +85,9 @@ def fuse_depth(frames: list[Frame], settings: FusionSettings = FusionSettings(),
         raise RoomReconError(f"TSDF fusion: no frame has depth within {settings.depth_max:g} "
                              "m (mesh.depth_max): check the depth maps")
     try:
-        mesh = grid.extract_triangle_mesh().to_legacy()
+        # Open3D keeps voxels whose weight (one per depth map) is above the threshold.
+        mesh = grid.extract_triangle_mesh(weight_threshold=settings.min_views - 0.5
+                                          ).to_legacy()
     except RuntimeError:  # Open3D fails on a grid with too little surface to extract
         raise RoomReconError("TSDF fusion produced no surface: check the depth maps and "
                              "poses (one or two frames are too few)") from None
