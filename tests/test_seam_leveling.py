@@ -93,34 +93,6 @@ def test_global_leveling_closes_a_constant_brightness_jump():
     assert report.global_unknowns == len(mesh.vertices) + 9
 
 
-def test_a_filler_view_gives_way_to_the_photo_it_meets():
-    """The right half comes from a scan frame that fills a photo's gap (views numbered
-    above `photo_views`), 0.1 too bright: leveled, the photo keeps its true colours and the
-    frame takes the whole jump; without the distinction both would meet halfway (and the
-    photo be 0.05 too bright)."""
-    mesh = wall()
-    atlas, labels = two_views(lambda p: 0.1, mesh)
-    textured = np.nonzero(~atlas.untextured)[0]
-    on_photo = np.repeat(labels[textured] == 1, 3)
-    for photo_views, photo_shift, filler_shift in ((1, 0.0, 0.0), (None, 0.05, 0.05)):
-        leveled, _ = level_seams(mesh, atlas, local_leveling=False, photo_views=photo_views)
-        colours, truth = vertex_colours(mesh, leveled)
-        residual = (colours - truth).mean(axis=1)
-        assert residual[on_photo] == pytest.approx(photo_shift, abs=LEVEL), photo_views
-        assert residual[~on_photo] == pytest.approx(filler_shift, abs=LEVEL), photo_views
-
-
-def test_fillers_alone_on_a_part_keep_its_mean_colour():
-    """A part that only filler views texture keeps the mean of their colours, as any part
-    does: nothing anchors it but itself."""
-    mesh = wall()
-    atlas, _ = two_views(lambda p: 0.1, mesh)
-    apart, _ = level_seams(mesh, atlas, local_leveling=False)
-    fillers, _ = level_seams(mesh, atlas, local_leveling=False, photo_views=0)
-    for first, second in zip(apart.images, fillers.images):
-        assert np.abs(first - second).max() < 1e-6
-
-
 def test_leveling_in_place_edits_the_input_images_and_gives_the_same_result():
     mesh = wall()
     atlas, _ = two_views(lambda p: 0.1, mesh)

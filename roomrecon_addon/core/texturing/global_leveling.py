@@ -1,9 +1,5 @@
 """Global seam leveling: smooth per-(vertex, patch) colour corrections that close the seams,
-with zero mean over each semantic part so that leveling never drifts a plane's colour.
-
-Patches from filler views (scan frames that fill what the photos miss) give way to the photos:
-the photos' patches are leveled among themselves first, then the fillers' against them, held
-where they are; each part keeps the photos' mean colour where it has photos."""
+with zero mean over each semantic part so that leveling never drifts a plane's colour."""
 
 from __future__ import annotations
 
@@ -36,26 +32,19 @@ CLIPPED_MEAN_STEPS = 8
 
 
 def level_globally(mesh: TriangleMesh, seams: Seams, texels: dict[int, PatchTexels],
-                   images: list[np.ndarray], smoothness: float,
-                   filler: np.ndarray | None = None) -> int:
+                   images: list[np.ndarray], smoothness: float) -> int:
     """Solve the per-(vertex, patch) corrections of the patches on seams and add them to the
-    atlas images; returns the number of (vertex, patch) unknowns. `filler` (per patch of
-    the atlas, True for a filler view's) makes those patches give way to the others."""
-    span = seams.face_patch.max() + 1
+    atlas images; returns the number of (vertex, patch) unknowns."""
     textured = np.isin(seams.face_patch, list(texels))
-    keys = mesh.faces[textured] * span + seams.face_patch[textured, None]
+    keys = mesh.faces[textured] * (seams.face_patch.max() + 1) + seams.face_patch[textured, None]
     distinct, inverse = np.unique(keys, return_inverse=True)
     unknown = np.full(mesh.faces.shape, -1)
     unknown[textured] = inverse.reshape(-1, 3)
     first, second, jump = _seam_constraints(seams, unknown, images)
-    inner = _patch_edges(unknown[textured])
-    giving_way = np.zeros(len(distinct), bool) if filler is None else filler[distinct % span]
-    corrections = _solve_corrections(len(distinct), first, second, jump, inner, smoothness,
-                                     giving_way)
-    anchors = textured if filler is None else _anchor_faces(mesh, textured, filler[
-        np.maximum(seams.face_patch, 0)] & textured)
+    corrections = _solve_corrections(len(distinct), first, second, jump,
+                                     _patch_edges(unknown[textured]), smoothness)
     offsets = _plane_mean_corrections(mesh, unknown, corrections,
-                                      _face_headroom(mesh, texels, images), anchors)
+                                      _face_headroom(mesh, texels, images))
     for patch in texels.values():
         _add_corrections(patch, patch.region(images[patch.atlas]), unknown, corrections,
                          offsets)
@@ -80,30 +69,10 @@ def _face_headroom(mesh: TriangleMesh, texels: dict[int, PatchTexels],
     return room
 
 
-def _anchor_faces(mesh: TriangleMesh, textured: np.ndarray, filled: np.ndarray
-                  ) -> np.ndarray:
-    """The faces whose mean correction is held at zero: per semantic part, its textured
-    faces that are not `filled` by a filler view, or all its textured faces when a filler
-    textures every one."""
-    parts = _part_indices(mesh)
-    trusted = textured & ~filled
-    has_trusted = np.bincount(parts, weights=trusted, minlength=parts.max() + 1) > 0
-    return np.where(has_trusted[parts], trusted, textured)
-
-
-def _part_indices(mesh: TriangleMesh) -> np.ndarray:
-    """Per face, the index of its semantic part (all 0 without labels)."""
-    if mesh.labels is None:
-        return np.zeros(mesh.face_count, np.int64)
-    return np.unique(mesh.labels, return_inverse=True)[1].reshape(-1)
-
-
 def _plane_mean_corrections(mesh: TriangleMesh, unknown: np.ndarray,
-                            corrections: np.ndarray, headroom: np.ndarray,
-                            anchors: np.ndarray | None = None) -> np.ndarray:
+                            corrections: np.ndarray, headroom: np.ndarray) -> np.ndarray:
     """Per face, the area-weighted mean correction of its semantic part (a wall, the floor,
-    the objects; the whole mesh without labels) over its `anchors` (by default every
-    textured face), which is taken off again.
+    the objects; the whole mesh without labels), which is taken off again.
 
     Seams only fix differences of corrections; the free constant left is the mean over the
     (vertex, patch) unknowns, which drifts a plane's colour wherever vertices are denser on
@@ -116,9 +85,9 @@ def _plane_mean_corrections(mesh: TriangleMesh, unknown: np.ndarray,
     textured = (unknown >= 0).all(axis=1)
     face_mean = np.zeros((mesh.face_count, 3))
     face_mean[textured] = corrections[unknown[textured]].mean(axis=1)
-    parts = _part_indices(mesh)
-    anchors = textured if anchors is None else anchors & textured
-    weights = np.where(anchors, mesh.face_areas(), 0.0)
+    parts = np.zeros(mesh.face_count, np.int64) if mesh.labels is None else \
+        np.unique(mesh.labels, return_inverse=True)[1].reshape(-1)
+    weights = np.where(textured, mesh.face_areas(), 0.0)
     total = np.maximum(np.bincount(parts, weights=weights), 1e-12)[:, None]
 
     def part_mean(values: np.ndarray) -> np.ndarray:
@@ -177,51 +146,24 @@ def _patch_edges(corner_unknowns: np.ndarray) -> np.ndarray:
 
 
 def _solve_corrections(count: int, first: np.ndarray, second: np.ndarray, jump: np.ndarray,
-                       inner: np.ndarray, smoothness: float,
-                       giving_way: np.ndarray | None = None) -> np.ndarray:
-    """Least squares of sum (g_a - g_b - jump)^2 + smoothness * sum (g_i - g_j)^2. With
-    `giving_way` unknowns (a filler view's), the others are solved first on their own seams,
-    then those on theirs with the others held."""
-    if giving_way is None or not giving_way.any():
-        return _least_squares(count, first, second, jump, inner, smoothness)
-    own = ~giving_way[first] & ~giving_way[second]
-    held = _least_squares(count, first[own], second[own], jump[own],
-                          inner[~giving_way[inner[:, 0]]], smoothness)
-    return _least_squares(count, first[~own], second[~own], jump[~own],
-                          inner[giving_way[inner[:, 0]]], smoothness, ~giving_way, held)
-
-
-def _least_squares(count: int, first: np.ndarray, second: np.ndarray, jump: np.ndarray,
-                   inner: np.ndarray, smoothness: float, fixed: np.ndarray | None = None,
-                   values: np.ndarray | None = None) -> np.ndarray:
-    """The least squares of _solve_corrections by its normal equations (a sparse graph
-    Laplacian), factorised once for the three channels; the `fixed` unknowns keep their
-    `values` (the rest are solved around them)."""
+                       inner: np.ndarray, smoothness: float) -> np.ndarray:
+    """Least squares of sum (g_a - g_b - jump)^2 + smoothness * sum (g_i - g_j)^2 by its
+    normal equations (a sparse graph Laplacian), factorised once for the three channels."""
     pairs = np.concatenate([np.column_stack([first, second]), inner])
     weights = np.concatenate([np.ones(len(first)), np.full(len(inner), smoothness)])
     i, j = pairs[:, 0], pairs[:, 1]
     rows, columns = np.concatenate([i, j, i, j]), np.concatenate([i, j, j, i])
-    entries = np.concatenate([weights, weights, -weights, -weights])
-    normal = sparse.coo_matrix((entries, (rows, columns)), shape=(count, count)).tocsc()
+    values = np.concatenate([weights, weights, -weights, -weights])
+    normal = sparse.coo_matrix((values, (rows, columns)), shape=(count, count)).tocsc()
     normal = normal + _REGULARISER * sparse.identity(count, format="csc")
     rhs = np.zeros((count, 3))
     np.add.at(rhs, first, jump)
     np.add.at(rhs, second, -jump)
-    if fixed is None:
-        return _factorised(normal).solve(rhs)
-    free = ~fixed
-    solution = np.where(fixed[:, None], values, 0.0)
-    rhs = rhs[free] - normal[free][:, fixed] @ values[fixed]
-    solution[free] = _factorised(normal[free][:, free].tocsc()).solve(rhs)
-    return solution
-
-
-def _factorised(normal):
-    """The sparse LU of a symmetric positive definite normal matrix: no pivoting, so the
-    fill-reducing ordering holds. COLAMD: SuperLU's minimum degree took 10 s (COLAMD 2 s) on
-    176k unknowns in 1000 patches."""
-    return sparse_linalg.splu(normal, permc_spec="COLAMD", diag_pivot_thresh=0.0,
-                              options={"SymmetricMode": True})
+    # Symmetric positive definite: no pivoting, so the fill-reducing ordering holds. COLAMD:
+    # SuperLU's minimum degree took 10 s (COLAMD 2 s) on 176k unknowns in 1000 patches.
+    factor = sparse_linalg.splu(normal, permc_spec="COLAMD", diag_pivot_thresh=0.0,
+                  options={"SymmetricMode": True})
+    return factor.solve(rhs)
 
 
 def _add_corrections(patch: PatchTexels, region: np.ndarray, unknown: np.ndarray,

@@ -196,9 +196,7 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
             jump, before = seam_colour_jump(mesh, atlas), part_mean_colours(mesh, atlas)
             atlas, report = level_seams(mesh, atlas, settings.global_leveling,
                                         settings.local_leveling, settings.seam_strip_px,
-                                        settings.seam_smoothness, in_place=True,
-                                        photo_views=photo_count
-                                        if len(photos) > photo_count else None)
+                                        settings.seam_smoothness, in_place=True)
             leveling = dict(asdict(report), jump_before=jump,
                             jump_after=seam_colour_jump(mesh, atlas),
                             mean_colours=_mean_colour_report(before,

@@ -14,12 +14,6 @@ Borders against untextured faces or the mesh boundary keep their own colour. The
 as the change of the texture, which is harmonic in the strip: the same system as the guided
 Poisson equation.
 
-Patches of filler views (the scan frames that texture what the photos miss) give way to the
-photos in the global step: the photos are leveled among themselves, then the fillers against
-them (a sharp photo is what the user chose; a frame beside it may show another exposure). The
-local step still meets both sides halfway: taking the whole jump into a filler's strip cost
-0.15-0.44 dB on the simulated rooms' walls, for nothing on the photos'.
-
 Only patches on a seam are touched; every step is vectorised per patch. Edges between two
 semantic parts of M_combined (a wall and the floor, two walls, a plane and an object) are real
 colour edges, not seams: they are left alone.
@@ -55,21 +49,17 @@ class SeamLevelingReport:
 
 def level_seams(mesh: TriangleMesh, atlas: TextureAtlas, global_leveling: bool = True,
                 local_leveling: bool = True, strip_px: int = STRIP_PX,
-                smoothness: float = SMOOTHNESS, in_place: bool = False,
-                photo_views: int | None = None) -> tuple[TextureAtlas, SeamLevelingReport]:
+                smoothness: float = SMOOTHNESS, in_place: bool = False
+                ) -> tuple[TextureAtlas, SeamLevelingReport]:
     """Global then local seam leveling; a new atlas, whose images are the input's edited in
     place when `in_place` (an atlas is up to 200 MB: the pipeline has no use for the
-    unleveled one), else copies (the input is left unchanged). With `photo_views`, the
-    patches of views numbered above it are fillers, which give way to the photos' in the
-    global step."""
+    unleveled one), else copies (the input is left unchanged)."""
     seams = Seams.of(mesh, atlas)
-    filler = None if photo_views is None else \
-        np.array([patch.label > photo_views for patch in atlas.patches], bool)
     texels = patch_texels(atlas, seams)
     images = atlas.images if in_place else [image.copy() for image in atlas.images]
     global_unknowns = local_unknowns = 0
     if global_leveling and len(seams.pairs):
-        global_unknowns = level_globally(mesh, seams, texels, images, smoothness, filler)
+        global_unknowns = level_globally(mesh, seams, texels, images, smoothness)
     if local_leveling and len(seams.pairs):
         local_unknowns = level_locally(seams, texels, images, strip_px)
     for patch in texels.values():
