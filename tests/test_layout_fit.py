@@ -99,9 +99,7 @@ def test_a_plane_without_support_stays_and_says_so():
 
 def test_the_real_scans_seen_walls_end_on_the_fused_walls():
     """The iPhone scan's annotated walls are 8-37 cm off its fused walls; after fitting,
-    the walls with a clear surface lie on it (plane_agreement median within 3.5 cm: fused
-    from surfaces three keyframes saw, wall_02's median is 3.0 cm, 2.7 cm from four, as
-    more of what stands near it is kept; wall_04 and wall_05 0.8 and 0.6 cm)."""
+    the walls with a clear surface lie on it (plane_agreement median within 3 cm)."""
     from roomrecon_addon.core.formats import load_scan
     from roomrecon_addon.core.mesh_processing.fusion import fused_mesh
     from roomrecon_addon.core.mesh_processing.plane_agreement import plane_agreement
@@ -112,7 +110,7 @@ def test_the_real_scans_seen_walls_end_on_the_fused_walls():
     fitted, fits = fit_layout(scan.layout, mesh)
     after = plane_agreement(mesh, fitted)
     for name in ("wall_02", "wall_04", "wall_05"):
-        assert before[name]["median_m"] > 0.07 and after[name]["median_m"] < 0.035, name
+        assert before[name]["median_m"] > 0.07 and after[name]["median_m"] < 0.03, name
     assert abs(fitted.floor_height - scan.layout.floor_height) < 0.03
 
 
