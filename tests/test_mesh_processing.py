@@ -259,7 +259,7 @@ def test_fusing_the_real_scan_gives_a_floor_on_the_layout_floor(roomscanalpha):
 
     scan = load_scan(roomscanalpha)
     fused = fuse_depth(scan.frames)
-    assert 300_000 < fused.face_count < 520_000  # about 410k surfaces seen by three views
+    assert 250_000 < fused.face_count < 400_000
     report = plane_agreement(fused, scan.layout)
     assert report["floor"]["median_m"] < 0.02
     assert report["floor"]["faces"] > 10000
@@ -308,9 +308,8 @@ def test_fusion_grows_its_voxel_hash_map_beyond_the_first_capacity(small_sample_
 
 
 def test_fusion_keeps_a_surface_seen_by_min_views_depth_maps():
-    """A wall 1 m away seen by three depth maps is a surface with the default (three views),
-    and none when four are asked for (Open3D's own default): a scan's keyframes see furniture
-    in few frames each."""
+    """A wall 1 m away seen by four depth maps is a surface with the default (four views,
+    Open3D's own), and none when five are asked for; two maps make one with two views."""
     from roomrecon_addon.core.errors import RoomReconError
     from roomrecon_addon.core.mesh_processing.fusion import FusionSettings, fuse_depth
     from roomrecon_addon.core.scan import Frame, Intrinsics
@@ -319,10 +318,10 @@ def test_fusion_keeps_a_surface_seen_by_min_views_depth_maps():
     camera = Intrinsics(80.0, 80.0, 39.5, 29.5, 80, 60)
     depth = HeldDepth(Path("wall.png"), "held", 80, 60, 1.0, np.ones((60, 80), np.float32))
     frames = [Frame(f"view_{n}", Path("wall.png"), camera, np.eye(4), float(n), depth=depth)
-              for n in range(3)]
+              for n in range(4)]
     mesh = fuse_depth(frames, FusionSettings())
-    assert FusionSettings().min_views == 3 and mesh.face_count > 100
+    assert FusionSettings().min_views == 4 and mesh.face_count > 100
     assert np.abs(mesh.vertices[:, 2] - 1.0).max() < 0.02
     with pytest.raises(RoomReconError, match="no surface"):
-        fuse_depth(frames, FusionSettings(min_views=4))
+        fuse_depth(frames, FusionSettings(min_views=5))
     assert fuse_depth(frames[:2], FusionSettings(min_views=2)).face_count == mesh.face_count

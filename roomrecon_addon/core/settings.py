@@ -79,8 +79,9 @@ class MeshSettings:
                                        limits=(1.0, 20.0), label="Truncation in Voxels")
     depth_max: float = setting(4.0, "Depth beyond this is not fused (m)",
                                limits=(0.3, 20.0), unit="m", label="Max Depth")
-    min_views: int = setting(3, "TSDF fusion keeps a surface where at least this many depth "
-                                "maps saw it", limits=(1, 50), label="Min Views")
+    min_views: int = setting(4, "TSDF fusion keeps a surface where at least this many depth "
+                                "maps saw it (fewer keeps furniture a sparse scan saw "
+                                "briefly, and more noise)", limits=(1, 50), label="Min Views")
     simplify_ratio: float = setting(0.5, "QEM simplification keeps this share of the faces",
                                     limits=(0.01, 1.0), unit="share", label="Faces Kept")
     filter_distance: float = setting(0.05, "Faces this close to a layout plane are removed (m)",

@@ -34,13 +34,13 @@ class FusionSettings:
     #: needs more. A room of 20 m2 uses about 1500; reserving 60000 up front cost 2.9 s of
     #: zero-filling 2 GB.
     block_count: int = 2048
-    #: A voxel is part of the surface once this many depth maps have seen it. Open3D's
-    #: default (weight above 3: four views) suits 30 fps video; a scan's keyframes see
-    #: furniture in few frames each. On the sample room's 120 frames four views kept 0.02 m2
-    #: of a 0.5 x 0.9 x 1.2 m box, three 0.1 m2, two 0.54 m2; ours-mvstex's walls gained
-    #: 0.7 dB with three or two. The real iPhone scan's 60 keyframes give 47, 61 and 83 m2 of
-    #: surface: three is the middle way between dropping furniture and keeping one map's noise.
-    min_views: int = 3
+    #: A voxel is part of the surface once this many depth maps have seen it (Open3D's
+    #: default: weight above 3). A scan's keyframes see furniture in few frames each: on the
+    #: sample room's 120 frames four views kept 0.02 m2 of a 0.5 x 0.9 x 1.2 m box, three
+    #: 0.1 m2, two 0.54 m2, and three views raised ours-mvstex's textured walls 0.2 dB. On
+    #: the real iPhone scan (47, 61 and 83 m2 of surface) three views cost the hold-out 0.3
+    #: dB (fitted layout; mvstex 0.17 dB as annotated), so four stays the default.
+    min_views: int = 4
 
 
 def _open3d():
