@@ -93,7 +93,6 @@ def solve_jointly(photo: Frame, matches: list[Matches], photo_prior: np.ndarray,
             hessian[:free, block] = blocks[number, :free, free:]
             gradient[block] = sums[number, free:] + informations[number] @ offsets[block]
         step = -np.linalg.solve(hessian, gradient)
-        focal_spread = np.sqrt(np.linalg.inv(hessian)[6, 6]) if free == 7 else 0.0
         offsets += step
         pose = stepped_pose(pose, step[:6])
         log_focal += step[6] if free == 7 else 0.0
@@ -101,6 +100,8 @@ def solve_jointly(photo: Frame, matches: list[Matches], photo_prior: np.ndarray,
                                for r, d in zip(references, step[free:].reshape(-1, 6))])
         if np.abs(step).max() < 1e-8:
             break
+    # The focal length's spread from the last step's Hessian (its inverse: the covariance).
+    focal_spread = np.sqrt(np.linalg.inv(hessian)[6, 6]) if free == 7 else 0.0
     error, _ = _linearised(scaled_focal(photo.intrinsics, np.exp(log_focal)), pose, stacked,
                            references)
     return (pose, np.linalg.norm(error.reshape(-1, 2), axis=1), float(np.exp(log_focal)),
