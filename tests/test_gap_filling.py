@@ -11,7 +11,7 @@ from roomrecon_addon.core.simulation.trajectory import looking_at
 from roomrecon_addon.core.texturing.gap_filling import (gap_frames, uncovered_faces,
                                                         with_gap_candidates)
 from roomrecon_addon.core.texturing.views import Candidates
-from test_texturing_views import wall
+from test_texturing_views import frame, wall
 
 K = base_intrinsics(320, 240, 60.0)
 
@@ -44,6 +44,26 @@ def test_gap_frames_are_chosen_by_the_uncovered_area_they_add():
     chosen, left_over = gap_frames(mesh, uncovered, [left, away, right])
     assert chosen[0] == 2 and 1 not in chosen
     assert left_over.sum() < uncovered.sum() and not (left_over & ~uncovered).any()
+
+
+def test_gap_frames_count_only_what_their_depth_maps_let_them_see(tmp_path):
+    """Two frames see the whole wall x = 0 from 3 m; in the first, something 1.5 m away
+    hides the left half (its depth map says so). The second is chosen, and the first adds
+    nothing after it: the choice follows what each frame can texture, not its frustum."""
+    from roomrecon_addon.core.texturing.gap_filling import GapFillSettings
+    from roomrecon_addon.core.texturing.views import ViewSettings, view_candidates
+
+    mesh = wall()
+    depth = np.full((30, 40), 3.0)
+    depth[:, :20] = 1.5
+    hidden = frame(tmp_path, "hidden", (3.0, 1, 1), depth=depth)
+    clear = frame(tmp_path, "clear", (3.0, 1.0, 1.05), depth=np.full((30, 40), 3.0))
+    everything = np.ones(mesh.face_count, bool)
+    chosen, left_over = gap_frames(mesh, everything, [hidden, clear])
+    assert chosen == [1]
+    seen = view_candidates(mesh, [clear], None, ViewSettings(
+        max_angle_deg=GapFillSettings().max_angle_deg))
+    assert set(np.nonzero(~left_over)[0].tolist()) == set(seen.faces.tolist())
 
 
 def test_a_large_frame_fills_gaps_decoded_reduced_with_its_camera_scaled(tmp_path):

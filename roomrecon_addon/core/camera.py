@@ -20,7 +20,9 @@ NEAR_M = 0.05
 
 def to_camera(camera_to_world: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Camera coordinates (..., 3) of world points (..., 3)."""
-    return (points - camera_to_world[:3, 3]) @ camera_to_world[:3, :3]
+    # As (N, 3) rows, one BLAS product: a stacked (..., 3) @ (3, 3) is twice as slow.
+    rows = (np.asarray(points) - camera_to_world[:3, 3]).reshape(-1, 3)
+    return (rows @ camera_to_world[:3, :3]).reshape(np.shape(points))
 
 
 def to_world(camera_to_world: np.ndarray, camera_points: np.ndarray) -> np.ndarray:

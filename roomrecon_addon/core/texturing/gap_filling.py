@@ -1,9 +1,10 @@
 """Scan frames where the photos miss (ours-*): faces that no photo sees are textured from the
 sharp scan frames (C_sampled) that see them, and a photo wins wherever it sees a face.
 
-The frames are chosen greedily by the uncovered area they add, by a quick projection test
-(the real candidate test, with occlusion and depth, runs on the chosen ones only), so that
-pose refinement and visibility run on a handful of frames rather than on all of C_sampled.
+The frames are chosen greedily by the uncovered area they add, by the candidate test without
+its ray casts (projection, angle and the frame's depth map; the whole test, with the ray
+casts and the colours, runs on the chosen ones only), so that pose refinement and visibility
+run on a handful of frames rather than on all of C_sampled.
 """
 
 from __future__ import annotations
@@ -13,11 +14,11 @@ from typing import Callable
 
 import numpy as np
 
-from ..camera import NEAR_M, project_points
 from ..pipeline.parallel import parallel_map
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh
-from .views import Candidates, RayBlocked, ViewSettings, read_rgb8, view_candidates
+from .views import (Candidates, FaceGeometry, RayBlocked, ViewSettings, read_rgb8,
+                    seen_without_occlusion_test, view_candidates)
 
 #: How often gap filling looks again for frames that see what is still uncovered.
 GAP_FILL_ROUNDS = 3
@@ -51,19 +52,45 @@ def uncovered_faces(face_count: int, candidates: Candidates) -> np.ndarray:
     return ~covered
 
 
+class Sightings:
+    """Per scan frame, the faces it likely sees (`seen_without_occlusion_test`), worked out
+    once per frame for all of gap filling's rounds."""
+
+    def __init__(self, mesh: TriangleMesh, settings: ViewSettings):
+        self._geometry, self._settings = FaceGeometry.of(mesh), settings
+        self._seen: dict[str, np.ndarray] = {}
+
+    def of(self, frames: list[Frame]) -> np.ndarray:
+        """(len(frames), F) True where a frame likely sees a face."""
+        missing = [frame for frame in frames if _view_key(frame) not in self._seen]
+        found = parallel_map(lambda frame: seen_without_occlusion_test(
+            self._geometry, frame, self._settings), missing)
+        self._seen.update((_view_key(frame), seen) for frame, seen in zip(missing, found))
+        return np.stack([self._seen[_view_key(frame)] for frame in frames])
+
+
+def _view_key(frame: Frame) -> tuple[str, str, bytes]:
+    """What makes one view: its frame, its image and its pose."""
+    return frame.name, str(frame.image_path), frame.camera_to_world.tobytes()
+
+
+def _key(frame: Frame) -> str:
+    return str(frame.image_path)
+
+
 def gap_frames(mesh: TriangleMesh, uncovered: np.ndarray, frames: list[Frame],
-               settings: GapFillSettings = GapFillSettings(), total_area: float | None = None
-               ) -> tuple[list[int], np.ndarray]:
+               settings: GapFillSettings = GapFillSettings(), total_area: float | None = None,
+               sightings: Sightings | None = None) -> tuple[list[int], np.ndarray]:
     """Indices of the frames that see most of the `uncovered` faces' area, chosen greedily
     (each adds the most not yet seen, down to `min_added_share` of `total_area`, by default
     the uncovered area), and the faces still uncovered after them."""
     faces = np.nonzero(uncovered)[0]
     if not len(faces) or not frames:
         return [], uncovered.copy()
+    if sightings is None:
+        sightings = Sightings(mesh, ViewSettings(max_angle_deg=settings.max_angle_deg))
     areas = mesh.face_areas()[faces]
-    centroids, normals = mesh.face_centroids()[faces], mesh.face_normals()[faces]
-    seen = np.stack([_roughly_sees(centroids, normals, frame, settings.max_angle_deg)
-                     for frame in frames])
+    seen = sightings.of(frames)[:, faces]
     remaining, chosen = np.ones(len(faces), bool), []
     total = areas.sum() if total_area is None else total_area
     while len(chosen) < settings.max_frames:
@@ -76,20 +103,6 @@ def gap_frames(mesh: TriangleMesh, uncovered: np.ndarray, frames: list[Frame],
     left = np.zeros_like(uncovered)
     left[faces[remaining]] = True
     return chosen, left
-
-
-def _roughly_sees(centroids: np.ndarray, normals: np.ndarray, frame: Frame,
-                  max_angle_deg: float) -> np.ndarray:
-    """Which faces (their centroids and normals, (N, 3)) project inside the frame, in front
-    of it and facing it within the angle (no occlusion test)."""
-    to_camera = frame.camera_center - centroids
-    distance = np.maximum(np.linalg.norm(to_camera, axis=1), 1e-12)
-    facing = np.einsum("ij,ij->i", normals, to_camera) / distance
-    pixels, depth = project_points(frame, centroids)
-    k = frame.intrinsics
-    return ((depth > NEAR_M) & (facing >= np.cos(np.radians(max_angle_deg)))
-            & (pixels[:, 0] >= 0) & (pixels[:, 0] <= k.width - 1)
-            & (pixels[:, 1] >= 0) & (pixels[:, 1] <= k.height - 1))
 
 
 def with_gap_candidates(photo_candidates: Candidates, frame_candidates: Candidates,
@@ -122,17 +135,19 @@ def fill_gaps(mesh: TriangleMesh, photos: list[Frame], photo_candidates: Candida
               view_settings: ViewSettings, register: Register | None = None) -> GapFill:
     """The scan frames that see the faces no photo sees (C_sampled first, then the rest of
     the scan), refined by `register` when given, and their candidates on those faces only
-    (seen within the wider gap-filling angle). The frames are chosen by a quick projection
-    test; what occlusion then leaves uncovered is looked for again (GAP_FILL_ROUNDS in all)."""
+    (seen within the wider gap-filling angle). The frames are chosen by the candidate test
+    without its ray casts; what the ray casts and the refined poses then leave uncovered is
+    looked for again (GAP_FILL_ROUNDS in all)."""
     settings = GapFillSettings()
     wide = replace(view_settings, max_angle_deg=settings.max_angle_deg)
+    sightings = Sightings(mesh, wide)
     uncovered = uncovered_faces(mesh.face_count, photo_candidates)
     total = float(mesh.face_areas()[uncovered].sum())
     frames, images, parts, changes = [], [], [], []
     for _ in range(GAP_FILL_ROUNDS):
-        taken = {str(frame.image_path) for frame in photos + frames}
+        taken = {_key(frame) for frame in photos + frames}
         new = _pooled_gap_frames(mesh, taken, uncovered, total, (sampled, scan_frames),
-                                 settings)
+                                 settings, sightings)
         if not new:
             break
         if register is not None:
@@ -154,14 +169,15 @@ def fill_gaps(mesh: TriangleMesh, photos: list[Frame], photo_candidates: Candida
 
 def _pooled_gap_frames(mesh: TriangleMesh, taken: set[str], uncovered: np.ndarray,
                        total_area: float, pools: tuple[list[Frame], ...],
-                       settings: GapFillSettings) -> list[Frame]:
+                       settings: GapFillSettings, sightings: Sightings) -> list[Frame]:
     """The frames that see the `uncovered` faces, from each pool in turn, leaving out the
     images already `taken`."""
     chosen = []
     for pool in pools:
-        names = taken | {str(frame.image_path) for frame in chosen}
-        available = [frame for frame in pool if str(frame.image_path) not in names]
-        picked, uncovered = gap_frames(mesh, uncovered, available, settings, total_area)
+        names = taken | {_key(frame) for frame in chosen}
+        available = [frame for frame in pool if _key(frame) not in names]
+        picked, uncovered = gap_frames(mesh, uncovered, available, settings, total_area,
+                                       sightings)
         chosen += [available[i] for i in picked]
     return chosen
 

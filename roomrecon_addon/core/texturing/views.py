@@ -151,38 +151,72 @@ def view_candidates(mesh: TriangleMesh, frames: list[Frame], blocked: RayBlocked
     """Every (face, view) pair that passes the candidate tests, with its data quality.
     `images` are the frames' RGB images (read_rgb8) when already loaded (else each is read
     here). The frames are processed in parallel threads (`blocked` must be thread-safe)."""
-    corners = mesh.vertices[mesh.faces]
-    centroids, normals = corners.mean(axis=1), mesh.face_normals()
+    geometry = FaceGeometry.of(mesh)
 
     def candidates_in(index: int) -> tuple[np.ndarray, ...]:
         image = images[index] if images is not None else read_rgb8(frames[index])
-        return _frame_candidates(mesh, corners, centroids, normals, frames[index], index,
-                                 blocked, settings, image)
+        return _frame_candidates(mesh, geometry, frames[index], index, blocked, settings,
+                                 image)
 
     parts = parallel_map(candidates_in, range(len(frames)), lambda count, index: progress(
         count / len(frames), f"Visibility in {frames[index].name}"))
     return Candidates(*(np.concatenate([p[i] for p in parts]) for i in range(4)))
 
 
-def _frame_candidates(mesh, corners, centroids, normals, frame: Frame, index: int, blocked,
-                      settings: ViewSettings, image: np.ndarray):
-    k = frame.intrinsics
-    to_camera = frame.camera_center - centroids
+@dataclass(frozen=True)
+class FaceGeometry:
+    """What the candidate test needs of a mesh, worked out once for all the views."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    corners: np.ndarray
+    centroids: np.ndarray
+    normals: np.ndarray
+
+    @classmethod
+    def of(cls, mesh: TriangleMesh) -> "FaceGeometry":
+        corners = mesh.vertices[mesh.faces]
+        return cls(mesh.vertices, mesh.faces, corners, corners.mean(axis=1),
+                   mesh.face_normals())
+
+
+def in_view(geometry: FaceGeometry, frame: Frame, settings: ViewSettings
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """The candidate test's geometry: (F,) True for the faces whose three corners project
+    inside the image (with the margin) in front of the camera and that are seen within the
+    angle; and the corners' pixels (F, 3, 2)."""
+    k, margin = frame.intrinsics, settings.margin_px
+    to_camera = frame.camera_center - geometry.centroids
     distance = np.linalg.norm(to_camera, axis=1)
-    cosine = np.einsum("ij,ij->i", normals, to_camera) / np.maximum(distance, 1e-12)
-    pixels, depths = project_points(frame, corners)
-    margin = settings.margin_px
-    inside = ((depths > NEAR_M).all(axis=1)
-              & (pixels[..., 0] >= margin - 0.5).all(axis=1)
-              & (pixels[..., 0] <= k.width - 0.5 - margin).all(axis=1)
-              & (pixels[..., 1] >= margin - 0.5).all(axis=1)
-              & (pixels[..., 1] <= k.height - 0.5 - margin).all(axis=1))
-    keep = inside & (cosine >= np.cos(np.radians(settings.max_angle_deg)))
+    cosine = np.einsum("ij,ij->i", geometry.normals, to_camera) / np.maximum(distance, 1e-12)
+    pixels, depths = project_points(frame, geometry.vertices)
+    inside = ((depths > NEAR_M) & (pixels[:, 0] >= margin - 0.5)
+              & (pixels[:, 0] <= k.width - 0.5 - margin) & (pixels[:, 1] >= margin - 0.5)
+              & (pixels[:, 1] <= k.height - 0.5 - margin))
+    facing = cosine >= np.cos(np.radians(settings.max_angle_deg))
+    return inside[geometry.faces].all(axis=1) & facing, pixels[geometry.faces]
+
+
+def seen_without_occlusion_test(geometry: FaceGeometry, frame: Frame, settings: ViewSettings
+                                ) -> np.ndarray:
+    """(F,) True for the faces that pass every candidate test but the ray casts against the
+    mesh (in view and, where the frame has depth, depth-consistent): nearly the candidate
+    test's answer at a fraction of its cost."""
+    seen, _ = in_view(geometry, frame, settings)
+    if frame.depth is not None and seen.any():
+        faces = np.nonzero(seen)[0]
+        seen[faces] = _depth_consistent_faces(frame, geometry.corners[faces], settings)
+    return seen
+
+
+def _frame_candidates(mesh, geometry: FaceGeometry, frame: Frame, index: int, blocked,
+                      settings: ViewSettings, image: np.ndarray):
+    keep, pixels = in_view(geometry, frame, settings)
     faces = np.nonzero(keep)[0]
     if len(faces) and blocked is not None:
         faces = faces[_unoccluded(mesh, faces, frame, blocked, settings)]
     if len(faces) and frame.depth is not None:
-        faces = faces[_depth_consistent_faces(frame, corners[faces], settings)]
+        faces = faces[_depth_consistent_faces(frame, geometry.corners[faces], settings)]
     samples = np.einsum("sk,fkd->fsd", _SAMPLES, pixels[faces])
     colours = _sample(image, samples).mean(axis=1) * _unit_scale(image)
     area = 0.5 * np.abs(np.cross(pixels[faces, 1] - pixels[faces, 0],
