@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from roomrecon_addon.core.formats.png import IDAT_BYTES, PNG_SIGNATURE, png_bytes
+from roomrecon_addon.core.formats.png import IDAT_BYTES, PIECE_BYTES, PNG_SIGNATURE, png_bytes
 
 
 def _decoded(png: bytes) -> np.ndarray:
@@ -68,6 +68,21 @@ def test_a_large_stream_is_split_into_chunks():
     assert len(sizes) > 1 and max(sizes) <= IDAT_BYTES
     assert [kind for kind, _ in _chunks(png)][0] == b"IHDR"
     np.testing.assert_array_equal(cv2.cvtColor(_decoded(png), cv2.COLOR_BGRA2RGBA), pixels)
+
+
+def test_a_stream_deflated_in_pieces_is_one_valid_zlib_stream():
+    """An image of several PIECE_BYTES, deflated in pieces side by side, inflates (checksum
+    and all, as zlib itself checks it) to exactly its scanlines, and decodes to its pixels."""
+    rng = np.random.default_rng(9)
+    pixels = rng.integers(0, 256, (1500, 2000, 3), dtype=np.uint8)
+    pixels[::3] = 40  # pieces that compress and pieces that do not
+    png = png_bytes(pixels)
+    stream = b"".join(data for kind, data in _chunks(png) if kind == b"IDAT")
+    lines = zlib.decompress(stream)
+    assert len(lines) == 1500 * (1 + 2000 * 3) > 2 * PIECE_BYTES
+    inflater = zlib.decompressobj()
+    assert inflater.decompress(stream) == lines and inflater.eof and not inflater.unused_data
+    np.testing.assert_array_equal(_decoded(png)[..., ::-1], pixels)
 
 
 @pytest.mark.parametrize("pixels", [np.zeros((4, 4, 3), np.float32),

@@ -14,7 +14,7 @@ from roomrecon_addon.core.texturing.image_sampling import sample_bilinear
 from roomrecon_addon.core.scan import Frame
 from roomrecon_addon.core.simulation.capture import base_intrinsics
 from roomrecon_addon.core.simulation.trajectory import looking_at
-from roomrecon_addon.core.texturing.atlas import TextureAtlas, build_atlas
+from roomrecon_addon.core.texturing.atlas import TextureAtlas, build_atlas, uv_texels
 from roomrecon_addon.core.texturing.seam_leveling import (global_seam_leveling, level_seams,
                                                           local_seam_leveling, seam_colour_jump)
 from roomrecon_addon.core.triangle_mesh import TriangleMesh
@@ -72,9 +72,7 @@ def vertex_colours(mesh: TriangleMesh, atlas: TextureAtlas) -> tuple[np.ndarray,
     colours = []
     for face in textured:
         image = atlas.images[atlas.face_atlas[face]]
-        side = image.shape[0]
-        uv = atlas.uvs[face]
-        colours.append(sample_bilinear(image, uv[:, 0] * side - 0.5, (1 - uv[:, 1]) * side - 0.5))
+        colours.append(sample_bilinear(image, *uv_texels(atlas.uvs[face], image)))
     return np.concatenate(colours), true_texture(mesh.vertices[mesh.faces[textured]].reshape(-1, 3))
 
 
@@ -212,13 +210,13 @@ def split_atlas(atlas: TextureAtlas) -> TextureAtlas:
     """The same atlas with its second patch moved into an image of its own."""
     patch = atlas.patches[1]
     (width, height), (x, y) = patch.size, patch.offset
-    side = atlas.images[0].shape[0]
+    rows, columns = atlas.images[0].shape[:2]
     first, second = atlas.images[0].copy(), np.zeros_like(atlas.images[0])
     second[:height, :width] = first[y:y + height, x:x + width]
     first[y:y + height, x:x + width] = 0
     uvs, face_atlas = atlas.uvs.copy(), atlas.face_atlas.copy()
-    uvs[patch.faces, :, 0] -= x / side
-    uvs[patch.faces, :, 1] += y / side
+    uvs[patch.faces, :, 0] -= x / columns
+    uvs[patch.faces, :, 1] += y / rows
     face_atlas[patch.faces] = 1
     return TextureAtlas([first, second], face_atlas, uvs,
                         [atlas.patches[0], replace(patch, atlas=1, offset=(0, 0))])

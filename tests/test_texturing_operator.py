@@ -28,7 +28,7 @@ def test_texture_operator_builds_m_textured_with_atlas_materials(addon, small_sa
     assert materials[-1] == "RR untextured" and materials[0] == "RR atlas 00"
     atlas = materials[0]
     image = bpy.data.materials[atlas].node_tree.nodes.active.image
-    assert image.size[0] == image.size[1] and image.size[0] & (image.size[0] - 1) == 0
+    assert all(side & (side - 1) == 0 for side in image.size)  # powers of two
     assert "UVMap" in textured.data.uv_layers
     slots = np.empty(len(textured.data.polygons), dtype=np.int32)
     textured.data.polygons.foreach_get("material_index", slots)

@@ -12,6 +12,7 @@ import pytest
 from roomrecon_addon.core.scan import DepthSource, Frame
 from roomrecon_addon.core.simulation.capture import base_intrinsics
 from roomrecon_addon.core.simulation.trajectory import looking_at
+from roomrecon_addon.core.texturing.atlas import uv_texels
 from roomrecon_addon.core.texturing.views import (Candidates, ViewSettings, open3d_ray_blocker,
                                                   remove_photometric_outliers, view_candidates)
 from roomrecon_addon.core.triangle_mesh import TriangleMesh, concatenate
@@ -215,12 +216,10 @@ def test_an_atlas_holds_one_patch_per_view_region_and_maps_faces_back(tmp_path):
     atlas = build_atlas(mesh, labels, frames, images)
     assert len(atlas.images) == 1 and atlas.images[0].shape[0] in (256, 512, 1024)
     assert atlas.untextured.tolist() == [True] + [False] * (mesh.face_count - 1)
-    side = atlas.images[0].shape[0]
     weights = np.array([0.2, 0.3, 0.5])
     for face in (5, 100):
         uv = weights @ atlas.uvs[face]
-        from_atlas = sample_bilinear(atlas.images[0], np.array([uv[0] * side - 0.5]),
-                                     np.array([(1 - uv[1]) * side - 0.5]))
+        from_atlas = sample_bilinear(atlas.images[0], *uv_texels(uv[None], atlas.images[0]))
         view = labels[face] - 1
         pixel = project_points(frames[view], weights @ mesh.vertices[mesh.faces[face]])[0]
         from_view = sample_bilinear(images[view], pixel[None, 0], pixel[None, 1])
@@ -260,22 +259,22 @@ def test_a_long_thin_patch_gets_an_atlas_it_fits_in():
     from roomrecon_addon.core.texturing.atlas import Patch, pack
 
     strip = Patch(1, np.arange(3), (0, 0, 1900, 50))
-    assert pack([strip]) == [2048] and strip.offset == (0, 0)
+    assert pack([strip]) == [(2048, 256)] and strip.offset == (0, 0)
     with pytest.raises(RoomReconError, match="at most 8192 px"):
         pack([Patch(1, np.arange(3), (0, 0, 9000, 50))])
 
 
 def test_patches_beyond_one_4096_atlas_go_into_more_atlases_of_4096():
-    """Twelve 1500x1000 patches (18 Mpx) need more than one 4096 atlas: two of 4096 rather
+    """Twelve 1500x1000 patches (18 Mpx) need more than one 4096 atlas: two 4096 wide rather
     than one of 8192 (four times the memory); a 5000 px patch still gets the 8192 it needs."""
     from roomrecon_addon.core.texturing.atlas import Patch, pack
 
     patches = [Patch(1, np.arange(3), (0, 0, 1500, 1000)) for _ in range(12)]
     sizes = pack(patches)
-    assert sizes == [4096, 4096]
+    assert sizes == [(4096, 4096), (4096, 2048)]  # the last as tall as its two shelves need
     for patch in patches:
         x, y = patch.offset
         assert x + 1500 <= 4096 and y + 1000 <= 4096
     placed = {(p.atlas, p.offset) for p in patches}
     assert len(placed) == 12
-    assert pack([Patch(1, np.arange(3), (0, 0, 5000, 100))]) == [8192]
+    assert pack([Patch(1, np.arange(3), (0, 0, 5000, 100))]) == [(8192, 256)]

@@ -7,7 +7,8 @@ one filter serves the whole image, Sub or Up (each byte minus the same channel's
 to the left or one row above: one numpy subtraction), whichever compresses a sample of the
 rows smaller, and zlib compresses at level 1 with run-length matching. On the sample room's
 plane images: 1.7 times as fast as OpenCV's fastest settings, for files 16 % larger. zlib
-releases the GIL while it compresses, so several images encode side by side in threads.
+releases the GIL while it compresses, so a large image is compressed in pieces side by side
+in threads, and several images are encoded side by side.
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ import zlib
 
 import numpy as np
 
+from ..pipeline.parallel import parallel_map
+
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 #: PNG colour types by channel count: grey, grey and alpha, RGB, RGBA.
 _COLOUR_TYPES = {1: 0, 2: 4, 3: 2, 4: 6}
@@ -25,6 +28,11 @@ _COLOUR_TYPES = {1: 0, 2: 4, 3: 2, 4: 6}
 IDAT_BYTES = 1 << 20
 #: The filter is chosen on every this many-th row.
 SAMPLE_EVERY = 16
+#: Streams are deflated in pieces of this many bytes, side by side (an 8-bit 4096 x 4096
+#: RGB atlas is 12 of them).
+PIECE_BYTES = 4 << 20
+#: A zlib stream's header: deflate with a 32 KiB window, the fastest level.
+_ZLIB_HEADER = b"\x78\x01"
 _SUB, _UP = 1, 2
 
 
@@ -79,9 +87,20 @@ def _filtered(values: np.ndarray, channels: int, kind: int, step: int = 1) -> me
 
 
 def _compressed(lines: memoryview) -> bytes:
-    """The zlib stream of filtered scanlines, at level 1 with run-length matching."""
-    compressor = zlib.compressobj(1, zlib.DEFLATED, 15, 9, zlib.Z_RLE)
-    return compressor.compress(lines) + compressor.flush()
+    """The zlib stream of filtered scanlines, at level 1 with run-length matching. A long
+    stream is deflated in pieces of PIECE_BYTES side by side, as pigz does: each piece on
+    its own (no match reaches back into the one before), all but the last ended by a sync
+    flush on a byte boundary, so that they join into one stream; then the checksum of all."""
+    pieces = [lines[start:start + PIECE_BYTES] for start in range(0, len(lines), PIECE_BYTES)]
+
+    def deflated(number: int) -> bytes:
+        compressor = zlib.compressobj(1, zlib.DEFLATED, -15, 9, zlib.Z_RLE)
+        last = number == len(pieces) - 1
+        return compressor.compress(pieces[number]) + compressor.flush(
+            zlib.Z_FINISH if last else zlib.Z_SYNC_FLUSH)
+
+    body = parallel_map(deflated, range(len(pieces)))
+    return b"".join([_ZLIB_HEADER, *body, struct.pack(">I", zlib.adler32(lines))])
 
 
 def _chunk(kind: bytes, data: bytes) -> bytes:

@@ -160,9 +160,11 @@ def _patch_image(patch: Patch, image: np.ndarray) -> np.ndarray:
     return warped if image.dtype == np.uint8 else np.clip(warped, 0.0, 1.0, out=warped)
 
 
-def pack(patches: list[Patch], max_size: int = MAX_ATLAS) -> list[int]:
-    """Shelf-pack the patches (tallest first) into one or more square atlases of one size;
-    returns the size of each atlas needed."""
+def pack(patches: list[Patch], max_size: int = MAX_ATLAS) -> list[tuple[int, int]]:
+    """Shelf-pack the patches (tallest first) into one or more atlases of one width; returns
+    the (width, height) of each. They are square but for the last, which is only as tall as
+    its shelves need (a power of two): the patches beyond a full atlas often fill a sliver
+    of the next, and every texel costs in seam leveling and in encoding the PNG."""
     order = sorted(range(len(patches)), key=lambda i: -patches[i].size[1])
     longest = max(max(p.size) for p in patches)
     if longest > max_size:
@@ -174,17 +176,27 @@ def pack(patches: list[Patch], max_size: int = MAX_ATLAS) -> list[int]:
     area = sum(w * h for w, h in (p.size for p in patches))
     while side < min(max_size, PREFERRED_ATLAS) and area > side * side * 0.7:
         side *= 2
-    sizes, atlas, x, y, shelf = [side], 0, 0, 0, 0
+    atlas, x, y, shelf = 0, 0, 0, 0
     for index in order:
         width, height = patches[index].size
         if x + width > side:
             x, y, shelf = 0, y + shelf, 0
         if y + height > side:
             atlas, x, y, shelf = atlas + 1, 0, 0, 0
-            sizes.append(side)
         patches[index].atlas, patches[index].offset = atlas, (x, y)
         x, shelf = x + width, max(shelf, height)
-    return sizes
+    last_height = MIN_ATLAS
+    while last_height < y + shelf:
+        last_height *= 2
+    return [(side, side)] * atlas + [(side, min(side, last_height))]
+
+
+def uv_texels(uvs: np.ndarray, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The texel coordinates x, y (texel centres at integers, row 0 at the top) of UVs
+    (..., 2) in an atlas image (H, W, ...), whose v runs up from its bottom row as Blender's
+    and glTF's do."""
+    height, width = image.shape[:2]
+    return uvs[..., 0] * width - 0.5, (1.0 - uvs[..., 1]) * height - 0.5
 
 
 def build_atlas(mesh: TriangleMesh, labels: np.ndarray, frames: list[Frame],
@@ -220,16 +232,16 @@ def build_atlas(mesh: TriangleMesh, labels: np.ndarray, frames: list[Frame],
             pixels[faces] = grid[0]
             patches.append(Patch(label, faces, grid[2], warp=grid[1], texel_to_world=grid[3]))
     sizes = pack(patches) if patches else []
-    atlases = [np.zeros((size, size, 3), np.float32) for size in sizes]
+    atlases = [np.zeros((height, width, 3), np.float32) for width, height in sizes]
     face_atlas = np.full(mesh.face_count, -1)
     uvs = np.zeros((mesh.face_count, 3, 2))
     for patch in patches:
         x0, y0, x1, y1 = patch.window
         ox, oy = patch.offset
-        side = sizes[patch.atlas]
+        width, height = sizes[patch.atlas]
         atlases[patch.atlas][oy:oy + y1 - y0, ox:ox + x1 - x0] = _patch_image(
             patch, images[patch.label - 1])
-        uvs[patch.faces, :, 0] = (pixels[patch.faces, :, 0] - x0 + ox + 0.5) / side
-        uvs[patch.faces, :, 1] = 1.0 - (pixels[patch.faces, :, 1] - y0 + oy + 0.5) / side
+        uvs[patch.faces, :, 0] = (pixels[patch.faces, :, 0] - x0 + ox + 0.5) / width
+        uvs[patch.faces, :, 1] = 1.0 - (pixels[patch.faces, :, 1] - y0 + oy + 0.5) / height
         face_atlas[patch.faces] = patch.atlas
     return TextureAtlas(atlases, face_atlas, uvs, patches)

@@ -82,7 +82,8 @@ class TexturingResult:
         photos = len(self.photos)
         return {"method": self.method, "photos": photos,
                 "views_used": self.views_used, "textured_share": self.textured_share,
-                "faces": self.mesh.face_count, "atlases": [a.shape[0] for a in self.atlas.images],
+                "faces": self.mesh.face_count,
+                "atlases": [[image.shape[1], image.shape[0]] for image in self.atlas.images],
                 "energy": self.selection.energy if self.selection else None,
                 "pose_changes": self.pose_changes, "seam_leveling": self.seam_leveling,
                 "sources": self.sources, "photo_usage": self.photo_usage,

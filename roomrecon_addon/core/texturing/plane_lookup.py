@@ -10,7 +10,7 @@ import numpy as np
 from ..pipeline.lazy_import import lazy_module
 from ..plane_frames import PIXELS_PER_METRE, PlaneFrame
 from ..triangle_mesh import TriangleMesh
-from .atlas import TextureAtlas
+from .atlas import TextureAtlas, uv_texels
 from .image_sampling import sample_bilinear
 
 cv2 = lazy_module("cv2", "opencv-python-headless")
@@ -66,8 +66,7 @@ def plane_image(frame: PlaneFrame, mesh: TriangleMesh, atlas: TextureAtlas,
     seen = np.ones(len(faces), bool)
     for index, texture in enumerate(atlas.images):
         where = np.flatnonzero(atlas.face_atlas[faces] == index)
-        side = texture.shape[0]
-        x, y = uv[where, 0] * side - 0.5, (1.0 - uv[where, 1]) * side - 0.5
+        x, y = uv_texels(uv[where], texture)
         image[rows[where], columns[where]] = sample_bilinear(texture, x, y)
         if atlas.hidden:
             hidden = atlas.hidden[index][..., None].astype(np.float32)

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..triangle_mesh import TriangleMesh
-from .atlas import TextureAtlas
+from .atlas import TextureAtlas, uv_texels
 from .global_leveling import SMOOTHNESS, level_globally
 from .local_leveling import LOCAL_SAMPLE_SPACING_PX, STRIP_PX, level_locally
 from .patch_texels import patch_texels
@@ -115,10 +115,8 @@ def part_mean_colours(mesh: TriangleMesh, atlas: TextureAtlas) -> dict[int, np.n
         chosen = atlas.face_atlas[textured] == index
         if not chosen.any():
             continue
-        side = image.shape[0]
         uv = np.einsum("sk,fkd->fsd", _MEAN_SAMPLES, atlas.uvs[textured[chosen]])
-        colours[chosen] = sample_bilinear(image, uv[..., 0] * side - 0.5,
-                                          (1 - uv[..., 1]) * side - 0.5)[..., :3].mean(axis=1)
+        colours[chosen] = sample_bilinear(image, *uv_texels(uv, image))[..., :3].mean(axis=1)
     areas = mesh.face_areas()[textured]
     means = {}
     for label in np.unique(labels[textured]):

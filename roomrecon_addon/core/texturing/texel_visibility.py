@@ -21,7 +21,7 @@ import numpy as np
 from ..camera import sample_depth_map
 from ..pipeline.parallel import parallel_map
 from ..scan import Frame
-from .atlas import Patch, TextureAtlas
+from .atlas import Patch, TextureAtlas, uv_texels
 from .patch_texels import covered_mask, rasterise
 from .views import RayBlocked, ViewSettings, sees_camera
 
@@ -93,10 +93,8 @@ def something_in_front(frame: Frame, depth: np.ndarray, points: np.ndarray,
 def _window_corners(atlas: TextureAtlas, patch: Patch) -> np.ndarray:
     """The patch's face corners (n, 3, 2) in texels of its window, from their UVs."""
     ox, oy = patch.offset
-    side = atlas.images[patch.atlas].shape[0]
-    uvs = atlas.uvs[patch.faces]
-    return np.stack([uvs[..., 0] * side - 0.5 - ox, (1.0 - uvs[..., 1]) * side - 0.5 - oy],
-                    axis=-1)
+    x, y = uv_texels(atlas.uvs[patch.faces], atlas.images[patch.atlas])
+    return np.stack([x - ox, y - oy], axis=-1)
 
 
 def _covered(atlas: TextureAtlas, patch: Patch) -> np.ndarray:

@@ -10,7 +10,7 @@ import numpy as np
 from ..camera import world_rays
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh
-from .atlas import TextureAtlas
+from .atlas import TextureAtlas, uv_texels
 from .image_sampling import sample_bilinear
 
 
@@ -53,9 +53,7 @@ def render_view(mesh: TriangleMesh, atlas: TextureAtlas, frame: Frame) -> Render
     colours = np.zeros((hit.sum(), 3), np.float32)
     for index, texture in enumerate(atlas.images):
         chosen = which == index
-        side = texture.shape[0]
-        colours[chosen] = sample_bilinear(texture, uv[chosen, 0] * side - 0.5,
-                                          (1.0 - uv[chosen, 1]) * side - 0.5)
+        colours[chosen] = sample_bilinear(texture, *uv_texels(uv[chosen], texture))
     image[hit] = colours
     shape = (k.height, k.width)
     depth = np.where(hit, t, np.inf)  # rays have unit z, so t is the depth along +z
