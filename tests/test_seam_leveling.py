@@ -350,3 +350,22 @@ def test_a_correction_that_clips_at_white_does_not_darken_the_rest_of_its_plane(
                       headroom[:, 0])
     assert np.abs(applied.mean(axis=0)).max() < 1e-3, applied
     assert np.all(applied[0] == pytest.approx(0.05)) and np.all(applied[1] < 0)
+
+
+def test_conjugate_gradients_solve_a_poisson_system_to_the_tolerance_asked():
+    """A 5-point Laplacian on a 30 x 30 grid: the residual ends below rtol |b|, and the
+    solution agrees with a direct solve to the same relative accuracy."""
+    import scipy.sparse as sparse
+    import scipy.sparse.linalg as sparse_linalg
+
+    from roomrecon_addon.core.texturing.local_leveling import conjugate_gradients
+
+    n = 30
+    line = sparse.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(n, n))
+    laplacian = (sparse.kron(line, sparse.eye(n)) + sparse.kron(sparse.eye(n), line)).tocsr()
+    rhs = np.random.default_rng(4).random(n * n)
+    exact = sparse_linalg.spsolve(laplacian.tocsc(), rhs)
+    for rtol in (1e-2, 1e-6):
+        solved = conjugate_gradients(laplacian, rhs, np.zeros(n * n), rtol)
+        assert np.linalg.norm(rhs - laplacian @ solved) <= rtol * np.linalg.norm(rhs)
+        assert np.linalg.norm(solved - exact) < 1e3 * rtol * np.linalg.norm(exact)
