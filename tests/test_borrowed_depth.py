@@ -46,3 +46,27 @@ def test_photos_with_depth_keep_theirs_and_a_scan_without_depth_lends_none(
     assert with_borrowed_depth(with_own, scan.frames) == with_own
     without = [replace(frame, depth=None) for frame in scan.frames]
     assert all(photo.depth is None for photo in with_borrowed_depth(photos, without))
+
+
+def test_a_depth_map_with_holes_beyond_its_range_has_them_filled_from_the_scan(
+        recaptured):  # noqa: F811
+    """A photo's own depth cut at its median depth (what a sensor of that range would give):
+    the pixels it kept stay exactly, the cut ones take the scan's depth, which agrees with
+    the cut values (the photo's 2 cm pose error and furniture edges apart)."""
+    from roomrecon_addon.core.texturing.borrowed_depth import HOLE_SHARE, HeldDepth
+
+    scan, photos, _ = recaptured
+    own = load_scan(photos[0].image_path.parent.parent).frames[0]
+    truth = own.load_depth()
+    cut = np.where(truth <= np.median(truth[truth > 0]), truth, 0.0).astype(np.float32)
+    assert np.mean(cut <= 0) > HOLE_SHARE
+    height, width = cut.shape
+    short_range = replace(own, depth=HeldDepth(own.image_path, "held", width, height, 1.0, cut))
+    (filled,) = with_borrowed_depth([short_range], scan.frames)
+    values = filled.load_depth()
+    assert values.shape == cut.shape
+    kept, holes = cut > 0, (cut <= 0) & (truth > 0)
+    np.testing.assert_array_equal(values[kept], cut[kept])
+    restored = holes & (values > 0)
+    assert restored.sum() > 0.7 * holes.sum()
+    assert np.mean(np.abs(values[restored] - truth[restored]) < 0.1) > 0.7

@@ -22,6 +22,9 @@ cv2 = lazy_module("cv2", "opencv-python-headless")
 
 #: The borrowed depth map is this many times smaller than the photo.
 REDUCTION = 8
+#: A photo's own depth map is filled from the scan's where more than this share of it has
+#: no depth.
+HOLE_SHARE = 0.1
 #: The scan frames (most overlapping) whose depth is reprojected.
 SOURCES = 24
 #: The nearest surface spreads over this many cells each way (odd): a surface a frame saw
@@ -50,13 +53,37 @@ class HeldDepth(DepthSource):
 
 def with_borrowed_depth(photos: list[Frame], scan_frames: list[Frame]) -> list[Frame]:
     """The photos, each without a depth map given one borrowed from the scan frames (a photo
-    whose view no scan frame shares keeps none)."""
+    whose view no scan frame shares keeps none), and each whose depth map misses more than
+    HOLE_SHARE of its pixels (a far wall beyond the sensor's range, with a box in front of
+    it) those pixels filled from the scan frames."""
     sources = [frame for frame in scan_frames if frame.depth is not None]
-    if not sources or all(photo.depth is not None for photo in photos):
+    own = parallel_map(lambda photo: None if photo.depth is None else photo.load_depth(), photos)
+    wanted = [depth is None or np.mean(depth <= 0) > HOLE_SHARE for depth in own]
+    if not sources or not any(wanted):
         return list(photos)
     depths = dict(zip(map(id, sources), parallel_map(Frame.load_depth, sources)))
-    return parallel_map(lambda photo: photo if photo.depth is not None
-                        else _borrowing(photo, sources, depths), photos)
+
+    def given_depth(number: int) -> Frame:
+        photo = photos[number]
+        if not wanted[number]:
+            return photo
+        if own[number] is None:
+            return _borrowing(photo, sources, depths)
+        return _with_holes_filled(photo, own[number], sources, depths)
+
+    return parallel_map(given_depth, range(len(photos)))
+
+
+def _with_holes_filled(photo: Frame, depth: np.ndarray, sources: list[Frame],
+                       depths: dict[int, np.ndarray]) -> Frame:
+    """The photo with its depth map's holes filled by the scan's reprojected depth (on the
+    depth map's own grid, when its camera is the photo's rescaled)."""
+    if not photo.has_rescaled_depth_camera():
+        return photo
+    height, width = depth.shape
+    filled = np.where(depth > 0, depth, borrowed_depth(photo, sources, depths, width, height))
+    held = HeldDepth(photo.image_path, "held", width, height, 1.0, filled.astype(np.float32))
+    return replace(photo, depth=held, depth_intrinsics=None)
 
 
 def _borrowing(photo: Frame, sources: list[Frame], depths: dict[int, np.ndarray]) -> Frame:
