@@ -184,6 +184,35 @@ def test_scan_frames_refined_as_photos_get_closer_to_the_truth(small_sample_scan
     assert np.median(after[:, 1]) < 0.5 * np.median(before[:, 1])
 
 
+def test_registrations_are_shared_between_pose_refinement_and_gap_filling(recaptured):
+    """Gap filling registers frames pose refinement registered as references: given the
+    same PlaneRegistrations, those are looked up, not worked out again, and come out the
+    same as registered afresh; registrations made with other settings are refused."""
+    from dataclasses import replace as changed
+
+    import roomrecon_addon.core.texturing.pose_refinement.registration as registration
+    from roomrecon_addon.core.texturing.pose_refinement import (PlaneRegistrations,
+                                                                PoseRefinementSettings,
+                                                                register_frames)
+
+    scan, photos, _ = recaptured
+    shared = PlaneRegistrations(scan.layout)
+    refine_poses(photos[:2], scan.layout, scan.frames, registrations=shared)
+    known = [frame for frame in scan.frames if frame in shared]
+    assert known
+    calls, original = [], registration.register
+    registration.register = lambda *args: calls.append(args[0].name) or original(*args)
+    try:
+        reused = register_frames(known, scan.layout, registrations=shared)
+    finally:
+        registration.register = original
+    assert calls == []
+    for again, fresh in zip(reused, register_frames(known, scan.layout)):
+        np.testing.assert_array_equal(again.frame.camera_to_world, fresh.frame.camera_to_world)
+    with pytest.raises(ValueError, match="other pose refinement settings"):
+        register_frames(known, scan.layout, changed(PoseRefinementSettings(), rounds=1), shared)
+
+
 def test_images_given_as_a_function_are_fetched_once_and_refine_alike(recaptured):
     """The texturing step decodes the photos while the references are registered: refine_poses
     then takes a function that returns them."""

@@ -112,9 +112,12 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
     anchor the photos' poses; `scan_frames`, all the scan's, their exposure."""
     clock = StepClock()
     pose_changes: list[dict] = []
-    images, unplaced = None, []
+    images, unplaced, registrations = None, [], None
     decodes = settings.method not in ("colormapopt", "planeopt")
     if settings.refines_poses and layout is not None:
+        from .pose_refinement import PlaneRegistrations
+
+        registrations = PlaneRegistrations(layout)
         with clock.step("pose_refinement"), ThreadPoolExecutor(1) as reader:
             progress(0.0, "Refining photo poses")
             # The photos are decoded while the references are registered (mostly numpy
@@ -122,7 +125,7 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
             decoded = reader.submit(read_rgb8_images, photos) if decodes else None
             photos, pose_changes = _refined(photos, layout, list(references),
                                             decoded.result if decoded else None,
-                                            lambda f, t: progress(0.1 * f, t))
+                                            lambda f, t: progress(0.1 * f, t), registrations)
             images = decoded.result() if decoded else None
             photos, images, unplaced = _placed(photos, images, pose_changes)
     elif decodes:
@@ -159,8 +162,8 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
     if settings.fills_from_scan and references:
         with clock.step("gap_filling"):
             progress(0.5, "Scan frames for what the photos miss")
-            register = (lambda frames: _registered(frames, layout)) \
-                if settings.refines_poses and layout is not None else None
+            register = (lambda frames: _registered(frames, layout, registrations)) \
+                if registrations is not None else None
             fill = fill_gaps(mesh, photos, candidates, list(references), list(scan_frames),
                              blocked, view_settings, register)
         photos, images = photos + fill.frames, images + fill.images
@@ -256,23 +259,24 @@ def _mean_colour_report(before: dict, after: dict, layout: Layout | None) -> dic
 
 
 def _refined(photos: list[Frame], layout: Layout, references: list[Frame],
-             images: Callable[[], list[np.ndarray]] | None, progress: Progress
-             ) -> tuple[list[Frame], list[dict]]:
+             images: Callable[[], list[np.ndarray]] | None, progress: Progress,
+             registrations) -> tuple[list[Frame], list[dict]]:
     """The photos with refined poses, and the change made to each."""
     from .pose_refinement import PoseRefinementSettings, refine_poses
 
     refinements = refine_poses(photos, layout, references, PoseRefinementSettings(), progress,
-                               images)
+                               images, registrations)
     return [r.frame for r in refinements], [_change_entry(r) for r in refinements]
 
 
-def _registered(frames: list[Frame], layout: Layout) -> tuple[list[Frame], list[dict]]:
-    """Scan frames registered to the layout planes by their depth, and the change made to
-    each."""
-    from .pose_refinement import register_frames
+def _registered(frames: list[Frame], layout: Layout, registrations
+                ) -> tuple[list[Frame], list[dict]]:
+    """Scan frames registered to the layout planes by their depth (reusing pose
+    refinement's `registrations` of the same frames), and the change made to each."""
+    from .pose_refinement import PoseRefinementSettings, register_frames
 
-    registrations = register_frames(frames, layout)
-    return [r.frame for r in registrations], [_change_entry(r) for r in registrations]
+    refined = register_frames(frames, layout, PoseRefinementSettings(), registrations)
+    return [r.frame for r in refined], [_change_entry(r) for r in refined]
 
 
 def _placed(photos: list[Frame], images: list[np.ndarray] | None, pose_changes: list[dict]

@@ -30,9 +30,9 @@ planes, images, settings and result serve them. The camera maths is core/camera.
 
 from ...camera import pose_change
 from .refine import refine_poses
-from .registration import register_frames, register_to_planes
+from .registration import PlaneRegistrations, register_frames, register_to_planes
 from .result import KEPT, REFINED, PoseRefinement
 from .settings import PoseRefinementSettings
 
-__all__ = ["KEPT", "REFINED", "PoseRefinement", "PoseRefinementSettings", "pose_change",
-           "refine_poses", "register_frames", "register_to_planes"]
+__all__ = ["KEPT", "REFINED", "PlaneRegistrations", "PoseRefinement", "PoseRefinementSettings",
+           "pose_change", "refine_poses", "register_frames", "register_to_planes"]

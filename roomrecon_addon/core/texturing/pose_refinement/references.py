@@ -14,7 +14,7 @@ from ...camera import depth_agrees, pixels_in_front, sample_depth_map, world_ray
 from ...scan import Frame
 from .images import grey_image, to_scaled
 from .planes import LayoutPlanes
-from .registration import Registration, register
+from .registration import Registration
 from .result import PoseRefinement
 from .settings import PoseRefinementSettings
 
@@ -44,12 +44,10 @@ class Reference:
     from_full: np.ndarray
 
     @classmethod
-    def of(cls, candidate: Candidate, planes: LayoutPlanes, settings: PoseRefinementSettings,
-           registration: Registration | None = None) -> "Reference":
-        """The candidate registered to the planes (unless `registration` is given: it was
-        registered as a photo already), and its grey image read."""
-        registered, _, information = registration or register(
-            candidate.tracked, candidate.depth, planes, settings)
+    def of(cls, candidate: Candidate, settings: PoseRefinementSettings,
+           registration: Registration) -> "Reference":
+        """The candidate with its registration to the planes, and its grey image read."""
+        registered, _, information = registration
         grey, scale = grey_image(candidate.tracked, settings.feature_long_side_px)
         return cls(candidate.tracked, candidate.depth, registered, information, grey,
                    to_scaled(scale))

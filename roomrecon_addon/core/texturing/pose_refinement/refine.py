@@ -21,7 +21,7 @@ from ...scan import Frame
 from .joint_solve import scaled_focal, solve_jointly
 from .planes import LayoutPlanes, on_planes
 from .references import Candidate, Reference, choose_references
-from .registration import Registration, register, spread
+from .registration import PlaneRegistrations, Registration, reusable_registrations, spread
 from .result import REFINED, PoseRefinement, kept, refinement
 from .settings import PoseRefinementSettings
 from .tracking import Matches, corner_planes, photo_image, tracked_matches
@@ -30,7 +30,8 @@ from .tracking import Matches, corner_planes, photo_image, tracked_matches
 def refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
                  settings: PoseRefinementSettings = PoseRefinementSettings(),
                  progress: Progress = no_progress,
-                 images: list[np.ndarray] | Callable[[], list[np.ndarray]] | None = None
+                 images: list[np.ndarray] | Callable[[], list[np.ndarray]] | None = None,
+                 registrations: PlaneRegistrations | None = None
                  ) -> list[PoseRefinement]:
     """Refine each photo's pose against the layout planes (one result per photo, in order).
 
@@ -42,19 +43,22 @@ def refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
     (8-bit or 0..1 float) when the caller has them, or a function that returns them: it is
     called once the references are ready, so the photos can be decoded meanwhile. References and
     photos are processed in parallel threads, BLAS on one thread (single_threaded_blas).
+    `registrations` (of this layout, with these settings) are reused and added to, so that
+    a later registration of the same frames (gap filling's) is not worked out again.
     """
     with single_threaded_blas():
-        return _refine_poses(photos, layout, references, settings, progress, images)
+        return _refine_poses(photos, references, settings, progress, images,
+                             reusable_registrations(registrations, layout, settings))
 
 
-def _refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
+def _refine_poses(photos: list[Frame], references: list[Frame],
                   settings: PoseRefinementSettings, progress: Progress,
-                  images: list[np.ndarray] | Callable[[], list[np.ndarray]] | None
-                  ) -> list[PoseRefinement]:
-    planes = LayoutPlanes.of(layout)
+                  images: list[np.ndarray] | Callable[[], list[np.ndarray]] | None,
+                  registrations: PlaneRegistrations) -> list[PoseRefinement]:
+    planes = registrations.planes
     candidates = parallel_map(lambda frame: Candidate(frame, frame.load_depth()),
                               [frame for frame in references if frame.depth is not None])
-    photo_registration = _photo_registrations(photos, candidates, planes, settings)
+    photo_registration = _photo_registrations(photos, candidates, registrations)
     known = {_frame_key(photo): registration
              for photo, registration in zip(photos, photo_registration) if registration}
     chosen = [[] if _pinned(registration, settings) else
@@ -63,8 +67,10 @@ def _refine_poses(photos: list[Frame], layout: Layout, references: list[Frame],
     needed = sorted(set().union(*chosen))
     progress(0.0, f"Registering {len(needed)} reference frames to the layout planes")
     registered = dict(zip(needed, parallel_map(
-        lambda index: Reference.of(candidates[index], planes, settings,
-                                   known.get(_frame_key(candidates[index].tracked))),
+        lambda index: Reference.of(candidates[index], settings,
+                                   known.get(_frame_key(candidates[index].tracked))
+                                   or registrations.of(candidates[index].tracked,
+                                                       candidates[index].depth)),
         needed)))
     images = images() if callable(images) else images
     images = images if images is not None else [None] * len(photos)
@@ -131,8 +137,7 @@ def _with_shared_focal(photo: Frame, first: PoseRefinement, camera: tuple[float,
 
 
 def _photo_registrations(photos: list[Frame], candidates: list[Candidate],
-                         planes: LayoutPlanes, settings: PoseRefinementSettings
-                         ) -> list[Registration | None]:
+                         registrations: PlaneRegistrations) -> list[Registration | None]:
     """Each photo's registration to the planes by its depth map (None without depth); a
     photo that is also a candidate reference (a scan frame) has its depth read already."""
     depths = {_frame_key(c.tracked): c.depth for c in candidates}
@@ -140,9 +145,7 @@ def _photo_registrations(photos: list[Frame], candidates: list[Candidate],
     def registration(photo: Frame) -> Registration | None:
         if photo.depth is None:
             return None
-        depth = depths.get(_frame_key(photo))
-        return register(photo, photo.load_depth() if depth is None else depth, planes,
-                        settings)
+        return registrations.of(photo, depths.get(_frame_key(photo)))
 
     return parallel_map(registration, photos)
 

@@ -34,21 +34,60 @@ def register_to_planes(frame: Frame, layout: Layout,
     return result, anchored
 
 
+class PlaneRegistrations:
+    """Frames registered to one layout's planes, each frame once: pose refinement registers
+    the photos' reference frames, and gap filling the frames that fill what the photos miss,
+    often the same C_sampled frames. Any thread."""
+
+    def __init__(self, layout: Layout,
+                 settings: PoseRefinementSettings = PoseRefinementSettings()):
+        self.planes, self.settings = LayoutPlanes.of(layout), settings
+        self._done: dict[tuple[str, str, bytes], Registration] = {}
+
+    def of(self, frame: Frame, depth: np.ndarray | None = None) -> Registration:
+        """The frame's registration (`depth`: its depth map, when already read)."""
+        key = _frame_key(frame)
+        if key not in self._done:
+            self._done[key] = register(frame, frame.load_depth() if depth is None else depth,
+                                       self.planes, self.settings)
+        return self._done[key]
+
+    def __contains__(self, frame: Frame) -> bool:
+        """Whether the frame (its image and pose) is registered already."""
+        return _frame_key(frame) in self._done
+
+
+def _frame_key(frame: Frame) -> tuple[str, str, bytes]:
+    return frame.name, str(frame.image_path), frame.camera_to_world.tobytes()
+
+
 def register_frames(frames: list[Frame], layout: Layout,
-                    settings: PoseRefinementSettings = PoseRefinementSettings()
+                    settings: PoseRefinementSettings = PoseRefinementSettings(),
+                    registrations: PlaneRegistrations | None = None
                     ) -> list[PoseRefinement]:
     """Each frame (with depth) registered to the layout planes alone, in parallel threads:
     the refinement of scan frames that fill the photos' gaps, whose low resolution gains
-    little from tracking. A frame without depth keeps its pose."""
-    planes = LayoutPlanes.of(layout)
+    little from tracking. A frame without depth keeps its pose. `registrations` (of this
+    layout, with these settings) are reused and added to."""
+    registrations = reusable_registrations(registrations, layout, settings)
 
     def registered(frame: Frame) -> PoseRefinement:
         if frame.depth is None:
             return kept(frame, "no depth map to register to the planes")
-        return register(frame, frame.load_depth(), planes, settings)[0]
+        return registrations.of(frame)[0]
 
     with single_threaded_blas():
         return parallel_map(registered, frames)
+
+
+def reusable_registrations(registrations: PlaneRegistrations | None, layout: Layout,
+             settings: PoseRefinementSettings) -> PlaneRegistrations:
+    """The registrations to reuse, or new ones; refused when made with other settings."""
+    if registrations is None:
+        return PlaneRegistrations(layout, settings)
+    if registrations.settings != settings:
+        raise ValueError("registrations made with other pose refinement settings")
+    return registrations
 
 
 def register(frame: Frame, depth: np.ndarray, planes: LayoutPlanes,
