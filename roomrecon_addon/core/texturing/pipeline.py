@@ -7,7 +7,7 @@ planeopt, texels on the layout planes optimised jointly with the camera poses.
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -28,7 +28,7 @@ from .exposure import (ExposureGains, ExposureSettings, compensated_images, redu
 from .gap_filling import fill_gaps
 from .texture_sources import photo_usage, plane_sources
 from .view_selection import SelectionSettings, ViewSelection, select_among
-from .views import RayBlocked, ViewSettings, read_rgb8_images, view_candidates
+from .views import Candidates, RayBlocked, ViewSettings, read_rgb8_images, view_candidates
 
 
 
@@ -158,6 +158,12 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
         seeing = with_borrowed_depth(photos, list(references))
         candidates = view_candidates(mesh, seeing, blocked, view_settings,
                                      lambda f, t: progress(0.1 + 0.4 * f, t), images)
+        without_depth = np.array([photo.depth is None for photo in photos], bool)
+        if without_depth.any() and references:
+            # What the borrowed depth cannot hold (a surface no scan frame's depth saw), the
+            # scan frames' colours still show.
+            candidates = _scan_consistent(mesh, candidates, without_depth, list(references),
+                                          blocked, view_settings)
     photo_count = len(photos)
     if settings.fills_from_scan and references:
         with clock.step("gap_filling"):
@@ -213,6 +219,20 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
                       hidden_face_areas(atlas, mesh.face_count)),
         photo_usage(photos[:photo_count], selection.candidates, selection.labels,
                     pose_changes) + unplaced)
+
+
+def _scan_consistent(mesh: TriangleMesh, candidates: Candidates, checked: np.ndarray,
+                     references: list[Frame], blocked: RayBlocked | None,
+                     view_settings: ViewSettings) -> Candidates:
+    """The candidates without the pairs of the `checked` views (photos without a depth map
+    of their own) that the references' colours contradict, the references seen as widely as
+    gap filling sees them and decoded as reduced."""
+    from .gap_filling import GapFillSettings, reduced_frames
+    from .scan_consistency import scan_consistent
+
+    frames, images = reduced_frames(references)
+    wide = replace(view_settings, max_angle_deg=GapFillSettings().max_angle_deg)
+    return scan_consistent(mesh, candidates, checked, frames, images, blocked, wide)
 
 
 #: At most this many scan frames, evenly along the scan, link the photos' exposures.

@@ -1,0 +1,67 @@
+"""Photos without depth checked against the scan's colours: what no depth map saw.
+
+A camera app's photo borrows the scan's depth to keep furniture off the walls behind it, but
+the scan's depth holds only what its LiDAR saw: a table top seen from above by the photo and
+only edge-on by the scan is in neither the mesh nor the borrowed depth, and the photo paints
+the table onto the wall. The scan frames that see those wall faces show the wall. So each
+face such a photo would texture is compared with the scan frames' colours of it: a face whose
+colour departs from the scan's by far more than the photo's usual departure (its exposure)
+is something in front of the face that only the photo saw, and the photo is no candidate
+there.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..scan import Frame
+from ..triangle_mesh import TriangleMesh
+from .views import Candidates, RayBlocked, ViewSettings, view_candidates
+
+#: A face is checked where at least this many scan frames see it...
+MIN_SCAN_VIEWS = 2
+#: ...and the photo loses it where a channel's ratio to the scan's median colour is this many
+#: times the photo's median ratio (or its inverse): wood on beige plaster is 2-3 times.
+MAX_COLOUR_RATIO = 1.6
+#: Colours below this (0..1) are too dark to compare by ratio.
+DARKEST = 0.03
+
+
+def scan_consistent(mesh: TriangleMesh, candidates: Candidates, checked_views: np.ndarray,
+                    frames: list[Frame], images: list[np.ndarray], blocked: RayBlocked | None,
+                    settings: ViewSettings) -> Candidates:
+    """The candidates without the (face, view) pairs of the `checked_views` ((V,) bool) whose
+    colour the scan `frames` (with their RGB `images`) contradict."""
+    checking = checked_views[candidates.views]
+    if not checking.any() or not frames:
+        return candidates
+    scan = view_candidates(mesh, frames, blocked, settings, images=images)
+    consensus, views = _median_colours(scan, mesh.face_count)
+    index = np.nonzero(checking)[0]
+    faces = candidates.faces[index]
+    judged = views[faces] >= MIN_SCAN_VIEWS
+    index, faces = index[judged], faces[judged]
+    log_ratio = np.log(np.maximum(candidates.colours[index], DARKEST)) \
+        - np.log(np.maximum(consensus[faces], DARKEST))
+    keep = np.ones(len(candidates.faces), bool)
+    for view in np.unique(candidates.views[index]):
+        own = candidates.views[index] == view
+        usual = np.median(log_ratio[own], axis=0)
+        departs = np.abs(log_ratio[own] - usual).max(axis=1) > np.log(MAX_COLOUR_RATIO)
+        keep[index[own][departs]] = False
+    return candidates.subset(keep)
+
+
+def _median_colours(scan: Candidates, face_count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per face, the median colour the scan frames see (F, 3) and how many see it (F,)."""
+    order = np.argsort(scan.faces, kind="stable")
+    faces, colours = scan.faces[order], scan.colours[order]
+    starts = np.searchsorted(faces, np.arange(face_count))
+    ends = np.searchsorted(faces, np.arange(face_count), side="right")
+    counts = ends - starts
+    median = np.zeros((face_count, 3))
+    for count in np.unique(counts[counts > 0]):
+        chosen = np.nonzero(counts == count)[0]
+        rows = starts[chosen, None] + np.arange(count)
+        median[chosen] = np.median(colours[rows], axis=1)
+    return median, counts
