@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..scan import Frame
-from ..triangle_mesh import TriangleMesh
+from ..triangle_mesh import TriangleMesh, face_adjacency
 from .views import Candidates, RayBlocked, ViewSettings, view_candidates
 
 #: A face is checked where at least this many scan frames see it...
@@ -23,6 +23,13 @@ MIN_SCAN_VIEWS = 2
 #: ...and the photo loses it where a channel's ratio to the scan's median colour is this many
 #: times the photo's median ratio (or its inverse): wood on beige plaster is 2-3 times.
 MAX_COLOUR_RATIO = 1.6
+#: Around a face that departs that much, the faces of the same photo that depart this much
+#: are lost too (as hysteresis thresholds an edge): a face the table top covers only in part
+#: departs less than the table's own.
+MIN_COLOUR_RATIO_AROUND = 1.15
+#: ...as far as this many neighbours out: a patterned wall the scan sees a little off must
+#: not lose its photo face by face.
+GROWTH_RINGS = 2
 #: Colours below this (0..1) are too dark to compare by ratio.
 DARKEST = 0.03
 
@@ -44,12 +51,29 @@ def scan_consistent(mesh: TriangleMesh, candidates: Candidates, checked_views: n
     log_ratio = np.log(np.maximum(candidates.colours[index], DARKEST)) \
         - np.log(np.maximum(consensus[faces], DARKEST))
     keep = np.ones(len(candidates.faces), bool)
+    adjacency = face_adjacency(mesh.faces)
     for view in np.unique(candidates.views[index]):
         own = candidates.views[index] == view
-        usual = np.median(log_ratio[own], axis=0)
-        departs = np.abs(log_ratio[own] - usual).max(axis=1) > np.log(MAX_COLOUR_RATIO)
-        keep[index[own][departs]] = False
+        departure = np.abs(log_ratio[own] - np.median(log_ratio[own], axis=0)).max(axis=1)
+        lost = _grown(faces[own], departure > np.log(MAX_COLOUR_RATIO),
+                      departure > np.log(MIN_COLOUR_RATIO_AROUND), adjacency, mesh.face_count)
+        keep[index[own][lost]] = False
     return candidates.subset(keep)
+
+
+def _grown(faces: np.ndarray, strong: np.ndarray, weak: np.ndarray, adjacency: np.ndarray,
+           face_count: int) -> np.ndarray:
+    """Which of the `faces` are strong, or weak within GROWTH_RINGS neighbours (edges
+    `adjacency`) of a strong one through weak ones."""
+    weak_face, lost = np.zeros(face_count, bool), np.zeros(face_count, bool)
+    weak_face[faces[weak | strong]] = True
+    lost[faces[strong]] = True
+    for _ in range(GROWTH_RINGS):
+        touching = adjacency[lost[adjacency[:, 0]] | lost[adjacency[:, 1]]].ravel()
+        grown = lost.copy()
+        grown[touching] = True
+        lost = grown & weak_face
+    return lost[faces]
 
 
 def _median_colours(scan: Candidates, face_count: int) -> tuple[np.ndarray, np.ndarray]:
