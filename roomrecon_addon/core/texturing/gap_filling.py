@@ -58,7 +58,7 @@ class Sightings:
 
     def __init__(self, mesh: TriangleMesh, settings: ViewSettings):
         self._geometry, self._settings = FaceGeometry.of(mesh), settings
-        self._seen: dict[str, np.ndarray] = {}
+        self._seen: dict[tuple[str, str, bytes], np.ndarray] = {}
 
     def of(self, frames: list[Frame]) -> np.ndarray:
         """(len(frames), F) True where a frame likely sees a face."""
@@ -75,6 +75,8 @@ def _view_key(frame: Frame) -> tuple[str, str, bytes]:
 
 
 def _key(frame: Frame) -> str:
+    """The image a frame shows: gap filling takes no image twice (a photo that is also a
+    scan frame, or a frame already taken)."""
     return str(frame.image_path)
 
 
