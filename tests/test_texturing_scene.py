@@ -187,3 +187,29 @@ def test_scan_frames_texture_what_the_photos_miss_and_photos_win_where_they_see(
     hidden = cv2.imread(str(planes / f"{frames[2].name}_mask.png"), cv2.IMREAD_GRAYSCALE) > 0
     assert (seen & ~hidden).mean() > 0.6
     assert psnr(image, truth / 255.0, seen & ~hidden) >= 20.0
+
+
+def test_photos_without_depth_report_the_faces_the_scan_contradicted(processed, exact_photos):
+    """Exact photos stripped of their depth are checked against the scan's colours: each
+    reports how many of its faces the scan contradicted, and on this room, whose photos are
+    exact, few (the table's and the box's faces the photos see past, at most a tenth)."""
+    from dataclasses import replace
+
+    from roomrecon_addon.core.settings import TexturingSettings
+    from roomrecon_addon.core.texturing.pipeline import texture_mesh
+
+    scan, result = processed
+    plain = [replace(photo, depth=None, depth_intrinsics=None) for photo in exact_photos]
+    textured = texture_mesh(result.combined, plain, TexturingSettings(pose_refinement="off"),
+                            scan.layout, open3d_ray_blocker(result.combined), scan.frames[::3],
+                            scan_frames=scan.frames)
+    usage = textured.summary()["photo_usage"]
+    assert len(usage) == len(plain)
+    for entry in usage:
+        assert 0 <= entry["faces_contradicted_by_scan"] <= 0.1 * max(entry["faces_seen"], 1), \
+            entry
+    with_depth = texture_mesh(result.combined, exact_photos[:1],
+                              TexturingSettings(pose_refinement="off"), scan.layout,
+                              open3d_ray_blocker(result.combined), scan.frames[::3],
+                              scan_frames=scan.frames)
+    assert "faces_contradicted_by_scan" not in with_depth.summary()["photo_usage"][0]

@@ -159,11 +159,15 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
         candidates = view_candidates(mesh, seeing, blocked, view_settings,
                                      lambda f, t: progress(0.1 + 0.4 * f, t), images)
         without_depth = np.array([photo.depth is None for photo in photos], bool)
+        contradicted = None
         if without_depth.any() and references:
             # What the borrowed depth cannot hold (a surface no scan frame's depth saw), the
             # scan frames' colours still show.
-            candidates = _scan_consistent(mesh, candidates, without_depth, list(references),
-                                          blocked, view_settings)
+            checked = _scan_consistent(mesh, candidates, without_depth, list(references),
+                                       blocked, view_settings)
+            contradicted = np.where(without_depth, _per_view(candidates, len(photos))
+                                    - _per_view(checked, len(photos)), -1)
+            candidates = checked
     photo_count = len(photos)
     if settings.fills_from_scan and references:
         with clock.step("gap_filling"):
@@ -218,7 +222,7 @@ def texture_mesh(mesh: TriangleMesh, photos: list[Frame], settings: TexturingSet
         plane_sources(mesh, selection.labels, photo_count, _part_namer(layout),
                       hidden_face_areas(atlas, mesh.face_count)),
         photo_usage(photos[:photo_count], selection.candidates, selection.labels,
-                    pose_changes) + unplaced)
+                    pose_changes, contradicted) + unplaced)
 
 
 def _scan_consistent(mesh: TriangleMesh, candidates: Candidates, checked: np.ndarray,
@@ -233,6 +237,11 @@ def _scan_consistent(mesh: TriangleMesh, candidates: Candidates, checked: np.nda
     frames, images = reduced_frames(references)
     wide = replace(view_settings, max_angle_deg=GapFillSettings().max_angle_deg)
     return scan_consistent(mesh, candidates, checked, frames, images, blocked, wide)
+
+
+def _per_view(candidates: Candidates, view_count: int) -> np.ndarray:
+    """How many faces each view is a candidate for."""
+    return np.bincount(candidates.views, minlength=view_count)
 
 
 #: At most this many scan frames, evenly along the scan, link the photos' exposures.

@@ -44,9 +44,12 @@ def plane_sources(mesh: TriangleMesh, labels: np.ndarray, photo_count: int,
 
 
 def photo_usage(photos: list[Frame], candidates: Candidates, labels: np.ndarray,
-                pose_changes: list[dict]) -> list[dict]:
+                pose_changes: list[dict], contradicted: np.ndarray | None = None
+                ) -> list[dict]:
     """Per photo: how many faces it textures, and when none, why (it sees no face within
-    the view angle, or sharper views won every face it sees); with its pose refinement."""
+    the view angle, or sharper views won every face it sees); with its pose refinement, and
+    for a photo checked against the scan's colours (`contradicted`, per photo, -1 where not
+    checked) the faces the scan contradicted."""
     seen = np.bincount(candidates.views, minlength=len(photos))
     textured = np.bincount(labels[labels != NONE] - 1, minlength=len(photos))
     refinement = {change["photo"]: change for change in pose_changes}
@@ -58,6 +61,8 @@ def photo_usage(photos: list[Frame], candidates: Candidates, labels: np.ndarray,
             entry["reason"] = "it sees no face of the room within the view angle, unoccluded"
         elif not textured[index]:
             entry["reason"] = "other views won every face it sees"
+        if contradicted is not None and contradicted[index] >= 0:
+            entry["faces_contradicted_by_scan"] = int(contradicted[index])
         change = refinement.get(photo.name)
         if change is not None:
             entry["pose_refinement"] = change["status"]
