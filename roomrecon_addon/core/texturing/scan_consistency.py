@@ -42,8 +42,8 @@ def scan_consistent(mesh: TriangleMesh, candidates: Candidates, checked_views: n
     checking = checked_views[candidates.views]
     if not checking.any() or not frames:
         return candidates
-    scan = view_candidates(mesh, frames, blocked, settings, images=images)
-    consensus, views = _median_colours(scan, mesh.face_count)
+    consensus, views = _scan_colours(mesh, np.unique(candidates.faces[checking]), frames,
+                                     images, blocked, settings)
     index = np.nonzero(checking)[0]
     faces = candidates.faces[index]
     judged = views[faces] >= MIN_SCAN_VIEWS
@@ -74,6 +74,21 @@ def _grown(faces: np.ndarray, strong: np.ndarray, weak: np.ndarray, adjacency: n
         grown[touching] = True
         lost = grown & weak_face
     return lost[faces]
+
+
+def _scan_colours(mesh: TriangleMesh, faces: np.ndarray, frames: list[Frame],
+                  images: list[np.ndarray], blocked: RayBlocked | None, settings: ViewSettings
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Per face of the mesh, the median colour the scan frames see (F, 3) and how many see
+    it (F,), found for the `faces` only (the others: none): the candidate test runs on
+    those faces alone (the rays still meet the whole mesh)."""
+    keep = np.zeros(mesh.face_count, bool)
+    keep[faces] = True
+    scan = view_candidates(mesh.subset(keep), frames, blocked, settings, images=images)
+    median, counts = _median_colours(scan, len(faces))
+    whole_median, whole_counts = np.zeros((mesh.face_count, 3)), np.zeros(mesh.face_count, int)
+    whole_median[faces], whole_counts[faces] = median, counts
+    return whole_median, whole_counts
 
 
 def _median_colours(scan: Candidates, face_count: int) -> tuple[np.ndarray, np.ndarray]:
