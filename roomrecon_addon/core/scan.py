@@ -108,6 +108,11 @@ class Frame:
         """The unit vector the camera looks along (its +z axis, OpenCV convention)."""
         return self.camera_to_world[:3, 2].copy()
 
+    def view_key(self) -> tuple[str, str, bytes]:
+        """What makes one view, for work done once per view: the frame's name, its image and
+        its pose (a refined frame is another view of the same image)."""
+        return self.name, str(self.image_path), self.camera_to_world.tobytes()
+
     def depth_camera(self) -> Intrinsics:
         """Intrinsics of the depth map: given explicitly, else the colour camera rescaled."""
         if self.depth is None:

@@ -62,16 +62,11 @@ class Sightings:
 
     def of(self, frames: list[Frame]) -> np.ndarray:
         """(len(frames), F) True where a frame likely sees a face."""
-        missing = [frame for frame in frames if _view_key(frame) not in self._seen]
+        missing = [frame for frame in frames if frame.view_key() not in self._seen]
         found = parallel_map(lambda frame: seen_without_occlusion_test(
             self._geometry, frame, self._settings), missing)
-        self._seen.update((_view_key(frame), seen) for frame, seen in zip(missing, found))
-        return np.stack([self._seen[_view_key(frame)] for frame in frames])
-
-
-def _view_key(frame: Frame) -> tuple[str, str, bytes]:
-    """What makes one view: its frame, its image and its pose."""
-    return frame.name, str(frame.image_path), frame.camera_to_world.tobytes()
+        self._seen.update((frame.view_key(), seen) for frame, seen in zip(missing, found))
+        return np.stack([self._seen[frame.view_key()] for frame in frames])
 
 
 def _key(frame: Frame) -> str:

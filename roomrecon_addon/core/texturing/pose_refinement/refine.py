@@ -59,8 +59,6 @@ def _refine_poses(photos: list[Frame], references: list[Frame],
     candidates = parallel_map(lambda frame: Candidate(frame, frame.load_depth()),
                               [frame for frame in references if frame.depth is not None])
     photo_registration = _photo_registrations(photos, candidates, registrations)
-    known = {_frame_key(photo): registration
-             for photo, registration in zip(photos, photo_registration) if registration}
     chosen = [[] if _pinned(registration, settings) else
               choose_references(photo, candidates, planes, settings)
               for photo, registration in zip(photos, photo_registration)]
@@ -68,9 +66,8 @@ def _refine_poses(photos: list[Frame], references: list[Frame],
     progress(0.0, f"Registering {len(needed)} reference frames to the layout planes")
     registered = dict(zip(needed, parallel_map(
         lambda index: Reference.of(candidates[index], settings,
-                                   known.get(_frame_key(candidates[index].tracked))
-                                   or registrations.of(candidates[index].tracked,
-                                                       candidates[index].depth)),
+                                   registrations.of(candidates[index].tracked,
+                                                    candidates[index].depth)),
         needed)))
     images = images() if callable(images) else images
     images = images if images is not None else [None] * len(photos)
@@ -140,19 +137,14 @@ def _photo_registrations(photos: list[Frame], candidates: list[Candidate],
                          registrations: PlaneRegistrations) -> list[Registration | None]:
     """Each photo's registration to the planes by its depth map (None without depth); a
     photo that is also a candidate reference (a scan frame) has its depth read already."""
-    depths = {_frame_key(c.tracked): c.depth for c in candidates}
+    depths = {c.tracked.view_key(): c.depth for c in candidates}
 
     def registration(photo: Frame) -> Registration | None:
         if photo.depth is None:
             return None
-        return registrations.of(photo, depths.get(_frame_key(photo)))
+        return registrations.of(photo, depths.get(photo.view_key()))
 
     return parallel_map(registration, photos)
-
-
-def _frame_key(frame: Frame) -> tuple[str, bytes]:
-    """What identifies a frame as a reference: its image and its pose."""
-    return str(frame.image_path), frame.camera_to_world.tobytes()
 
 
 def _pinned(registration: Registration | None, settings: PoseRefinementSettings) -> bool:

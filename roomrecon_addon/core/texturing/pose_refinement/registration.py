@@ -46,7 +46,7 @@ class PlaneRegistrations:
 
     def of(self, frame: Frame, depth: np.ndarray | None = None) -> Registration:
         """The frame's registration (`depth`: its depth map, when already read)."""
-        key = _frame_key(frame)
+        key = frame.view_key()
         if key not in self._done:
             self._done[key] = register(frame, frame.load_depth() if depth is None else depth,
                                        self.planes, self.settings)
@@ -54,11 +54,7 @@ class PlaneRegistrations:
 
     def __contains__(self, frame: Frame) -> bool:
         """Whether the frame (its image and pose) is registered already."""
-        return _frame_key(frame) in self._done
-
-
-def _frame_key(frame: Frame) -> tuple[str, str, bytes]:
-    return frame.name, str(frame.image_path), frame.camera_to_world.tobytes()
+        return frame.view_key() in self._done
 
 
 def register_frames(frames: list[Frame], layout: Layout,
