@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..pipeline.lazy_import import lazy_module
+from ..pipeline.parallel import parallel_map
 from ..triangle_mesh import TriangleMesh
 from .patch_texels import PatchTexels, covered
 from .seam_edges import Seams, edge_samples
@@ -45,9 +46,10 @@ def level_globally(mesh: TriangleMesh, seams: Seams, texels: dict[int, PatchTexe
                                      _patch_edges(unknown[textured]), smoothness)
     offsets = _plane_mean_corrections(mesh, unknown, corrections,
                                       _face_headroom(mesh, texels, images))
-    for patch in texels.values():
-        _add_corrections(patch, patch.region(images[patch.atlas]), unknown, corrections,
-                         offsets)
+    # Each patch edits its own rectangle of the atlas: side by side.
+    parallel_map(lambda patch: _add_corrections(patch, patch.region(images[patch.atlas]),
+                                                unknown, corrections, offsets),
+                 list(texels.values()))
     return len(distinct)
 
 

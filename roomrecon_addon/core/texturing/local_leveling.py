@@ -10,7 +10,7 @@ from .atlas import PADDING_PX
 from .patch_texels import PatchTexels, nearest_target
 from .seam_edges import Seams, edge_samples
 
-ndimage = lazy_module("scipy.ndimage", "scipy")
+cv2 = lazy_module("cv2", "opencv-python-headless")
 sparse = lazy_module("scipy.sparse", "scipy")
 
 #: Width of the Poisson-edited strip along each seam (MVS-Texturing's default).
@@ -24,7 +24,7 @@ _WINDOW_MARGIN_PX = int(_OUTLINE_REACH_PX) + 2 * PADDING_PX + 2
 #: Relative residual at which the Poisson strips are solved: the largest error measured was
 #: 0.05/255 for jumps of 0.1, well below one step of an 8-bit texture.
 _POISSON_TOLERANCE = 3e-2
-_CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
+_CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=np.uint8)
 
 
 def level_locally(seams: Seams, texels: dict[int, PatchTexels], images: list[np.ndarray],
@@ -76,7 +76,8 @@ def _edit_patch(patch: PatchTexels, region: np.ndarray, points: np.ndarray, seam
     height, width = inside.shape
     texels -= [columns.start, rows.start]
     within = ((texels >= 0) & (texels < [width, height])).all(axis=1)
-    eroded = ndimage.binary_erosion(inside, _CROSS, border_value=0)
+    eroded = cv2.erode(inside.view(np.uint8), _CROSS, borderType=cv2.BORDER_CONSTANT,
+                       borderValue=0).view(bool)
     outline = np.flatnonzero(inside & ~eroded)
     fixed, on_seam = _outline_changes(inside, outline, texels[within], seam[within],
                                       change[within])
@@ -113,13 +114,17 @@ def _outline_changes(inside: np.ndarray, outline: np.ndarray, texels: np.ndarray
     sample's, when one is within reach: half the jump on a seam, zero elsewhere), and the
     outline texels on a seam; border samples are given by their texels (x, y)."""
     height, width = inside.shape
-    texel = texels[:, 1] * width + texels[:, 0]
-    seam_hits = np.bincount(texel[seam], minlength=inside.size)
-    other_hits = np.bincount(texel[~seam], minlength=inside.size)
-    sums = np.column_stack([np.bincount(texel[seam], weights=change[seam, c],
-                                        minlength=inside.size) for c in range(3)])
-    source, distance = (part[outline] for part in
-                        nearest_target((seam_hits + other_hits > 0).reshape(height, width)))
+    # Per texel any sample hits (numbered in `hit`): how many seam and other samples hit it
+    # and the sum of the seam samples' changes there.
+    hit, number = np.unique(texels[:, 1] * width + texels[:, 0], return_inverse=True)
+    seam_hits = np.bincount(number[seam], minlength=len(hit))
+    other_hits = np.bincount(number[~seam], minlength=len(hit))
+    sums = np.column_stack([np.bincount(number[seam], weights=change[seam, c],
+                                        minlength=len(hit)) for c in range(3)])
+    hits = np.zeros(inside.size, bool)
+    hits[hit] = True
+    source, distance = nearest_target(hits.reshape(height, width), outline)
+    source = np.searchsorted(hit, source)
     on_seam = (seam_hits[source] > other_hits[source]) & (distance <= _OUTLINE_REACH_PX)
     fixed = np.zeros((inside.size + 1, 3))
     fixed[outline[on_seam]] = sums[source[on_seam]] / seam_hits[source[on_seam], None]

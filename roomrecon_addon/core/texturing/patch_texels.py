@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..pipeline.lazy_import import lazy_module
+from ..pipeline.parallel import parallel_map
 from .atlas import TextureAtlas
 from .seam_edges import Seams
 
@@ -37,15 +38,16 @@ class PatchTexels:
 def patch_texels(atlas: TextureAtlas, seams: Seams) -> dict[int, PatchTexels]:
     """Rasterise the triangles of every patch on a seam (the others stay as they are) in its
     atlas rectangle, by patch index."""
-    result = {}
-    for index in np.unique(seams.face_patch[seams.face[seams.pairs]]).tolist():
+    def texels_of(index: int) -> PatchTexels:
         patch = atlas.patches[index]
         width, height = patch.size
         x, y = patch.offset
         corners = seams.corners[patch.faces] - np.array([x, y], float)
-        result[index] = PatchTexels(patch.atlas, x, y, patch.faces, corners,
-                                    covered_mask(corners, width, height))
-    return result
+        return PatchTexels(patch.atlas, x, y, patch.faces, corners,
+                           covered_mask(corners, width, height))
+
+    indices = np.unique(seams.face_patch[seams.face[seams.pairs]]).tolist()
+    return dict(zip(indices, parallel_map(texels_of, indices)))
 
 
 def covered(corners: np.ndarray, width: int, height: int) -> tuple[np.ndarray, ...]:
@@ -86,18 +88,23 @@ def covered_mask(corners: np.ndarray, width: int, height: int) -> np.ndarray:
     spans = right >= left
     rows, left, right = rows[spans].astype(np.int64), left[spans].astype(np.int64), \
         right[spans].astype(np.int64)
-    steps = np.zeros((height, width + 1), np.int32)
-    np.add.at(steps, (rows, left), 1)
-    np.add.at(steps, (rows, right + 1), -1)
-    return np.cumsum(steps, axis=1, dtype=np.int32)[:, :width] > 0
+    size = height * (width + 1)
+    steps = (np.bincount(rows * (width + 1) + left, minlength=size)
+             - np.bincount(rows * (width + 1) + right + 1, minlength=size))
+    return np.cumsum(steps.reshape(height, width + 1), axis=1)[:, :width] > 0
 
 
-def nearest_target(targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per pixel (flat), the flat index of the nearest True pixel of `targets` and the
-    distance to it (OpenCV's 5x5 approximation of the Euclidean distance)."""
+def nearest_target(targets: np.ndarray, at: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Per pixel (flat), or per pixel of the flat indices `at`, the flat index of the nearest
+    True pixel of `targets` and the distance to it (OpenCV's 5x5 approximation of the
+    Euclidean distance)."""
     distance, label = cv2.distanceTransformWithLabels((~targets).astype(np.uint8), cv2.DIST_L2,
                                                       5, labelType=cv2.DIST_LABEL_PIXEL)
-    return np.flatnonzero(targets)[label.ravel() - 1], distance.ravel()
+    label, distance = label.ravel(), distance.ravel()
+    if at is not None:
+        label, distance = label[at], distance[at]
+    return np.flatnonzero(targets)[label - 1], distance
 
 
 def _edges(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
