@@ -19,6 +19,7 @@ import numpy as np
 from ..camera import project_points
 from ..errors import RoomReconError
 from ..pipeline.lazy_import import lazy_module
+from ..pipeline.parallel import parallel_map
 from ..scan import Frame
 from ..triangle_mesh import TriangleMesh, face_adjacency
 from .mrf import NONE
@@ -235,12 +236,19 @@ def build_atlas(mesh: TriangleMesh, labels: np.ndarray, frames: list[Frame],
     atlases = [np.zeros((height, width, 3), np.float32) for width, height in sizes]
     face_atlas = np.full(mesh.face_count, -1)
     uvs = np.zeros((mesh.face_count, 3, 2))
+    def cut(patch: Patch) -> None:
+        x0, y0, x1, y1 = patch.window
+        ox, oy = patch.offset
+        atlases[patch.atlas][oy:oy + y1 - y0, ox:ox + x1 - x0] = _patch_image(
+            patch, images[patch.label - 1])
+
+    # Each patch fills its own rectangle: side by side (warping and converting to floats
+    # release the GIL).
+    parallel_map(cut, patches)
     for patch in patches:
         x0, y0, x1, y1 = patch.window
         ox, oy = patch.offset
         width, height = sizes[patch.atlas]
-        atlases[patch.atlas][oy:oy + y1 - y0, ox:ox + x1 - x0] = _patch_image(
-            patch, images[patch.label - 1])
         uvs[patch.faces, :, 0] = (pixels[patch.faces, :, 0] - x0 + ox + 0.5) / width
         uvs[patch.faces, :, 1] = 1.0 - (pixels[patch.faces, :, 1] - y0 + oy + 0.5) / height
         face_atlas[patch.faces] = patch.atlas
