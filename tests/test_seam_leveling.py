@@ -303,6 +303,25 @@ def test_the_covered_mask_holds_exactly_the_rasterised_texels():
         np.testing.assert_array_equal(covered_mask(corners, width, height), expected)
 
 
+
+def test_the_nearest_target_of_chosen_pixels_is_the_nearest_true_pixel():
+    """nearest_target at chosen pixels gives what it gives for every pixel, there; and the
+    nearest target is truly near (OpenCV's 5x5 distance is within 2 % of the Euclidean)."""
+    from roomrecon_addon.core.texturing.patch_texels import nearest_target
+
+    rng = np.random.default_rng(5)
+    targets = rng.random((60, 90)) < 0.01
+    every, distance = nearest_target(targets)
+    chosen = rng.choice(targets.size, 300, replace=False)
+    some, some_distance = nearest_target(targets, chosen)
+    np.testing.assert_array_equal(some, every[chosen])
+    np.testing.assert_array_equal(some_distance, distance[chosen])
+    rows, columns = np.divmod(chosen, 90)
+    points = np.argwhere(targets)
+    exact = np.sqrt(((points[None] - np.stack([rows, columns], 1)[:, None]) ** 2).sum(-1)).min(1)
+    found = np.hypot(rows - some // 90, columns - some % 90)
+    assert np.all(found <= exact * 1.02 + 1e-9)
+
 def test_leveling_keeps_the_walls_mean_colour_where_vertices_are_denser_on_one_side():
     """The right half's photo is 0.3 brighter (a large jump) and its half is triangulated
     eight times finer: a correction pinned by the mean over the (vertex, patch) unknowns
