@@ -295,3 +295,27 @@ def test_a_large_jpeg_is_decoded_reduced_to_the_matching_scale(tmp_path):
     assert np.abs(grey.astype(float) - whole).mean() < 1.0
     small, small_scale = grey_image(frame, 700)
     assert small.shape == (525, 700) and small_scale == pytest.approx(700 / 1920)
+
+
+def test_a_jpegs_grey_is_its_own_luma_even_when_its_rgb_is_at_hand(tmp_path):
+    """Pose refinement tracks a JPEG photo in the luma its decoder gives, not in grey made
+    again from the decoded RGB (rounded and clipped on the way); a PNG's decoded RGB is
+    used as it is given."""
+    import cv2
+
+    from roomrecon_addon.core.scan import Frame, Intrinsics
+    from roomrecon_addon.core.texturing.pose_refinement.images import grey_image
+
+    rng = np.random.default_rng(1)
+    colour = cv2.GaussianBlur(rng.uniform(0, 255, (480, 640, 3)).astype(np.uint8), (0, 0), 2)
+    camera = Intrinsics(500, 500, 319.5, 239.5, 640, 480)
+    for name in ("photo.jpg", "photo.png"):
+        cv2.imwrite(str(tmp_path / name), colour)
+        frame = Frame("photo", tmp_path / name, camera, np.eye(4), 0)
+        given = np.full((480, 640, 3), 7, np.uint8)
+        grey, _ = grey_image(frame, 640, given)
+        if name.endswith(".jpg"):
+            luma = cv2.imread(str(tmp_path / name), cv2.IMREAD_GRAYSCALE)
+            np.testing.assert_array_equal(grey, luma)
+        else:
+            assert np.all(grey == 7)

@@ -12,6 +12,13 @@ from pathlib import Path
 from ..errors import ScanFormatError
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+
+
+def is_jpeg(path) -> bool:
+    """Whether an image file is a JPEG, by its name (as the formats name their files)."""
+    return str(path).lower().endswith((".jpg", ".jpeg"))
+
+
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 #: JPEG start-of-frame markers that carry the image size (baseline, progressive, ...).
 _JPEG_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}

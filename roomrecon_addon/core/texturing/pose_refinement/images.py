@@ -7,7 +7,7 @@ import numpy as np
 from ...errors import ScanFormatError
 from ...pipeline.lazy_import import lazy_module
 from ...scan import Frame
-from ...formats.images import read_image
+from ...formats.images import is_jpeg, read_image
 
 cv2 = lazy_module("cv2", "opencv-python-headless")
 
@@ -16,9 +16,13 @@ def grey_image(frame: Frame, long_side: int, rgb: np.ndarray | None = None
                ) -> tuple[np.ndarray, float]:
     """The frame's image in grey (H, W uint8), scaled down to at most `long_side` pixels, and
     the scale; from `rgb` (8-bit or 0..1 float, already decoded) when given, else read from
-    its file."""
+    its file. A JPEG is read again all the same: its luma decoded directly (and reduced in
+    the decoder) is the camera's own grey, where grey from the decoded RGB is rounded and
+    clipped on the way. The sample room's plain photos (JPEG quality 90, 95, 97) refined to
+    1.4-2.2 mm off (median) instead of 3.0-3.4 mm; on the L-shaped room's plaster walls it
+    made no clear difference (2.8 and 3.9 mm against 3.0 and 2.7 mm)."""
     reduction = 1
-    if rgb is not None:
+    if rgb is not None and not is_jpeg(frame.image_path):
         image = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
         if image.dtype != np.uint8:
             image = cv2.convertScaleAbs(image, alpha=255)
