@@ -23,7 +23,7 @@ from ..errors import ScanFormatError
 from ..layout import Layout, layout_from_corners
 from ..scan import DepthSource, Frame, Intrinsics, Scan, validate_intrinsics, validate_pose
 from .floor_estimation import estimate_floor_height
-from .images import check_image_size
+from .images import check_image_size, is_jpeg
 from .jsondoc import load_json, malformed_as_format_error, require
 
 NAME = "arkit-keyframes"
@@ -149,7 +149,7 @@ def write(scan: Scan, folder: Path) -> Path:
 
 
 def _write_frame(frame: Frame, folder: Path) -> dict:
-    if frame.image_path.suffix.lower() not in (".jpg", ".jpeg"):
+    if not is_jpeg(frame.image_path):
         raise ValueError(f"{frame.image_path}: the ARKit keyframe format stores JPEG images")
     shutil.copyfile(frame.image_path, folder / "images" / f"{frame.name}.jpg")
     pose = {"camera_transform": conventions.matrix_to_column_major(

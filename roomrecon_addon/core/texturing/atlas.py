@@ -236,6 +236,7 @@ def build_atlas(mesh: TriangleMesh, labels: np.ndarray, frames: list[Frame],
     atlases = [np.zeros((height, width, 3), np.float32) for width, height in sizes]
     face_atlas = np.full(mesh.face_count, -1)
     uvs = np.zeros((mesh.face_count, 3, 2))
+
     def cut(patch: Patch) -> None:
         x0, y0, x1, y1 = patch.window
         ox, oy = patch.offset

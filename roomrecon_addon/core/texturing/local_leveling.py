@@ -123,8 +123,8 @@ def _outline_changes(inside: np.ndarray, outline: np.ndarray, texels: np.ndarray
                                         minlength=len(hit)) for c in range(3)])
     hits = np.zeros(inside.size, bool)
     hits[hit] = True
-    source, distance = nearest_target(hits.reshape(height, width), outline)
-    source = np.searchsorted(hit, source)
+    nearest, distance = nearest_target(hits.reshape(height, width), outline)
+    source = np.searchsorted(hit, nearest)  # the number of each outline texel's nearest hit
     on_seam = (seam_hits[source] > other_hits[source]) & (distance <= _OUTLINE_REACH_PX)
     fixed = np.zeros((inside.size + 1, 3))
     fixed[outline[on_seam]] = sums[source[on_seam]] / seam_hits[source[on_seam], None]
