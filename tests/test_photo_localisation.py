@@ -315,3 +315,31 @@ def test_of_two_far_apart_poses_the_one_that_looks_like_the_scan_is_taken(
                                           settings)
     assert chosen is None and agreement < settings.min_agreement
     assert reason.startswith("its placement does not look like the scan there")
+
+
+def test_the_features_of_a_photos_halvings_are_where_they_lie_in_the_photo():
+    """A retry matches a close-up photo's coarse detail too: features found in its halvings
+    are given in the decoded photo's pixels. Dark blobs of known centres, large and small:
+    the halvings add features, one at the centre of each large blob, as the photo's own
+    features are at the centre of each blob."""
+    from roomrecon_addon.core.capture_plan.photo_localisation import _photo_features
+
+    columns, rows = np.meshgrid(np.arange(80, 640, 160), np.arange(80, 480, 160))
+    centres = np.stack([columns.ravel(), rows.ravel()], axis=1) \
+        + np.random.default_rng(1).uniform(-10, 10, (12, 2))
+    sigmas = np.where(np.arange(12) % 2, 12.0, 3.0)
+    rows, columns = np.mgrid[0:480, 0:640]
+    image = np.full((480, 640), 200.0)
+    for (x, y), sigma in zip(centres, sigmas):
+        image -= 120 * np.exp(-((columns - x) ** 2 + (rows - y) ** 2) / (2 * sigma ** 2))
+    grey = np.clip(image, 0, 255).astype(np.uint8)
+    settings = LocalisationSettings()
+    alone, _ = _photo_features(grey, settings)
+    pixels, descriptors = _photo_features(grey, settings.retry())
+    assert len(pixels) == len(descriptors) > len(alone) > 0
+    halvings = pixels[len(alone):]
+    assert np.all((halvings >= 0) & (halvings < [640, 480]))
+    nearest = np.linalg.norm(centres[sigmas == 12.0][:, None] - halvings[None], axis=-1)
+    assert np.all(nearest.min(axis=1) < 0.15), nearest.min(axis=1)
+    nearest = np.linalg.norm(centres[:, None] - alone[None], axis=-1)
+    assert np.all(nearest.min(axis=1) < 0.15), nearest.min(axis=1)

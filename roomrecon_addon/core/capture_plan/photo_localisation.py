@@ -4,19 +4,21 @@ SIFT features of the photo are matched to those of scan frames with depth; each 
 depth lifts its matched features to 3-D, so the matches are 2-D to 3-D correspondences. Each
 frame's correspondences give a pose hypothesis (PnP with RANSAC); the hypotheses are scored on
 the correspondences of every frame together, the best refined on its inliers (Levenberg-
-Marquardt). Without an EXIF focal length, a few fields of view are tried and the focal length is
-then refined with the pose. A photo is left out, with the reason, when too few correspondences
+Marquardt). Without an EXIF focal length, a few fields of view are tried and the focal length
+is then refined with the pose. A photo is left out, with the reason, when too few correspondences
 agree with one pose. A pose is then checked against the scan's pictures: the scan frames'
 depth carries the photo's pixels onto their images, and the two must correlate. This catches a
 pose that a repeated pattern (tiles, gravel) lined up in the wrong place, and picks between two
 far-apart poses that the matches support about equally well; when the pictures cannot tell
-them apart either, the photo is left out. The result is a coarse pose (centimetres); pose
-refinement makes it sharp.
+them apart either, the photo is left out. A photo not placed is tried once more with the
+features of its halvings too (a close-up of a plain wall shares with the scan frames only the
+coarse detail they resolve) and more RANSAC draws. The result is a coarse pose (centimetres);
+pose refinement makes it sharp.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -35,6 +37,9 @@ optimize = lazy_module("scipy.optimize", "scipy")
 
 #: The photometric check compares detail finer than this (pixels of each pyramid level).
 HIGH_PASS_SIGMA_PX = 16.0
+
+#: How far right of and below a point OpenCV's SIFT reports it, in pixels.
+SIFT_OFFSET_PX = 0.25
 
 #: OpenCV's reduced decoders (flag names), by the reduction they apply.
 _REDUCED_GREY = {1: "IMREAD_GRAYSCALE", 2: "IMREAD_REDUCED_GRAYSCALE_2",
@@ -61,9 +66,19 @@ class LocalisationSettings:
     #: A correspondence agrees with a pose within this many decoded photo pixels.
     reprojection_px: float = 4.0
     min_inliers: int = 30
+    #: The photo's features are found in its decoded image and in this many halvings of it.
+    photo_halvings: int = 0
     #: Each scan frame's correspondences give a hypothesis: RANSAC's iterations and solver.
     ransac_iterations: int = 300
     ransac_solver: str = "SOLVEPNP_EPNP"
+    #: A photo not placed so is tried again with features of this many halvings too, and
+    #: with more RANSAC draws of four points: a close-up of a plain wall shares with the scan
+    #: frames only the coarse detail they resolve, and only a few per cent of its matches to
+    #: one frame are right. The simulated L-shaped room: 5 of 14 photos placed without the
+    #: retry, 9 with it. 0: no retry.
+    retry_halvings: int = 2
+    retry_ransac_iterations: int = 2000
+    retry_ransac_solver: str = "SOLVEPNP_AP3P"
     #: Per-frame hypotheses scored on every frame's correspondences.
     hypotheses: int = 8
     #: A second pose this far from the best (m, degrees)...
@@ -97,6 +112,14 @@ class LocalisationSettings:
     exif_focal_sigma: float = 0.02
     #: The same without EXIF, from the best field of view tried.
     estimated_focal_sigma: float = 0.15
+
+    def retry(self) -> LocalisationSettings | None:
+        """The settings of the second attempt at a photo the first did not place, if any."""
+        if self.retry_halvings == 0:
+            return None
+        return replace(self, photo_halvings=self.retry_halvings, retry_halvings=0,
+                       ransac_iterations=self.retry_ransac_iterations,
+                       ransac_solver=self.retry_ransac_solver)
 
 
 @dataclass(frozen=True)
@@ -215,8 +238,7 @@ def _frame_features(frame: Frame, settings: LocalisationSettings) -> ReferenceFe
         return ReferenceFeatures(frame.name, np.zeros((0, 3)), np.zeros((0, 128), np.float32),
                                  np.zeros((0, 3)), np.zeros(0), np.zeros(0))
     keypoints, descriptors = _sift(settings).detectAndCompute(grey, None)
-    pixels = (np.array([k.pt for k in keypoints], dtype=float).reshape(-1, 2) + 0.5) \
-        * reduction - 0.5
+    pixels = (_keypoint_pixels(keypoints) + 0.5) * reduction - 0.5
     points, valid = lifted(frame, pixels)
     if descriptors is None:
         descriptors = np.zeros((0, 128), np.float32)
@@ -244,6 +266,13 @@ def _surface_samples(frame: Frame, grey: np.ndarray, reduction: int, halvings: i
                              (pixels[:, 1] + 0.5) / reduction - 0.5)[:, 0]
     points = to_world(frame.camera_to_world, unproject(colour, pixels, z))
     return points, levels, z * reduction / colour.fx
+
+
+def _keypoint_pixels(keypoints) -> np.ndarray:
+    """The pixels (N, 2) of OpenCV SIFT keypoints, pixel centres at integers: SIFT reports
+    a point SIFT_OFFSET_PX right of and below where it lies (measured on blobs of known
+    centres, the same at every scale)."""
+    return np.array([k.pt for k in keypoints], dtype=float).reshape(-1, 2) - SIFT_OFFSET_PX
 
 
 def lifted(frame: Frame, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -280,11 +309,24 @@ def localise_photo(photo: PlainPhoto, references: list[ReferenceFeatures],
     grey = _read_grey(photo.image_path, reduction)
     if grey is None:
         return Localisation(photo, None, 0, 0, focal_source, "image is missing or unreadable")
-    keypoints, descriptors = _sift(settings).detectAndCompute(grey, None)
-    if descriptors is None or len(keypoints) < settings.min_inliers:
+    first = _localised(photo, grey, reduction, exif_focal, references, settings)
+    retry = settings.retry()
+    if first.frame is not None or retry is None:
+        return first
+    return _localised(photo, grey, reduction, exif_focal, references, retry)
+
+
+def _localised(photo: PlainPhoto, grey: np.ndarray, reduction: int,
+               exif_focal: tuple[float, str] | None, references: list[ReferenceFeatures],
+               settings: LocalisationSettings) -> Localisation:
+    """The photo (decoded `reduction` times smaller as `grey`) placed with these settings,
+    or left out with the reason."""
+    focal_source = exif_focal[1] if exif_focal else "estimated"
+    pixels, descriptors = _photo_features(grey, settings)
+    if len(pixels) < settings.min_inliers:
         return Localisation(photo, None, 0, 0, focal_source,
                             "too few features (a blank or blurred image)")
-    pixels = (np.array([k.pt for k in keypoints], dtype=float) + 0.5) * reduction - 0.5
+    pixels = (pixels + 0.5) * reduction - 0.5
     groups = _correspondences(pixels, descriptors, references, settings)
     total = sum(len(group[0]) for group in groups)
     if not groups:
@@ -311,6 +353,22 @@ def localise_photo(photo: PlainPhoto, references: list[ReferenceFeatures],
     frame = Frame(photo.name, photo.image_path, camera, pose.camera_to_world(), 0.0,
                   focal_uncertainty=sigma, camera_id=photo.camera_id())
     return Localisation(photo, frame, pose.count, total, focal_source, agreement=agreement)
+
+
+def _photo_features(grey: np.ndarray, settings: LocalisationSettings
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """SIFT features of the decoded photo and of its `photo_halvings` halvings: their pixels
+    (N, 2) in the decoded image and their descriptors (N, 128)."""
+    sift, image = _sift(settings), grey
+    pixels, descriptors = [np.zeros((0, 2))], [np.zeros((0, 128), np.float32)]
+    for halving in range(settings.photo_halvings + 1):
+        if halving:
+            image = cv2.pyrDown(image)
+        keypoints, found = sift.detectAndCompute(image, None)
+        if found is not None:  # pyrDown keeps every other pixel: its pixel i is pixel 2i
+            pixels.append(_keypoint_pixels(keypoints) * 2 ** halving)
+            descriptors.append(found)
+    return np.concatenate(pixels), np.concatenate(descriptors)
 
 
 def photometric_agreement(image: PhotoImage, camera: Intrinsics, camera_to_world: np.ndarray,
