@@ -139,6 +139,28 @@ def test_an_exact_photo_pose_stays_put(recaptured):
             assert gap[0] < 0.003 and gap[1] < 0.05, gap
 
 
+def test_faint_paint_keeps_its_tracks(recaptured):
+    """Lucas-Kanade gives up on windows of faint texture below an eigenvalue threshold:
+    OpenCV's default dropped most corners of the painted walls. Measured here: 2738 of the
+    four photos' tracks agree with the solve at OpenCV's 1e-4, 5572 at ours (the two photos of
+    the painted wall 807 -> 2426 and 441 -> 1528), every photo within 3 mm either way; on the
+    L-shaped room's plaster walls, photos refined from their true poses to 6.6-7.3 mm with
+    64-139 tracks and to 1.6-4.5 mm with 465-1128."""
+    from roomrecon_addon.core.texturing.pose_refinement import PoseRefinementSettings
+
+    scan, photos, truth = recaptured
+    inliers = {}
+    for threshold in (1e-4, PoseRefinementSettings().track_min_eigenvalue):
+        settings = replace(PoseRefinementSettings(), track_min_eigenvalue=threshold)
+        results = refine_poses(photos, scan.layout, scan.frames, settings)
+        assert all(r.moved for r in results), [r.reason for r in results]
+        for result, true_pose in zip(results, truth):
+            assert pose_error(result.frame.camera_to_world, true_pose)[0] < 0.004
+        inliers[threshold] = np.array([r.inliers for r in results])
+    faint, ours = inliers[1e-4], inliers[PoseRefinementSettings().track_min_eigenvalue]
+    assert ours.sum() > 1.6 * faint.sum(), (faint, ours)
+
+
 def test_a_photo_with_nothing_to_match_keeps_its_pose(recaptured, tmp_path):
     import cv2
 

@@ -154,12 +154,10 @@ def tracked_matches(photo: Frame, pose: np.ndarray, image: PhotoImage, labels: n
         crop = image.grey[top:bottom, left:right]
         warped = _brightness_matched(warped, crop)
         start = (corners - [left, top]).astype(np.float32)
-        tracked, ok, _ = cv2.calcOpticalFlowPyrLK(crop, warped, start, None,
-                                                  winSize=(window, window),
-                                                  maxLevel=settings.track_levels)
-        back, ok_back, _ = cv2.calcOpticalFlowPyrLK(warped, crop, tracked, None,
-                                                    winSize=(window, window),
-                                                    maxLevel=settings.track_levels)
+        options = dict(winSize=(window, window), maxLevel=settings.track_levels,
+                       minEigThreshold=settings.track_min_eigenvalue)
+        tracked, ok, _ = cv2.calcOpticalFlowPyrLK(crop, warped, start, None, **options)
+        back, ok_back, _ = cv2.calcOpticalFlowPyrLK(warped, crop, tracked, None, **options)
         good = (ok.ravel() > 0) & (ok_back.ravel() > 0) & \
             (np.linalg.norm(back - start, axis=1) < settings.track_consistency_px)
         reference_pixels = _apply_homography(homography @ shift, tracked[good].astype(float))
