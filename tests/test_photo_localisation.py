@@ -343,3 +343,54 @@ def test_the_features_of_a_photos_halvings_are_where_they_lie_in_the_photo():
     assert np.all(nearest.min(axis=1) < 0.15), nearest.min(axis=1)
     nearest = np.linalg.norm(centres[:, None] - alone[None], axis=-1)
     assert np.all(nearest.min(axis=1) < 0.15), nearest.min(axis=1)
+
+
+def _pose_at(position, inliers: np.ndarray):
+    """A localisation candidate looking along +y from `position` with these inliers."""
+    from roomrecon_addon.core.capture_plan.photo_localisation import _Pose
+
+    camera_to_world = np.eye(4)
+    camera_to_world[:3, :3] = [[1, 0, 0], [0, 0, 1], [0, -1, 0]]
+    camera_to_world[:3, 3] = position
+    rotation = camera_to_world[:3, :3].T
+    return _Pose(cv2.Rodrigues(rotation)[0], (-rotation @ np.asarray(position, float))
+                 .reshape(3, 1), inliers)
+
+
+def test_rivals_stand_apart_from_the_best_and_from_each_other():
+    """A tiled wall lends a pose one tile period off more matches than the right one: the
+    right one must still be a rival (half the best's inliers of its own), once, however many
+    hypotheses converged on it."""
+    from roomrecon_addon.core.capture_plan.photo_localisation import _rivals
+
+    def inliers(start: int, stop: int) -> np.ndarray:
+        return (np.arange(1000) >= start) & (np.arange(1000) < stop)
+
+    best = _pose_at([0, 0, 1.3], inliers(0, 400))
+    right = _pose_at([0.8, 0, 1.3], inliers(400, 650))
+    again = _pose_at([0.81, 0, 1.3], inliers(400, 640))
+    weak = _pose_at([-0.8, 0, 1.3], inliers(650, 800))
+    near = _pose_at([0.05, 0, 1.3], inliers(300, 700))
+    assert _rivals([best, right, again, weak, near], LocalisationSettings()) == [right]
+
+
+def test_a_rival_that_does_not_look_like_the_scan_makes_no_ambiguity(monkeypatch):
+    """Of two far-apart poses, the one that looks like the scan is taken unless the other
+    looks nearly as much like it and passes the check itself: a tile period off, the tiled
+    gravel wall's photo scored 0.47, its right pose 0.66."""
+    import roomrecon_addon.core.capture_plan.photo_localisation as localisation
+
+    settings = LocalisationSettings()
+    camera = localisation.Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
+    first = _pose_at([0, 0, 1.3], np.ones(10, bool))
+    second = _pose_at([0.8, 0, 1.3], np.ones(10, bool))
+    for scores, taken in (((0.47, 0.66), second), ((0.62, 0.66), None), ((0.66, 0.3), first)):
+        by_x = {0.0: scores[0], 0.8: scores[1]}
+        monkeypatch.setattr(localisation, "photometric_agreement",
+                            lambda image, camera, pose, references, settings:
+                            by_x[round(float(pose[0, 3]), 1)])
+        chosen, agreement, reason = localisation._pictured([first, second], camera, None, [],
+                                                           settings)
+        assert chosen is taken, (scores, reason)
+        assert (reason == "") == (taken is not None)
+        assert taken is not None or reason.startswith("ambiguous")

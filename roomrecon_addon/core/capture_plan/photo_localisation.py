@@ -84,15 +84,17 @@ class LocalisationSettings:
     #: A second pose this far from the best (m, degrees)...
     distinct_m: float = 0.3
     distinct_deg: float = 10.0
-    #: ...with this share of the best's inliers makes the photo ambiguous, unless the
-    #: pictures tell them apart.
-    ambiguous_share: float = 0.7
+    #: ...with this share of the best's inliers of its own is a rival: the pictures decide
+    #: between them. A tiled gravel wall lent a pose one tile period (0.8 m) off 1771
+    #: inliers, the right pose 950.
+    ambiguous_share: float = 0.5
     #: The photo seen through the scan frames' depth must correlate with their images this
     #: well (normalised cross-correlation of high-passed grey levels, weighted by overlap).
     #: Measured: placed photos of the simulated rooms 0.75-0.92 (2-6 cm off), a photo placed
     #: 0.8 m off on a tiled gravel wall 0.47, held-out real keyframes 0.81-0.92.
     min_agreement: float = 0.6
-    #: Of two far-apart poses, the better must correlate this much better to be taken.
+    #: Of two far-apart poses that both pass `min_agreement`, the better must correlate this
+    #: much better to be taken.
     agreement_margin: float = 0.2
     #: The scan frames' images are halved to about this long side before the comparison,
     #: the photo to match: structure (corners, edges, furniture) decides, not fine texture
@@ -457,7 +459,8 @@ def _pictured(candidates: list[_Pose], camera: Intrinsics, image: PhotoImage,
                                     f"(correlation {max(scores[best], 0.0):.2f}, "
                                     f"{settings.min_agreement:.2f} needed)")
     for index, score in enumerate(scores):
-        if index != best and scores[best] - score < settings.agreement_margin:
+        if index != best and score >= settings.min_agreement \
+                and scores[best] - score < settings.agreement_margin:
             distance, angle = pose_change(candidates[best].camera_to_world(),
                                           candidates[index].camera_to_world())
             return None, scores[best], (
@@ -542,15 +545,20 @@ def _best_poses(groups, camera: Intrinsics, threshold: float, settings: Localisa
 
 
 def _rivals(poses: list[_Pose], settings: LocalisationSettings) -> list[_Pose]:
-    best = poses[0].camera_to_world()
-    rivals = []
+    """The poses after the best that stand apart from it and from each other, each with
+    its own inliers (not the best's) at least `ambiguous_share` of the best's."""
+    kept = poses[:1]
     for pose in poses[1:]:
-        distance, angle = pose_change(best, pose.camera_to_world())
-        distinct = distance > settings.distinct_m or angle > settings.distinct_deg
         own = int((pose.inliers & ~poses[0].inliers).sum())
-        if distinct and own > settings.ambiguous_share * poses[0].count:
-            rivals.append(pose)
-    return rivals
+        if own > settings.ambiguous_share * poses[0].count and \
+                all(_distinct(pose, other, settings) for other in kept):
+            kept.append(pose)
+    return kept[1:]
+
+
+def _distinct(pose: _Pose, other: _Pose, settings: LocalisationSettings) -> bool:
+    distance, angle = pose_change(pose.camera_to_world(), other.camera_to_world())
+    return distance > settings.distinct_m or angle > settings.distinct_deg
 
 
 def _tried_focals(photo: PlainPhoto, settings: LocalisationSettings) -> list[float]:
