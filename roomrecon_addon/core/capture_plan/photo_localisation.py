@@ -8,9 +8,9 @@ Marquardt). Without an EXIF focal length, a few fields of view are tried and the
 is then refined with the pose. A photo is left out, with the reason, when too few correspondences
 agree with one pose. A pose is then checked against the scan's pictures: the scan frames'
 depth carries the photo's pixels onto their images, and the two must correlate. This catches a
-pose that a repeated pattern (tiles, gravel) lined up in the wrong place, and picks between two
-far-apart poses that the matches support about equally well; when the pictures cannot tell
-them apart either, the photo is left out. A photo not placed is tried once more with the
+pose that a repeated pattern (tiles, gravel) lined up in the wrong place, and picks among
+far-apart poses that the matches support (a tiled wall may lend the wrong one more matches);
+when two that both look like the scan cannot be told apart, the photo is left out. A photo not placed is tried once more with the
 features of its halvings too (a close-up of a plain wall shares with the scan frames only the
 coarse detail they resolve) and more RANSAC draws. The result is a coarse pose (centimetres);
 pose refinement makes it sharp.
