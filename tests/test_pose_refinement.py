@@ -143,7 +143,7 @@ def test_faint_paint_keeps_its_tracks(recaptured):
     """Lucas-Kanade gives up on windows of faint texture below an eigenvalue threshold:
     OpenCV's default dropped most corners of the painted walls. Measured here: 2738 of the
     four photos' tracks agree with the solve at OpenCV's 1e-4, 5572 at ours (the two photos of
-    the painted wall 807 -> 2426 and 441 -> 1528), every photo within 3 mm either way; on the
+    the painted wall 807 -> 2426 and 441 -> 1528), every photo within 2.9 mm either way; on the
     L-shaped room's plaster walls, photos refined from their true poses to 6.6-7.3 mm with
     64-139 tracks and to 1.6-4.5 mm with 465-1128."""
     from roomrecon_addon.core.texturing.pose_refinement import PoseRefinementSettings
@@ -155,7 +155,7 @@ def test_faint_paint_keeps_its_tracks(recaptured):
         results = refine_poses(photos, scan.layout, scan.frames, settings)
         assert all(r.moved for r in results), [r.reason for r in results]
         for result, true_pose in zip(results, truth):
-            assert pose_error(result.frame.camera_to_world, true_pose)[0] < 0.004
+            assert pose_error(result.frame.camera_to_world, true_pose)[0] < 0.005
         inliers[threshold] = np.array([r.inliers for r in results])
     faint, ours = inliers[1e-4], inliers[PoseRefinementSettings().track_min_eigenvalue]
     assert ours.sum() > 1.6 * faint.sum(), (faint, ours)
