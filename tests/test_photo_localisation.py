@@ -206,7 +206,8 @@ def test_acquisition_uses_the_placed_photos_and_refuses_a_folder_it_cannot_place
     summary = result.localisation_summary()
     assert [entry["photo"] for entry in summary] == [photo.name for photo in photos]
     assert len(result.recaptured) == sum(entry["localised"] for entry in summary) >= 3
-    assert all(entry["focal_source"] == "estimated" for entry in summary)
+    assert all(entry["focal_source"] == "estimated"
+               or entry["focal_source"].startswith("shared by") for entry in summary)
     noise = np.random.default_rng(1).integers(0, 255, (400, 300, 3), dtype=np.uint8)
     (tmp_path / "other").mkdir()
     write_jpeg(tmp_path / "other" / "a.jpg", noise, None)
@@ -394,3 +395,48 @@ def test_a_rival_that_does_not_look_like_the_scan_makes_no_ambiguity(monkeypatch
         assert chosen is taken, (scores, reason)
         assert (reason == "") == (taken is not None)
         assert taken is not None or reason.startswith("ambiguous")
+
+
+def test_photos_without_exif_of_one_size_are_tried_again_at_their_shared_focal_length(
+        monkeypatch):
+    """Facing a wall, a wrong focal length and distance fit the matches and the pictures
+    nearly as well (measured without EXIF on the L-shaped room: three of 13 placed photos
+    at 1049-1253 px, 0.4-0.9 m off, the rest at 1503-1528 px; true 1536 px). The photos of
+    one size share the median of their focal lengths: the outlier and the photo left out
+    are tried with it, and the outlier's new placement is kept where it is about as good.
+    A photo of another size keeps its own."""
+    import roomrecon_addon.core.capture_plan.photo_localisation as localisation
+    from roomrecon_addon.core.formats.exif import ExifCamera
+    from roomrecon_addon.core.formats.plain_photos import PlainPhoto
+    from roomrecon_addon.core.scan import Frame, Intrinsics
+
+    def placed(photo: PlainPhoto, fx: float, inliers: int, agreement: float, source: str):
+        camera = Intrinsics(fx, fx, (photo.width - 1) / 2, (photo.height - 1) / 2,
+                            photo.width, photo.height)
+        frame = Frame(photo.name, photo.image_path, camera, np.eye(4), 0.0)
+        return localisation.Localisation(photo, frame, inliers, 500, source,
+                                         agreement=agreement)
+
+    photos = [PlainPhoto(f"photo_{i}", Path(f"photo_{i}.jpg"), 1920, 1440, ExifCamera())
+              for i in range(6)] + [PlainPhoto("other", Path("other.jpg"), 800, 600,
+                                               ExifCamera())]
+    first = [placed(photos[0], 1510, 300, 0.9, "estimated"),
+             placed(photos[1], 1520, 300, 0.9, "estimated"),
+             placed(photos[2], 1500, 300, 0.9, "estimated"),
+             placed(photos[3], 1050, 300, 0.93, "estimated"),
+             localisation.Localisation(photos[4], None, 20, 500, "estimated", "too few"),
+             placed(photos[5], 1250, 300, 0.95, "estimated"),
+             placed(photos[6], 500, 300, 0.9, "estimated")]
+    tried = []
+
+    def again(photo, features, settings, focal):
+        tried.append((photo.name, focal[0]))
+        agreement = {"photo_3": 0.92, "photo_4": 0.8, "photo_5": 0.7}[photo.name]
+        return placed(photo, focal[0], 290, agreement, focal[1])
+
+    monkeypatch.setattr(localisation, "localise_photo", again)
+    result = localisation._with_shared_focals(first, [], LocalisationSettings())
+    assert sorted(tried) == [("photo_3", 1500.0), ("photo_4", 1500.0), ("photo_5", 1500.0)]
+    assert [entry.frame.intrinsics.fx for entry in result] == \
+        [1510, 1520, 1500, 1500, 1500, 1250, 500]
+    assert result[3].focal_source == "shared by 5 photos of this size"

@@ -114,6 +114,15 @@ class LocalisationSettings:
     exif_focal_sigma: float = 0.02
     #: The same without EXIF, from the best field of view tried.
     estimated_focal_sigma: float = 0.15
+    #: Photos without EXIF focal lengths of one size share the median of the placed ones'
+    #: when at least this many were placed; a photo whose own is further from it than
+    #: `shared_focal_spread` (a share) is tried again with it. Measured without EXIF on the
+    #: simulated L-shaped room: 10 of 14 photos placed with focal lengths 1503-1528 px (true
+    #: 1536), three with 1049-1253 px, 0.4-0.9 m off.
+    shared_focal_photos: int = 3
+    shared_focal_spread: float = 0.1
+    #: The shared focal length's placement may look this much less like the scan.
+    shared_focal_slack: float = 0.05
 
     def retry(self) -> LocalisationSettings | None:
         """The settings of the second attempt at a photo the first did not place, if any."""
@@ -214,11 +223,68 @@ def localisation_lines(localisations: list[Localisation]) -> list[str]:
 def localise_photos(photos: list[PlainPhoto], references: list[Frame],
                     settings: LocalisationSettings = LocalisationSettings(),
                     progress: Progress = no_progress) -> list[Localisation]:
-    """Each photo localised against `references` (scan frames with depth), in parallel."""
+    """Each photo localised against `references` (scan frames with depth), in parallel;
+    then photos without an EXIF focal length tried again at their size's shared one."""
     progress(0.0, "Features of the scan frames")
     features = reference_features(references, settings)
     progress(0.3, f"Localising {len(photos)} photos")
-    return parallel_map(lambda photo: localise_photo(photo, features, settings), photos)
+    localisations = parallel_map(lambda photo: localise_photo(photo, features, settings),
+                                 photos)
+    return _with_shared_focals(localisations, features, settings)
+
+
+def _with_shared_focals(localisations: list[Localisation], features: list[ReferenceFeatures],
+                        settings: LocalisationSettings) -> list[Localisation]:
+    """Photos without an EXIF focal length that share an image size most likely share a
+    camera. Where `shared_focal_photos` of them were placed, their median focal length is
+    tried on each of the others: left out, or placed with a focal length more than
+    `shared_focal_spread` from it (facing a wall, a wrong focal length and distance fit
+    the matches nearly as well). The shared focal length's placement is kept where it is
+    about as good (`_shared_focal_kept`)."""
+    result = list(localisations)
+    for members in _estimated_focal_groups(localisations).values():
+        focals = [localisations[i].frame.intrinsics.fx for i in members
+                  if localisations[i].frame is not None]
+        if len(focals) < settings.shared_focal_photos:
+            continue
+        shared = float(np.median(focals))
+        source = f"shared by {len(focals)} photos of this size"
+        outliers = [i for i in members if localisations[i].frame is None
+                    or abs(localisations[i].frame.intrinsics.fx / shared - 1)
+                    > settings.shared_focal_spread]
+        tried = parallel_map(lambda i: localise_photo(localisations[i].photo, features,
+                                                      settings, (shared, source)), outliers)
+        for index, again in zip(outliers, tried):
+            if _shared_focal_kept(again, result[index], settings):
+                result[index] = again
+    return result
+
+
+def _shared_focal_kept(again: Localisation, alone: Localisation,
+                       settings: LocalisationSettings) -> bool:
+    """Whether the placement with the shared focal length replaces the photo's own: it
+    does when it places the photo, with nearly as many inliers (`focal_share`) and a
+    picture nearly as like the scan (`shared_focal_slack`). On a wall seen face-on the
+    pictures hardly tell a wrong focal length and distance apart: 0.93 against 0.92, the
+    wrong one 0.94 m off."""
+    if again.frame is None:
+        return False
+    if alone.frame is None:
+        return True
+    return again.inliers >= settings.focal_share * alone.inliers and \
+        again.agreement >= alone.agreement - settings.shared_focal_slack
+
+
+def _estimated_focal_groups(localisations: list[Localisation]) -> dict[tuple, list[int]]:
+    """The localisations of photos without an EXIF focal length, by image size (long side,
+    short side)."""
+    groups: dict[tuple, list[int]] = {}
+    for index, entry in enumerate(localisations):
+        if entry.focal_source == "estimated":
+            size = (max(entry.photo.width, entry.photo.height),
+                    min(entry.photo.width, entry.photo.height))
+            groups.setdefault(size, []).append(index)
+    return groups
 
 
 def reference_features(frames: list[Frame], settings: LocalisationSettings
@@ -299,31 +365,33 @@ def _smooth_depth(depth: np.ndarray, spread: float = 0.03) -> np.ndarray:
 
 
 def localise_photo(photo: PlainPhoto, references: list[ReferenceFeatures],
-                   settings: LocalisationSettings = LocalisationSettings()) -> Localisation:
+                   settings: LocalisationSettings = LocalisationSettings(),
+                   focal: tuple[float, str] | None = None) -> Localisation:
     """One photo's pose (and focal length) from its matches to the references' features,
-    checked against their pictures."""
+    checked against their pictures. `focal` (pixels, and where it comes from) is taken
+    instead of EXIF's, and held as loosely as an estimate."""
     reduction = _reduction(max(photo.width, photo.height), settings)
-    exif_focal = photo.focal_pixels()
-    focal_source = exif_focal[1] if exif_focal else "estimated"
+    known_focal = focal or photo.focal_pixels()
+    focal_source = known_focal[1] if known_focal else "estimated"
     if cut_short(photo.image_path):
         return Localisation(photo, None, 0, 0, focal_source,
                             "its file is cut short (copy it again)")
     grey = _read_grey(photo.image_path, reduction)
     if grey is None:
         return Localisation(photo, None, 0, 0, focal_source, "image is missing or unreadable")
-    first = _localised(photo, grey, reduction, exif_focal, references, settings)
+    first = _localised(photo, grey, reduction, known_focal, references, settings)
     retry = settings.retry()
     if first.frame is not None or retry is None:
         return first
-    return _localised(photo, grey, reduction, exif_focal, references, retry)
+    return _localised(photo, grey, reduction, known_focal, references, retry)
 
 
 def _localised(photo: PlainPhoto, grey: np.ndarray, reduction: int,
-               exif_focal: tuple[float, str] | None, references: list[ReferenceFeatures],
+               known_focal: tuple[float, str] | None, references: list[ReferenceFeatures],
                settings: LocalisationSettings) -> Localisation:
     """The photo (decoded `reduction` times smaller as `grey`) placed with these settings,
     or left out with the reason."""
-    focal_source = exif_focal[1] if exif_focal else "estimated"
+    focal_source = known_focal[1] if known_focal else "estimated"
     pixels, descriptors = _photo_features(grey, settings)
     if len(pixels) < settings.min_inliers:
         return Localisation(photo, None, 0, 0, focal_source,
@@ -335,7 +403,7 @@ def _localised(photo: PlainPhoto, grey: np.ndarray, reduction: int,
         return Localisation(photo, None, 0, 0, focal_source,
                             "its features match no scan frame's")
     threshold = settings.reprojection_px * reduction
-    focals = [exif_focal[0]] if exif_focal else _tried_focals(photo, settings)
+    focals = [known_focal[0]] if known_focal else _tried_focals(photo, settings)
     tried = _candidate_poses(photo, groups, focals, threshold, settings)
     count = tried[0][0][0].count if tried else 0
     if count < settings.min_inliers:
@@ -348,7 +416,8 @@ def _localised(photo: PlainPhoto, grey: np.ndarray, reduction: int,
                                           first_agreement)
     if chosen is None:
         return Localisation(photo, None, count, total, focal_source, reason, agreement)
-    sigma = settings.exif_focal_sigma if exif_focal else settings.estimated_focal_sigma
+    sigma = settings.exif_focal_sigma if photo.focal_pixels() else \
+        settings.estimated_focal_sigma
     points = np.concatenate([group[0] for group in groups])
     matched = np.concatenate([group[1] for group in groups])
     camera, pose = _focal_refined(photo, points, matched, camera, chosen, sigma, threshold)
