@@ -10,10 +10,11 @@ agree with one pose. A pose is then checked against the scan's pictures: the sca
 depth carries the photo's pixels onto their images, and the two must correlate. This catches a
 pose that a repeated pattern (tiles, gravel) lined up in the wrong place, and picks among
 far-apart poses that the matches support (a tiled wall may lend the wrong one more matches);
-when two that both look like the scan cannot be told apart, the photo is left out. A photo not placed is tried once more with the
-features of its halvings too (a close-up of a plain wall shares with the scan frames only the
-coarse detail they resolve) and more RANSAC draws. The result is a coarse pose (centimetres);
-pose refinement makes it sharp.
+when two that both look like the scan cannot be told apart, the photo is left out. A photo not
+placed is tried once more with the features of its halvings too (a close-up of a plain wall
+shares with the scan frames only the coarse detail they resolve) and more RANSAC draws. Photos
+of one size without EXIF share a focal length: facing a wall, a wrong one and a wrong distance
+fit nearly as well. The result is a coarse pose (centimetres); pose refinement makes it sharp.
 """
 
 from __future__ import annotations
@@ -75,7 +76,7 @@ class LocalisationSettings:
     #: with more RANSAC draws of four points: a close-up of a plain wall shares with the scan
     #: frames only the coarse detail they resolve, and only a few per cent of its matches to
     #: one frame are right. The simulated L-shaped room: 5 of 14 photos placed without the
-    #: retry, 9 with it. 0: no retry.
+    #: retry, 8 with it. 0: no retry.
     retry_halvings: int = 2
     retry_ransac_iterations: int = 2000
     retry_ransac_solver: str = "SOLVEPNP_AP3P"
@@ -626,6 +627,7 @@ def _rivals(poses: list[_Pose], settings: LocalisationSettings) -> list[_Pose]:
 
 
 def _distinct(pose: _Pose, other: _Pose, settings: LocalisationSettings) -> bool:
+    """Whether two poses are far apart (`distinct_m` or `distinct_deg`)."""
     distance, angle = pose_change(pose.camera_to_world(), other.camera_to_world())
     return distance > settings.distinct_m or angle > settings.distinct_deg
 

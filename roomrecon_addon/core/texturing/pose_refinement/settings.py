@@ -44,9 +44,10 @@ class PoseRefinementSettings:
     track_levels: int = 2
     track_consistency_px: float = 1.0
     #: Lucas-Kanade gives up on a window whose gradients' smaller eigenvalue (OpenCV's
-    #: measure: divided by the window's pixels) is below this. OpenCV's 1e-4 loses most of a plain wall's faint paint:
-    #: photos of the L-shaped room's plaster walls kept 64-139 tracks and refined from their
-    #: true poses to 6.6-7.3 mm; with 1e-5, 465-1128 tracks and 1.6-4.5 mm.
+    #: measure: divided by the window's pixels) is below this. OpenCV's 1e-4 loses most of
+    #: a plain wall's faint paint: photos of the L-shaped room's plaster walls kept 64-139
+    #: tracks and refined from their true poses to 6.6-7.3 mm; with 1e-5, 465-1128 tracks
+    #: and 1.6-4.5 mm.
     track_min_eigenvalue: float = 1e-5
     #: Corners are tracked again (at most `rounds` times in all) when a solve moved the photo's
     #: view by more than `retrack_px` at the matching scale: the plane warps were that far off.
