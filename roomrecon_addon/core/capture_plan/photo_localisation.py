@@ -238,9 +238,8 @@ def _with_shared_focals(localisations: list[Localisation], features: list[Refere
                         settings: LocalisationSettings) -> list[Localisation]:
     """Photos without an EXIF focal length that share an image size most likely share a
     camera. Where `shared_focal_photos` of them were placed, their median focal length is
-    tried on each of the others: left out, or placed with a focal length more than
-    `shared_focal_spread` from it (facing a wall, a wrong focal length and distance fit
-    the matches nearly as well). The shared focal length's placement is kept where it is
+    tried on each of the others that are off it (`_off_the_shared_focal`): facing a wall, a
+    wrong focal length and distance fit the matches nearly as well. The shared focal length's placement is kept where it is
     about as good (`_shared_focal_kept`)."""
     result = list(localisations)
     for members in _estimated_focal_groups(localisations).values():
@@ -250,15 +249,24 @@ def _with_shared_focals(localisations: list[Localisation], features: list[Refere
             continue
         shared = float(np.median(focals))
         source = f"shared by {len(focals)} photos of this size"
-        outliers = [i for i in members if localisations[i].frame is None
-                    or abs(localisations[i].frame.intrinsics.fx / shared - 1)
-                    > settings.shared_focal_spread]
+        outliers = [i for i in members if _off_the_shared_focal(localisations[i], shared,
+                                                                settings)]
         tried = parallel_map(lambda i: localise_photo(localisations[i].photo, features,
                                                       settings, (shared, source)), outliers)
         for index, again in zip(outliers, tried):
             if _shared_focal_kept(again, result[index], settings):
                 result[index] = again
     return result
+
+
+def _off_the_shared_focal(entry: Localisation, shared: float,
+                          settings: LocalisationSettings) -> bool:
+    """Whether a photo is worth trying at the shared focal length: placed with a focal
+    length more than `shared_focal_spread` from it, or left out though its features
+    matched (an unreadable or featureless photo stays out whatever the focal length)."""
+    if entry.frame is None:
+        return entry.correspondences > 0
+    return abs(entry.frame.intrinsics.fx / shared - 1) > settings.shared_focal_spread
 
 
 def _shared_focal_kept(again: Localisation, alone: Localisation,

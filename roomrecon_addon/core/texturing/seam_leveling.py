@@ -63,7 +63,7 @@ def level_seams(mesh: TriangleMesh, atlas: TextureAtlas, global_leveling: bool =
         global_unknowns = level_globally(mesh, seams, texels, images, smoothness)
     if local_leveling and len(seams.pairs):
         local_unknowns = level_locally(seams, texels, images, strip_px)
-    parallel_map(lambda patch: _clipped(patch.region(images[patch.atlas])),
+    parallel_map(lambda patch: _clip_in_place(patch.region(images[patch.atlas])),
                  list(texels.values()))
     report = SeamLevelingReport(len(seams.pairs), _seam_vertex_count(mesh, seams),
                                 global_unknowns, local_unknowns)
@@ -72,7 +72,7 @@ def level_seams(mesh: TriangleMesh, atlas: TextureAtlas, global_leveling: bool =
     return leveled, report
 
 
-def _clipped(region: np.ndarray) -> None:
+def _clip_in_place(region: np.ndarray) -> None:
     """Clip the region to 0..1 in place (np.minimum and np.maximum: a third faster than
     np.clip, and they release the GIL, so the patches are clipped side by side)."""
     np.minimum(region, 1.0, out=region)
