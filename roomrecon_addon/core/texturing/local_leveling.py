@@ -160,6 +160,8 @@ def conjugate_gradients(matrix, rhs: np.ndarray, guess: np.ndarray, rtol: float)
     gradients from `guess`, until |residual| <= rtol |rhs|: the iterates of scipy's cg,
     without its per-step overhead, which was most of the time on the strips' small systems
     (1.7 times as fast on 225 to 3600 unknowns)."""
+    if not rhs.any():
+        return np.zeros_like(guess)  # the only solution; iterating on would end in underflow
     solution, residual = guess.copy(), rhs - matrix @ guess
     goal, squared = rtol * float(np.linalg.norm(rhs)), float(residual @ residual)
     direction = residual.copy()
@@ -167,7 +169,10 @@ def conjugate_gradients(matrix, rhs: np.ndarray, guess: np.ndarray, rtol: float)
         if squared ** 0.5 <= goal:
             break
         product = matrix @ direction
-        step = squared / float(direction @ product)
+        curvature = float(direction @ product)
+        if curvature <= 0.0:
+            break  # the direction underflowed: the residual is at float32's floor
+        step = squared / curvature
         solution += step * direction
         residual -= step * product
         new_squared = float(residual @ residual)
