@@ -164,6 +164,33 @@ def test_local_leveling_alone_meets_in_the_middle_and_keeps_the_texture_away_fro
     np.testing.assert_allclose(colours[far], original[far], atol=1e-6)
 
 
+def test_a_few_seam_samples_that_see_something_else_do_not_set_the_jump():
+    """The right view is 0.1 too bright, and along 12 cm of the seam it sees something
+    brighter still (0.1 more) just beside it, as a scan frame sees a table top that the
+    photo sees around. The jump at each seam vertex is its samples' median: the wall is
+    leveled alike everywhere (a mean moved the vertices near the object by 1.2 levels)."""
+    mesh = wall()
+
+    def offset(points):
+        beside = (np.abs(points[..., 1] - 1.0) < 0.03) & (np.abs(points[..., 2] - 0.85) < 0.06)
+        return 0.1 + 0.1 * beside
+
+    atlas, _ = two_views(offset, mesh)
+    leveled, _ = global_seam_leveling(mesh, atlas)
+    colours, truth = vertex_colours(mesh, leveled)
+    residual = colours - truth
+    assert np.abs(residual - np.median(residual, axis=0)).max() < 0.5 * LEVEL
+
+
+def test_weighted_medians_of_groups():
+    from roomrecon_addon.core.texturing.global_leveling import weighted_medians
+
+    group = np.array([1, 0, 0, 1, 0, 2, 1])
+    values = np.array([0.5, 0.3, -0.1, 0.9, 0.2, -0.7, 0.4])
+    weights = np.array([1.0, 1.0, 1.0, 5.0, 0.5, 2.0, 1.0])
+    np.testing.assert_array_equal(weighted_medians(group, values, weights, 3), [0.2, 0.9, -0.7])
+
+
 def test_untextured_faces_keep_their_borders_and_nothing_outside_patches_changes():
     mesh = wall()
     atlas, labels = two_views(lambda p: 0.1, mesh)
@@ -388,3 +415,17 @@ def test_conjugate_gradients_solve_a_poisson_system_to_the_tolerance_asked():
         solved = conjugate_gradients(laplacian, rhs, np.zeros(n * n), rtol)
         assert np.linalg.norm(rhs - laplacian @ solved) <= rtol * np.linalg.norm(rhs)
         assert np.linalg.norm(solved - exact) < 1e3 * rtol * np.linalg.norm(exact)
+
+
+def test_conjugate_gradients_with_nothing_to_solve_return_zero_from_any_guess():
+    """A strip whose fixed changes are all zero in a channel, from a guess that is not: the
+    solution is zero (this system, from the sample room photographed off the plan, divided
+    by zero once its float32 residual underflowed)."""
+    import scipy.sparse
+
+    from roomrecon_addon.core.texturing.local_leveling import conjugate_gradients
+
+    matrix = scipy.sparse.csr_matrix(np.array([[4, 0, 0], [0, 4, -1], [0, -1, 4]], np.float32))
+    guess = np.array([0.00019093, 0.00020629, 0.00021503], np.float32)
+    solution = conjugate_gradients(matrix, np.zeros(3, np.float32), guess, 3e-2)
+    np.testing.assert_array_equal(solution, np.zeros(3))

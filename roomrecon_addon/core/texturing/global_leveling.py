@@ -107,8 +107,12 @@ def _seam_constraints(seams: Seams, unknown: np.ndarray, images: list[np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Unknown pairs (a, b) meeting at a seam vertex and the colour jump f_b - f_a there.
 
-    f is the mean colour along the seam edges between the two patches incident to the
-    vertex, each sample weighted by its closeness to the vertex (1 at it, 0 at the far end).
+    The jump is the weighted median, per channel, of the colour differences sampled along the
+    seam edges between the two patches incident to the vertex, each sample weighted by its
+    closeness to the vertex (1 at it, 0 at the far end) and its agreement. A median, not a
+    mean: where a few samples see different things (a scan frame's border on a table top the
+    photo sees around), a mean follows them. On the simulated L-shaped room one such seam
+    (mean jump 15 levels, median 4) bent a wall's photo by up to 23 levels.
     """
     own, other = seams.pairs[:, 0], seams.pairs[:, 1]
     length = np.maximum(seams.length_px(own), seams.length_px(other))
@@ -125,10 +129,26 @@ def _seam_constraints(seams: Seams, unknown: np.ndarray, images: list[np.ndarray
     difference = np.concatenate([difference, difference]) * np.where(a < b, 1.0, -1.0)[:, None]
     span = int(unknown.max()) + 1
     keys, group = np.unique(np.minimum(a, b) * span + np.maximum(a, b), return_inverse=True)
-    total = np.bincount(group, weights=weight, minlength=len(keys))
-    jump = np.column_stack([np.bincount(group, weights=weight * difference[:, c],
-                                        minlength=len(keys)) for c in range(3)])
-    return keys // span, keys % span, jump / total[:, None]
+    jump = np.column_stack([weighted_medians(group, difference[:, c], weight, len(keys))
+                            for c in range(3)])
+    return keys // span, keys % span, jump
+
+
+def weighted_medians(group: np.ndarray, values: np.ndarray, weights: np.ndarray,
+                     count: int) -> np.ndarray:
+    """Per group 0..count-1 (every one non-empty), the weighted median of its `values` (colour
+    differences, -1..1): the first value, in sorted order, at which the group's running weight
+    reaches half its total."""
+    # One sort by group, then value: each group's values squeezed into [group, group + 1)
+    # (three times as fast as np.lexsort).
+    order = np.argsort(group + (np.clip(values, -1.0, 1.0) + 1.0) * 0.49999)
+    group, values, running = group[order], values[order], np.cumsum(weights[order])
+    start = np.searchsorted(group, np.arange(count))
+    end = np.append(start[1:], len(group))
+    before = np.where(start > 0, running[start - 1], 0.0)
+    half = before + 0.5 * (running[end - 1] - before)
+    found = np.searchsorted(running, half)
+    return values[np.clip(found, start, end - 1)]
 
 
 def _agreement(difference: np.ndarray) -> np.ndarray:
