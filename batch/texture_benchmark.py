@@ -54,6 +54,50 @@ def wall_psnr(scan, result, photos_only: bool = False, pooled: bool = False) -> 
     return statistics.mean(scores)
 
 
+def photos_at_true_poses_psnr(scan, result, true_poses: list) -> float:
+    """wall_psnr(photos_only=True) of the photos themselves: each wall pixel the result
+    textures from a photo resampled (bicubic) straight from that photo at its true pose
+    (`true_poses`, camera-to-world, in the photos' order). What the photos hold, before
+    registration, atlas and leveling."""
+    import cv2
+    import numpy as np
+
+    from roomrecon_addon.core.camera import project
+    from roomrecon_addon.core.evaluation.metrics import psnr
+    from roomrecon_addon.core.plane_frames import layout_plane_frames
+    from roomrecon_addon.core.texturing.plane_lookup import face_index_image, plane_image
+    from roomrecon_addon.core.texturing.views import read_rgb8
+
+    labels = result.selection.labels
+    from_photo = (labels > 0) & (labels <= result.photo_count)
+    scores, decoded = [], {}
+    for index, frame in enumerate(layout_plane_frames(scan.layout)[:len(scan.layout.walls)]):
+        planes = scan.root / "gt" / "planes"
+        truth = cv2.cvtColor(cv2.imread(str(planes / f"{frame.name}.png")), cv2.COLOR_BGR2RGB)
+        hidden = cv2.imread(str(planes / f"{frame.name}_mask.png"), cv2.IMREAD_GRAYSCALE) > 0
+        faces = np.nonzero((result.mesh.labels == index) & from_photo)[0]
+        compared = plane_image(frame, result.mesh, result.atlas, faces)[1] & ~hidden
+        if not compared.any():
+            continue
+        owner = face_index_image(frame, result.mesh, faces)
+        pixel_label = np.where(owner >= 0, labels[np.maximum(owner, 0)], 0)
+        image, grid = np.zeros(truth.shape, np.float32), frame.pixel_grid()
+        for label in np.unique(pixel_label[compared]):
+            seen = compared & (pixel_label == label)
+            rows, columns = np.nonzero(seen)
+            box = np.s_[rows.min():rows.max() + 1, columns.min():columns.max() + 1]
+            photo = result.photos[label - 1]
+            pixels, _ = project(photo.intrinsics, np.asarray(true_poses[label - 1]), grid[box])
+            if label not in decoded:
+                decoded[label] = read_rgb8(photo)
+            colours = cv2.remap(decoded[label], *(pixels[..., k].astype(np.float32)
+                                                  for k in (0, 1)), cv2.INTER_CUBIC,
+                                borderMode=cv2.BORDER_REPLICATE)
+            image[box][seen[box]] = colours[seen[box]] / 255.0
+        scores.append(psnr(image, truth / 255.0, compared))
+    return statistics.mean(scores)
+
+
 #: The texture benchmark's rooms (cache folder, frame size, keyframe files): the sample room
 #: as the simulator scans it by default, and the same room scanned as the real iPhone capture
 #: records it (../shared/realdata: 1920x1440 JPEG keyframes), the paper's C_sampled frames.
@@ -165,7 +209,7 @@ def run_off_plan(args: argparse.Namespace) -> int:
     off_plan = RecaptureSettings(off_plan_m=OFF_PLAN_M, off_plan_deg=OFF_PLAN_DEG)
     settings = TexturingSettings(method="ours-mvstex")
     for room in args.rooms.split(","):
-        scores = {}
+        scores, ceilings = {}, {}
         for name, recapture, suffix in (("on the plan", None, ""),
                                         ("off the plan", off_plan, "-offplan")):
             scan, combined, sampled, photos = texturing_inputs(cached_room_scan(room),
@@ -177,6 +221,9 @@ def run_off_plan(args: argparse.Namespace) -> int:
             walls = [shares for plane, shares in summary["sources"].items()
                      if plane.startswith("wall_")]
             scores[name] = wall_psnr(scan, result, photos_only=True)
+            truth_file = recaptured_folder(scan.root, suffix) / "gt" / "recaptured.json"
+            ceilings[name] = photos_at_true_poses_psnr(
+                scan, result, json.loads(truth_file.read_text())["true_camera_to_world"])
             used = sum(entry["used"] for entry in summary["photo_usage"])
             print(f"{room} {name}: walls {scores[name]:5.2f} dB where the photos texture "
                   f"them (mean of walls; all walls' pixels pooled "
@@ -190,6 +237,10 @@ def run_off_plan(args: argparse.Namespace) -> int:
         print(f"{room}: off-plan loss {loss:+.2f} dB where the photos texture; target <= "
               f"{OFF_PLAN_LOSS_TARGET_DB} dB "
               f"({'meets' if loss <= OFF_PLAN_LOSS_TARGET_DB else 'MISSES'})", flush=True)
+        print(f"  the photos themselves on those pixels (each resampled from its true pose): "
+              f"on the plan {ceilings['on the plan']:5.2f} dB, off it "
+              f"{ceilings['off the plan']:5.2f} dB, "
+              f"{ceilings['on the plan'] - ceilings['off the plan']:+.2f} dB apart", flush=True)
     return 0
 
 
