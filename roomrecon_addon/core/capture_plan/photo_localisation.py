@@ -239,8 +239,8 @@ def _with_shared_focals(localisations: list[Localisation], features: list[Refere
     """Photos without an EXIF focal length that share an image size most likely share a
     camera. Where `shared_focal_photos` of them were placed, their median focal length is
     tried on each of the others that are off it (`_off_the_shared_focal`): facing a wall, a
-    wrong focal length and distance fit the matches nearly as well. The shared focal length's placement is kept where it is
-    about as good (`_shared_focal_kept`)."""
+    wrong focal length and distance fit the matches nearly as well. The shared focal
+    length's placement is kept where it is about as good (`_shared_focal_kept`)."""
     result = list(localisations)
     for members in _estimated_focal_groups(localisations).values():
         focals = [localisations[i].frame.intrinsics.fx for i in members
@@ -289,7 +289,7 @@ def _estimated_focal_groups(localisations: list[Localisation]) -> dict[tuple, li
     short side)."""
     groups: dict[tuple, list[int]] = {}
     for index, entry in enumerate(localisations):
-        if entry.focal_source == "estimated":
+        if entry.photo.focal_pixels() is None:
             size = (max(entry.photo.width, entry.photo.height),
                     min(entry.photo.width, entry.photo.height))
             groups.setdefault(size, []).append(index)
